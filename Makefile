@@ -1,0 +1,43 @@
+# The README's two commands: `make bench` and `make test`. Each does all set-up first:
+# Debian packages (only missing ones), the .venv, the pinned Python dependencies.
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+# The venv is rebuilt only when the lock or the project metadata changes.
+STAMP  := $(VENV)/.installed-$(shell cat requirements.lock pyproject.toml | sha256sum | cut -c1-16)
+
+.PHONY: setup system test test-slow lint bench preview lock clean
+
+setup: system $(STAMP)
+
+system:
+	@bash scripts/setup-system.sh
+
+$(STAMP): requirements.lock pyproject.toml
+	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	$(BIN)/python -m pip install -q -r requirements.lock
+	$(BIN)/python -m pip install -q --no-deps --no-build-isolation -e .
+	@rm -f $(VENV)/.installed-*
+	@touch $@
+
+lint: setup
+	$(BIN)/ruff check roadpred tests bench scripts
+	$(BIN)/lint-imports
+
+test: lint
+	$(BIN)/python -m pytest -q -m "not slow"
+
+test-slow: setup
+	$(BIN)/python -m pytest -q -m slow
+
+# The main job. For now: previews of the five evaluation sequences A-E.
+bench: setup
+	$(BIN)/roadpred preview --all-sequences --out reports/preview
+
+lock:
+	{ echo "# Exact versions CI tested (pip freeze of .venv, roadpred itself excluded). Regenerate with 'make lock'."; \
+	  $(BIN)/pip freeze --exclude-editable | grep -v '^roadpred' | sed 's/+cpu$$//' | sort -f; } > requirements.lock
+
+clean:
+	rm -rf $(VENV) .pytest_cache .ruff_cache

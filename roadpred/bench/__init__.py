@@ -1,0 +1,1 @@
+"""roadpred.bench."""

@@ -1,0 +1,446 @@
+"""Scene files: frozen, typed, validated configuration of one simulated sequence.
+
+A scene file (``scenes/*.toml``) has one ``[scene]`` table (name, seed) and optional tables for each
+part of the simulation; every key not given takes the default documented here. Loading validates
+everything at once: an unknown key, a wrong type or an out-of-range value raises
+:class:`~roadpred.errors.ConfigError` with one line naming the file, the key, the bad value and what is
+allowed.
+
+Only the simulation (``roadpred.world``, ``roadpred.sensors``) and the bench read this module. The
+estimators never do: the import-linter contract in ``pyproject.toml`` forbids it.
+
+A *mix* file (``[mix]`` plus ``[[variant]]`` tables) describes a training set: several variants, each a
+base scene file with overrides and a weight, and a seed range that must not contain the seeds of the
+evaluation scenes. :func:`load_mix` loads it; :meth:`MixConfig.draw` picks ``(scene, seed)`` pairs.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from roadpred.errors import ConfigError
+
+#: Smallest curve radius a rural two-lane road is built with (German RAL design class EKL 4 allows
+#: ~80 m at 50-70 km/h); anything tighter is refused as "beyond what a rural road allows".
+MIN_RURAL_RADIUS_M = 80.0
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
+
+
+PositiveLength = Annotated[float, Field(gt=0.0)]
+
+
+class PieceConfig(_Section):
+    """One piece of an explicit road layout.
+
+    ``straight``: zero curvature. ``arc``: constant curvature ``1/radius_m`` (positive radius turns
+    left). ``clothoid``: curvature changes linearly from the previous piece's end curvature to
+    ``1/end_radius_m`` (``inf`` = straight).
+    """
+
+    kind: Literal["straight", "arc", "clothoid"]
+    length_m: Annotated[float, Field(gt=0.0, le=20000.0)]
+    radius_m: float | None = None
+    end_radius_m: float | None = None
+
+    @model_validator(mode="after")
+    def _check(self) -> PieceConfig:
+        if self.kind == "arc":
+            _check_radius(self.radius_m, "radius_m", allow_inf=False)
+            if self.end_radius_m is not None:
+                raise ValueError("end_radius_m is for clothoids only; an arc takes radius_m")
+        elif self.kind == "clothoid":
+            _check_radius(self.end_radius_m, "end_radius_m", allow_inf=True)
+            if self.radius_m is not None:
+                raise ValueError("radius_m is for arcs only; a clothoid takes end_radius_m")
+        elif self.radius_m is not None or self.end_radius_m is not None:
+            raise ValueError("a straight piece takes no radius")
+        return self
+
+    @property
+    def end_curvature_1pm(self) -> float | None:
+        """Curvature at the piece's end [1/m]; ``None`` for a straight."""
+        if self.kind == "arc":
+            return 1.0 / self.radius_m
+        if self.kind == "clothoid":
+            return 0.0 if math.isinf(self.end_radius_m) else 1.0 / self.end_radius_m
+        return 0.0
+
+
+def _check_radius(value: float | None, key: str, *, allow_inf: bool) -> None:
+    if value is None:
+        raise ValueError(f"{key} is required")
+    if math.isinf(value) and allow_inf:
+        return
+    if not math.isfinite(value) or abs(value) < MIN_RURAL_RADIUS_M:
+        raise ValueError(
+            f"{key} = {value} is beyond what a rural road allows: |radius| must be >= {MIN_RURAL_RADIUS_M:g} m"
+            + (" (or inf for straight)" if allow_inf else "")
+        )
+
+
+class RoadConfig(_Section):
+    """Road geometry: a rural two-lane road, one lane per direction, right-hand traffic."""
+
+    length_m: Annotated[float, Field(ge=100.0, le=20000.0)] = 1000.0
+    lane_width_m: Annotated[float, Field(ge=2.75, le=3.75)] = 3.25
+    #: paved strip outside each edge line [m]; the road border is its outer edge
+    shoulder_m: Annotated[float, Field(ge=0.0, le=1.5)] = 0.25
+    #: smallest radius the generator draws [m] (rural roads: >= 80 m)
+    min_radius_m: Annotated[float, Field(ge=MIN_RURAL_RADIUS_M, le=5000.0)] = 150.0
+    max_radius_m: Annotated[float, Field(ge=MIN_RURAL_RADIUS_M, le=20000.0)] = 1200.0
+    #: share of the length drawn as straights
+    straight_fraction: Annotated[float, Field(ge=0.0, le=1.0)] = 0.35
+    #: peak-to-mean height of the gentle elevation profile [m]; 0 = flat
+    elevation_amplitude_m: Annotated[float, Field(ge=0.0, le=30.0)] = 2.0
+    max_grade: Annotated[float, Field(ge=0.0, le=0.08)] = 0.05
+    #: explicit layout; when given, the generator is off and the pieces are used as they are
+    pieces: Annotated[tuple[PieceConfig, ...], Field(strict=False)] | None = None
+
+    @model_validator(mode="after")
+    def _check(self) -> RoadConfig:
+        if self.max_radius_m < self.min_radius_m:
+            raise ValueError(
+                f"max_radius_m = {self.max_radius_m} must be >= min_radius_m = {self.min_radius_m}"
+            )
+        if self.pieces is not None and len(self.pieces) == 0:
+            raise ValueError("pieces must list at least one piece (or be left out for a generated road)")
+        return self
+
+    @property
+    def road_width_m(self) -> float:
+        """Paved width between the two road borders [m]."""
+        return 2.0 * (self.lane_width_m + self.shoulder_m)
+
+
+class MarkingsConfig(_Section):
+    """Lane markings: edge lines and a centre line, with a quality."""
+
+    #: good: complete and bright; worn: gaps, partial removal, low retroreflection; none: unmarked road
+    quality: Literal["good", "worn", "none"] = "good"
+    edge_lines: bool = True
+    centre_line: Literal["dashed", "solid", "none"] = "dashed"
+    line_width_m: Annotated[float, Field(ge=0.08, le=0.30)] = 0.12
+    dash_m: Annotated[float, Field(ge=1.0, le=20.0)] = 6.0
+    gap_m: Annotated[float, Field(ge=1.0, le=30.0)] = 12.0
+    #: fraction of paint lost on a worn road (gaps and shortened dashes), 0..1
+    wear: Annotated[float, Field(ge=0.0, le=1.0)] = 0.5
+    #: coefficient of retroreflected luminance R_L of new paint [mcd m^-2 lx^-1]
+    retroreflection_mcd: Annotated[float, Field(ge=20.0, le=1000.0)] = 250.0
+
+
+class RoadsideConfig(_Section):
+    """What stands beside the road."""
+
+    verge_width_m: Annotated[float, Field(ge=0.5, le=15.0)] = 3.0
+    #: share of the length with curbs on a side
+    curb_fraction: Annotated[float, Field(ge=0.0, le=1.0)] = 0.0
+    curb_height_m: Annotated[float, Field(ge=0.05, le=0.3)] = 0.12
+    #: share of the length with guardrail on a side
+    guardrail_fraction: Annotated[float, Field(ge=0.0, le=1.0)] = 0.15
+    #: delineator post spacing on both sides [m]; none when left out
+    post_spacing_m: Annotated[float, Field(ge=10.0, le=250.0)] | None = 50.0
+    trees_per_km: Annotated[float, Field(ge=0.0, le=600.0)] = 80.0
+    signs_per_km: Annotated[float, Field(ge=0.0, le=100.0)] = 6.0
+    buildings_per_km: Annotated[float, Field(ge=0.0, le=60.0)] = 2.0
+
+
+class TrafficConfig(_Section):
+    """Other road users, driven by highway-env."""
+
+    oncoming_per_km: Annotated[float, Field(ge=0.0, le=30.0)] = 4.0
+    #: vehicles ahead of the ego in its own lane
+    preceding: Annotated[int, Field(ge=0, le=4)] = 1
+    speed_kmh: Annotated[float, Field(ge=20.0, le=130.0)] = 80.0
+    #: pedestrians and cyclists on the shoulder
+    vru_per_km: Annotated[float, Field(ge=0.0, le=30.0)] = 1.0
+
+
+class EgoConfig(_Section):
+    """The ego vehicle's drive along its lane."""
+
+    #: cruise speed on straights [km/h]; curves are taken slower
+    speed_kmh: Annotated[float, Field(ge=10.0, le=130.0)] = 85.0
+    max_lateral_accel_mps2: Annotated[float, Field(gt=0.0, le=3.0)] = 2.5
+    max_accel_mps2: Annotated[float, Field(gt=0.0, le=4.0)] = 1.2
+    max_decel_mps2: Annotated[float, Field(gt=0.0, le=6.0)] = 2.0
+    #: amplitude of the slow lateral wander of the driver about the lane centre [m]
+    lateral_wander_m: Annotated[float, Field(ge=0.0, le=0.5)] = 0.15
+    #: arc length along the road where the drive starts [m]
+    start_m: Annotated[float, Field(ge=0.0)] = 20.0
+    #: road left ahead of the last frame [m], so look-ahead reaches 100 m
+    end_margin_m: Annotated[float, Field(ge=0.0)] = 110.0
+    #: simulation tick for truth and traffic [s]
+    tick_s: Annotated[float, Field(gt=0.0, le=0.1)] = 0.02
+
+
+class CameraConfig(_Section):
+    """The NIR camera (read by the renderer; the pipeline reads the saved calibration)."""
+
+    frame_rate_hz: Annotated[float, Field(gt=0.0, le=60.0)] = 10.0
+    width_px: Annotated[int, Field(ge=16, le=4096)] = 640
+    height_px: Annotated[int, Field(ge=16, le=4096)] = 480
+    hfov_deg: Annotated[float, Field(gt=5.0, lt=150.0)] = 48.0
+    #: height of the optical centre above the ground [m]
+    mount_height_m: Annotated[float, Field(gt=0.2, le=4.0)] = 1.3
+    #: forward position of the optical centre from the rear axle [m]
+    mount_x_m: Annotated[float, Field(ge=-2.0, le=5.0)] = 1.6
+    #: downward pitch [deg]
+    pitch_deg: Annotated[float, Field(ge=-20.0, le=20.0)] = 1.5
+
+
+class WeatherConfig(_Section):
+    """Weather intensities, each 0 (none) .. 1 (extreme); fog as extinction coefficient."""
+
+    wetness: Annotated[float, Field(ge=0.0, le=1.0)] = 0.0
+    rain: Annotated[float, Field(ge=0.0, le=1.0)] = 0.0
+    snow: Annotated[float, Field(ge=0.0, le=1.0)] = 0.0
+    #: snow lying on verge, road and markings, 0..1
+    snow_cover: Annotated[float, Field(ge=0.0, le=1.0)] = 0.0
+    #: fog extinction coefficient [1/m] (meteorological visibility ~ 3 / value)
+    fog_density_per_m: Annotated[float, Field(ge=0.0, le=0.2)] = 0.0
+
+
+class GnssConfig(_Section):
+    """Consumer GPS with slowly wandering error."""
+
+    rate_hz: Annotated[float, Field(ge=0.5, le=20.0)] = 5.0
+    drift_sigma_m: Annotated[float, Field(ge=0.0, le=20.0)] = 3.0
+    drift_tau_s: Annotated[float, Field(gt=0.0, le=3600.0)] = 60.0
+    white_sigma_m: Annotated[float, Field(ge=0.0, le=10.0)] = 0.5
+    outages_per_min: Annotated[float, Field(ge=0.0, le=10.0)] = 0.2
+
+
+class MapConfig(_Section):
+    """Commercial-style map database quality."""
+
+    min_spacing_m: Annotated[float, Field(ge=2.0, le=200.0)] = 10.0
+    max_spacing_m: Annotated[float, Field(ge=2.0, le=500.0)] = 100.0
+    noise_m: Annotated[float, Field(ge=0.0, le=10.0)] = 0.5
+    offset_sigma_m: Annotated[float, Field(ge=0.0, le=20.0)] = 1.5
+
+    @model_validator(mode="after")
+    def _check(self) -> MapConfig:
+        if self.max_spacing_m < self.min_spacing_m:
+            raise ValueError(
+                f"max_spacing_m = {self.max_spacing_m} must be >= min_spacing_m = {self.min_spacing_m}"
+            )
+        return self
+
+
+class SceneMeta(_Section):
+    name: Annotated[str, Field(min_length=1, max_length=80, pattern=r"^[A-Za-z0-9_.-]+$")]
+    seed: Annotated[int, Field(ge=0, le=2**63 - 1)]
+    description: str = ""
+
+
+class SceneConfig(_Section):
+    """One scene: every parameter of one simulated sequence."""
+
+    scene: SceneMeta
+    road: RoadConfig = RoadConfig()
+    markings: MarkingsConfig = MarkingsConfig()
+    roadside: RoadsideConfig = RoadsideConfig()
+    traffic: TrafficConfig = TrafficConfig()
+    ego: EgoConfig = EgoConfig()
+    camera: CameraConfig = CameraConfig()
+    weather: WeatherConfig = WeatherConfig()
+    gnss: GnssConfig = GnssConfig()
+    map: MapConfig = MapConfig()
+
+    @property
+    def name(self) -> str:
+        return self.scene.name
+
+    @property
+    def seed(self) -> int:
+        return self.scene.seed
+
+    def with_seed(self, seed: int) -> SceneConfig:
+        """The same scene under another seed (validated)."""
+        data = self.model_dump()
+        data["scene"]["seed"] = seed
+        return scene_from_dict(data, source="--seed")
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-data form (JSON-safe except ``inf`` radii), as written into manifests."""
+        return self.model_dump(mode="python", exclude_none=True)
+
+
+# --------------------------------------------------------------------------------------------- loading
+def _format_errors(err: ValidationError, source: str, model: type[BaseModel]) -> str:
+    parts = []
+    for e in err.errors():
+        loc = ".".join(str(p) for p in e["loc"])
+        if e["type"] == "extra_forbidden":
+            parent = _sub_model(model, e["loc"][:-1])
+            allowed = ", ".join(parent.model_fields) if parent is not None else "?"
+            parts.append(f"unknown key '{loc}' (allowed here: {allowed})")
+        elif e["type"] == "missing":
+            parts.append(f"missing key '{loc}'")
+        else:
+            msg = e["msg"].removeprefix("Value error, ")
+            parts.append(f"{loc or 'value'} = {e.get('input')!r}: {msg}")
+    return f"{source}: " + "; ".join(parts)
+
+
+def _sub_model(model: type[BaseModel], loc: tuple) -> type[BaseModel] | None:
+    cur: Any = model
+    for part in loc:
+        if isinstance(part, int):
+            continue
+        field = getattr(cur, "model_fields", {}).get(part)
+        if field is None:
+            return None
+        ann = field.annotation
+        cur = _first_model(ann)
+        if cur is None:
+            return None
+    return cur if isinstance(cur, type) and issubclass(cur, BaseModel) else None
+
+
+def _first_model(ann: Any) -> type[BaseModel] | None:
+    if isinstance(ann, type) and issubclass(ann, BaseModel):
+        return ann
+    for arg in getattr(ann, "__args__", ()) or ():
+        found = _first_model(arg)
+        if found is not None:
+            return found
+    return None
+
+
+def scene_from_dict(data: dict[str, Any], source: str = "<scene>") -> SceneConfig:
+    """Validate plain data as a scene; errors name ``source``."""
+    try:
+        return SceneConfig.model_validate(data)
+    except ValidationError as err:
+        raise ConfigError(_format_errors(err, source, SceneConfig)) from None
+
+
+def _read_toml(path: Path) -> dict[str, Any]:
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such file") from None
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read ({exc.strerror})") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+
+
+def load_scene(path: str | Path) -> SceneConfig:
+    """Load and validate a scene file."""
+    path = Path(path)
+    data = _read_toml(path)
+    if "mix" in data:
+        raise ConfigError(f"{path}: this is a training-mix file ([mix]); a scene file is needed here")
+    return scene_from_dict(data, source=str(path))
+
+
+# ------------------------------------------------------------------------------------------------ mixes
+class VariantConfig(_Section):
+    name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_.-]+$")]
+    #: scene file this variant starts from, relative to the mix file
+    base: Annotated[str, Field(min_length=1)]
+    weight: Annotated[float, Field(gt=0.0)]
+    #: tables merged over the base scene (same keys as a scene file, except [scene])
+    override: dict[str, dict[str, Any]] = Field(default_factory=dict)
+
+
+class MixMeta(_Section):
+    name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_.-]+$")]
+    description: str = ""
+    seed_min: Annotated[int, Field(ge=0)]
+    seed_max: Annotated[int, Field(ge=0)]
+
+    @model_validator(mode="after")
+    def _check(self) -> MixMeta:
+        if self.seed_max < self.seed_min:
+            raise ValueError(f"seed_max = {self.seed_max} must be >= seed_min = {self.seed_min}")
+        return self
+
+
+class _MixFile(_Section):
+    mix: MixMeta
+    variant: Annotated[tuple[VariantConfig, ...], Field(min_length=1, strict=False)]
+
+
+class MixConfig(BaseModel):
+    """A training mix: resolved variants (validated scenes), weights and a seed range."""
+
+    model_config = ConfigDict(frozen=True, arbitrary_types_allowed=True)
+
+    name: str
+    seed_min: int
+    seed_max: int
+    variants: tuple[tuple[str, float, SceneConfig], ...]
+
+    @property
+    def probabilities(self) -> np.ndarray:
+        w = np.array([v[1] for v in self.variants], dtype=float)
+        return w / w.sum()
+
+    def draw(self, n: int, rng: np.random.Generator) -> list[tuple[str, SceneConfig]]:
+        """Draw ``n`` (variant name, scene with a fresh seed from the range) pairs.
+
+        Seeds are distinct while ``n`` does not exceed the size of the range.
+        """
+        if n < 0:
+            raise ValueError(f"n must be >= 0, got {n}")
+        idx = rng.choice(len(self.variants), size=n, p=self.probabilities)
+        span = self.seed_max - self.seed_min + 1
+        offsets = rng.choice(span, size=n, replace=n > span) if n else np.zeros(0, dtype=np.int64)
+        out = []
+        for i, off in zip(idx, offsets, strict=True):
+            name, _, scene = self.variants[int(i)]
+            out.append((name, scene.with_seed(self.seed_min + int(off))))
+        return out
+
+
+def _deep_merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    merged = dict(base)
+    for key, value in over.items():
+        if isinstance(value, dict) and isinstance(merged.get(key), dict):
+            merged[key] = _deep_merge(merged[key], value)
+        else:
+            merged[key] = value
+    return merged
+
+
+def load_mix(path: str | Path) -> MixConfig:
+    """Load a training-mix file; every variant is validated as a full scene."""
+    path = Path(path)
+    data = _read_toml(path)
+    try:
+        mix = _MixFile.model_validate(data)
+    except ValidationError as err:
+        raise ConfigError(_format_errors(err, str(path), _MixFile)) from None
+    variants = []
+    for v in mix.variant:
+        base_path = (path.parent / v.base).resolve()
+        base_data = _read_toml(base_path)
+        if "scene" in v.override:
+            raise ConfigError(f"{path}: variant '{v.name}': override.scene is not allowed (seeds come from the mix)")
+        merged = _deep_merge(base_data, v.override)
+        merged.setdefault("scene", {})
+        merged["scene"] = dict(merged["scene"], name=f"{mix.mix.name}.{v.name}")
+        scene = scene_from_dict(merged, source=f"{path} (variant '{v.name}', base {v.base})")
+        base_seed = int(base_data.get("scene", {}).get("seed", -1))
+        if mix.mix.seed_min <= base_seed <= mix.mix.seed_max:
+            raise ConfigError(
+                f"{path}: seed range [{mix.mix.seed_min}, {mix.mix.seed_max}] contains the seed {base_seed} of "
+                f"{v.base}; training seeds must be disjoint from evaluation seeds"
+            )
+        variants.append((v.name, v.weight, scene))
+    return MixConfig(name=mix.mix.name, seed_min=mix.mix.seed_min, seed_max=mix.mix.seed_max,
+                     variants=tuple(variants))
