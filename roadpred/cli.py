@@ -1,0 +1,127 @@
+"""Command line: ``roadpred <command>``.
+
+User mistakes (bad files, bad values) print one line ``roadpred: error: ...`` and exit with status 2;
+nothing already written is lost (outputs are written to temporary names and renamed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from roadpred import __version__
+from roadpred.errors import RoadpredError
+
+#: the five evaluation sequences of the paper, as shipped scene files
+SEQUENCES = ("A_regular", "B_wet", "C_rain", "D_snow", "E_bad_markings")
+
+
+def _frame_ids(text: str) -> tuple[int, ...]:
+    try:
+        ids = tuple(int(v) for v in text.split(",") if v.strip() != "")
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"--frame-ids {text!r}: expected comma-separated non-negative integers, e.g. 0,100,200"
+        ) from None
+    if not ids or any(i < 0 for i in ids):
+        raise argparse.ArgumentTypeError(f"--frame-ids {text!r}: expected non-negative integers, e.g. 0,100,200")
+    return ids
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--seed {text!r}: expected a non-negative integer") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"--seed {value}: expected a non-negative integer")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="roadpred",
+        description="Test bench for camera-based road-course prediction at night (Limmer et al., ITSC 2016) "
+        "on simulated rural roads with exact ground truth.",
+    )
+    parser.add_argument("--version", action="version", version=f"roadpred {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+
+    p = sub.add_parser(
+        "preview",
+        help="build the world of one or more scenes and write a top-down plot and a summary",
+        description="Build the simulated world of a scene and write DIR/world.png (top-down: borders, markings "
+        "by quality, roadside objects by class, traffic, ego path) and DIR/world.json (length, minimum radius, "
+        "frame count, objects per class, seed, sha256 of the full geometry, and the ground-truth road course "
+        "at the chosen frames). With several scenes, each goes to DIR/<scene name>/.",
+    )
+    p.add_argument("--scene", action="append", type=Path, metavar="TOML", default=[],
+                   help="scene file (repeatable), e.g. scenes/A_regular.toml")
+    p.add_argument("--all-sequences", action="store_true",
+                   help=f"all five evaluation sequences {', '.join(SEQUENCES)} from --scenes-dir")
+    p.add_argument("--scenes-dir", type=Path, default=Path("scenes"), metavar="DIR",
+                   help="where --all-sequences finds the scene files (default: scenes)")
+    p.add_argument("--seed", type=_seed, default=None, help="override the scene's seed")
+    p.add_argument("--frame-ids", type=_frame_ids, default=(0, 100, 200), metavar="I,J,...",
+                   help="camera frames to mark and report (default: 0,100,200)")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
+    p.set_defaults(func=_cmd_preview)
+    return parser
+
+
+def _cmd_preview(args: argparse.Namespace) -> int:
+    from roadpred.io import write_atomic, write_json_atomic
+    from roadpred.scene import load_scene
+    from roadpred.world.plot import plot_world
+    from roadpred.world.world import build_world
+
+    paths = list(args.scene)
+    if args.all_sequences:
+        paths += [args.scenes_dir / f"{name}.toml" for name in SEQUENCES]
+    if not paths:
+        raise RoadpredError("preview: give --scene TOML (repeatable) or --all-sequences")
+    scenes = [load_scene(p) for p in paths]  # validate every file before building anything
+    names = [s.name for s in scenes]
+    if len(set(names)) != len(names):
+        raise RoadpredError(f"preview: scene names must be distinct, got {', '.join(names)}")
+    for scene in scenes:
+        world = build_world(scene, args.seed)
+        bad = [f for f in args.frame_ids if f >= world.n_frames]
+        if bad:
+            raise RoadpredError(
+                f"--frame-ids {','.join(map(str, bad))}: out of range for {scene.name}, which has frames "
+                f"0..{world.n_frames - 1}"
+            )
+        out = args.out if len(scenes) == 1 else args.out / scene.name
+        summary = world.summary()
+        summary["frames"] = {
+            str(f): {"t_s": round(float(world.frame_times_s[f]), 6),
+                     "ego_pose": dict(zip(("x_m", "y_m", "heading_rad"),
+                                          (round(v, 6) for v in world.ego_pose(f)), strict=True)),
+                     "road_course": world.road_course(f).to_dict()}
+            for f in args.frame_ids
+        }
+        write_atomic(out / "world.png", lambda p, w=world, s=summary: plot_world(w, p, args.frame_ids, s))
+        write_json_atomic(out / "world.json", summary)
+        print(f"{scene.name}: {summary['length_m']:.0f} m, min radius {summary['min_radius_m']} m, "
+              f"{summary['n_frames']} frames -> {out}/world.png, world.json")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except RoadpredError as exc:
+        print(f"roadpred: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("roadpred: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,175 @@
+"""The ego vehicle's path, speed profile and exact ground-truth trace (the paper's D-GPS + IMU).
+
+The ego's rear axle (the ego-frame origin) follows its lane centre with a slow, smooth lateral wander
+of the driver (a sum of three sinusoids with wavelengths 80..400 m; amplitude from the scene). The
+path is built densely, re-parametrized by its own arc length ``sigma`` and interpolated with a C2
+cubic spline (scipy), from which heading and curvature are exact derivatives.
+
+Speed: the scene's cruise speed on straights, limited in curves so that the lateral acceleration
+``v^2 |kappa|`` stays within ``max_lateral_accel_mps2`` (<= 3 m/s^2), and made drivable by a forward
+pass (acceleration limit) and a backward pass (deceleration limit) over ``sigma``
+(:func:`speed_profile`). In traffic the ego follows a slower leader with the Intelligent Driver
+Model, never exceeding the profile (:mod:`roadpred.world.traffic` runs that loop).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+from roadpred.scene import EgoConfig
+from roadpred.world.road import Road
+
+
+@dataclass(frozen=True)
+class WanderParams:
+    """Lateral wander ``sum_i a_i sin(2 pi s / lambda_i + phi_i)`` [m] about the lane centre."""
+
+    amplitudes_m: tuple[float, ...]
+    wavelengths_m: tuple[float, ...]
+    phases_rad: tuple[float, ...]
+
+    def __call__(self, s: np.ndarray) -> np.ndarray:
+        out = np.zeros_like(np.asarray(s, dtype=float))
+        for a, lam, ph in zip(self.amplitudes_m, self.wavelengths_m, self.phases_rad, strict=True):
+            out = out + a * np.sin(2.0 * np.pi * s / lam + ph)
+        return out
+
+
+def sample_wander(cfg: EgoConfig, rng: np.random.Generator) -> WanderParams:
+    """Draw the driver's lateral wander; the peak amplitude is at most ``cfg.lateral_wander_m``."""
+    weights = rng.dirichlet(np.ones(3))
+    return WanderParams(
+        amplitudes_m=tuple(float(w * cfg.lateral_wander_m) for w in weights),
+        wavelengths_m=tuple(float(v) for v in rng.uniform(80.0, 400.0, size=3)),
+        phases_rad=tuple(float(v) for v in rng.uniform(0.0, 2.0 * np.pi, size=3)),
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class EgoPath:
+    """The ego's rear-axle path, densely sampled.
+
+    Attributes
+    ----------
+    sigma : (N,) float [m]   arc length along the path
+    x, y : (N,) float [m]    world position
+    heading_rad, curvature_1pm : (N,) float
+    s_road : (N,) float [m]  station of the matching centreline point
+    lateral_m : (N,) float [m]  offset from the centreline (left positive)
+    """
+
+    sigma: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    heading_rad: np.ndarray
+    curvature_1pm: np.ndarray
+    s_road: np.ndarray
+    lateral_m: np.ndarray
+    spline: CubicSpline
+
+    @property
+    def length_m(self) -> float:
+        return float(self.sigma[-1])
+
+    def pose(self, sigma: np.ndarray):
+        """Exact (x, y, heading, curvature) at path arc lengths ``sigma`` (M,) [m]."""
+        sg = np.clip(np.asarray(sigma, dtype=float), 0.0, self.length_m)
+        p = self.spline(sg)
+        d1 = self.spline(sg, 1)
+        d2 = self.spline(sg, 2)
+        heading = np.unwrap(np.arctan2(d1[..., 1], d1[..., 0])) if np.ndim(sg) else np.arctan2(d1[1], d1[0])
+        speed2 = (d1**2).sum(axis=-1)
+        curv = (d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0]) / speed2**1.5
+        return p[..., 0], p[..., 1], heading, curv
+
+
+def build_ego_path(road: Road, wander: WanderParams, start_m: float, end_m: float) -> EgoPath:
+    """Rear-axle path along the ego lane from road station ``start_m`` to ``end_m``."""
+    c = road.centreline
+    sel = (c.s >= start_m) & (c.s <= end_m)
+    s = c.s[sel]
+    lateral = road.offset_of("ego_lane_centre") + wander(s)
+    h = c.heading_rad[sel]
+    x = c.x[sel] - np.sin(h) * lateral
+    y = c.y[sel] + np.cos(h) * lateral
+    sigma = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(x), np.diff(y)))])
+    spline = CubicSpline(sigma, np.stack([x, y], axis=1), axis=0)
+    d1 = spline(sigma, 1)
+    d2 = spline(sigma, 2)
+    heading = np.unwrap(np.arctan2(d1[:, 1], d1[:, 0]))
+    curv = (d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]) / ((d1**2).sum(axis=1)) ** 1.5
+    arrays = dict(sigma=sigma, x=x, y=y, heading_rad=heading, curvature_1pm=curv, s_road=s, lateral_m=lateral)
+    for a in arrays.values():
+        a.setflags(write=False)
+    return EgoPath(**arrays, spline=spline)
+
+
+def speed_profile(
+    sigma: np.ndarray,
+    curvature_1pm: np.ndarray,
+    cruise_mps: float,
+    max_lateral_accel_mps2: float,
+    max_accel_mps2: float,
+    max_decel_mps2: float,
+    window_m: float = 10.0,
+) -> np.ndarray:
+    """Drivable speed [m/s] along a path.
+
+    Parameters
+    ----------
+    sigma : (N,) float [m]       increasing arc length
+    curvature_1pm : (N,) float   path curvature
+    window_m : float             the curve limit uses the largest |curvature| within +-window_m
+                                 (so wander ripples do not make the limit jitter)
+
+    Returns
+    -------
+    v : (N,) float [m/s], with ``v^2 |kappa| <= max_lateral_accel_mps2`` everywhere and accelerations
+    within the limits between samples.
+    """
+    from scipy.ndimage import maximum_filter1d
+
+    step = float(np.median(np.diff(sigma))) if len(sigma) > 1 else 1.0
+    size = max(1, int(round(2 * window_m / step)) | 1)
+    kmax = maximum_filter1d(np.abs(curvature_1pm), size=size, mode="nearest")
+    v = np.minimum(cruise_mps, np.sqrt(max_lateral_accel_mps2 / np.maximum(kmax, 1e-9)))
+    ds = np.diff(sigma)
+    for i in range(1, len(v)):  # forward: acceleration limit
+        v[i] = min(v[i], np.sqrt(v[i - 1] ** 2 + 2.0 * max_accel_mps2 * ds[i - 1]))
+    for i in range(len(v) - 2, -1, -1):  # backward: deceleration limit
+        v[i] = min(v[i], np.sqrt(v[i + 1] ** 2 + 2.0 * max_decel_mps2 * ds[i]))
+    return v
+
+
+@dataclass(frozen=True, eq=False)
+class EgoTrace:
+    """Exact ego state at every simulation tick (all arrays (T,)).
+
+    ``x_m, y_m, z_m``: rear-axle point on the ground in the world frame; ``heading_rad`` CCW from
+    east; ``pitch_rad`` nose-up positive (from the road grade); ``speed_mps``, ``yaw_rate_rps``
+    (``speed * path curvature``), ``accel_mps2`` longitudinal; ``sigma_m`` path arc length,
+    ``s_road_m`` centreline station, ``lateral_m`` offset from the centreline.
+    """
+
+    t_s: np.ndarray
+    x_m: np.ndarray
+    y_m: np.ndarray
+    z_m: np.ndarray
+    heading_rad: np.ndarray
+    pitch_rad: np.ndarray
+    speed_mps: np.ndarray
+    yaw_rate_rps: np.ndarray
+    accel_mps2: np.ndarray
+    sigma_m: np.ndarray
+    s_road_m: np.ndarray
+    lateral_m: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.t_s)
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.t_s[-1])

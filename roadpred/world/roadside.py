@@ -1,0 +1,180 @@
+"""Roadside: verge, curbs, guardrails, delineator posts, trees, signs, buildings.
+
+Each thing has a class id (DESIGN.md: 0 background, 1 road, 2 vehicle, 3 sky, 4 vru,
+5 infrastructure) and a radar reflectivity. Point-like objects are rows of :class:`RoadsideObjects`;
+things that run along the road (guardrails, curbs) are rows of :class:`LinearFeatures`.
+
+Radar reflectivity is a radar cross-section (RCS) in dBsm for point objects and per metre of length
+for linear features (dBsm/m), typical 77 GHz values from the literature: delineator post with
+reflector ~ -5 dBsm, sign 10 dBsm, tree trunk 0..8 dBsm, building 15..25 dBsm, guardrail
+~ 5 dBsm/m, curb ~ -8 dBsm/m, grass verge edge ~ -15 dBsm/m.
+
+Placement (side: +1 left, -1 right of the driving direction; lateral offsets from the centreline):
+posts every ``post_spacing_m`` at 0.5..0.8 m outside the border on both sides (the two sides
+staggered by half a spacing); guardrails in runs of 60..250 m at 0.6 m outside the border (posts
+inside a guardrail run are mounted on it); signs 0.7..2 m outside the border; trees beyond the
+verge; buildings 12..45 m out.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from roadpred.scene import RoadsideConfig
+
+KINDS = ("post", "tree", "sign", "building")
+CLASS_OF_KIND = {"post": 5, "tree": 0, "sign": 5, "building": 5}
+LINEAR_KINDS = ("guardrail", "curb")
+GRASS_EDGE_RCS_DBSM_PER_M = -15.0
+
+
+@dataclass(frozen=True, eq=False)
+class RoadsideObjects:
+    """Point-like roadside objects, one row each (all arrays (K,)).
+
+    Attributes
+    ----------
+    kind : int, index into :data:`KINDS`
+    class_id : int
+    s, lateral_m : float [m]   station along and offset from the centreline of the object's centre
+    side : int, +1 left / -1 right
+    length_m, width_m, height_m : float [m]   bounding box (length along the road)
+    radar_rcs_dbsm : float [dBsm]
+    retro_mcd : float   retroreflector coefficient (posts and signs) [mcd lx^-1 per m^2 of reflector]
+    """
+
+    kind: np.ndarray
+    class_id: np.ndarray
+    s: np.ndarray
+    lateral_m: np.ndarray
+    side: np.ndarray
+    length_m: np.ndarray
+    width_m: np.ndarray
+    height_m: np.ndarray
+    radar_rcs_dbsm: np.ndarray
+    retro_mcd: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.kind)
+
+    def count(self, kind: str) -> int:
+        return int((self.kind == KINDS.index(kind)).sum())
+
+
+@dataclass(frozen=True, eq=False)
+class LinearFeatures:
+    """Guardrails and curbs, one run per row (all arrays (L,))."""
+
+    kind: np.ndarray  # index into LINEAR_KINDS
+    class_id: np.ndarray
+    side: np.ndarray
+    s_start: np.ndarray
+    s_end: np.ndarray
+    lateral_m: np.ndarray
+    height_m: np.ndarray
+    radar_rcs_dbsm_per_m: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.kind)
+
+    def length_of(self, kind: str) -> float:
+        sel = self.kind == LINEAR_KINDS.index(kind)
+        return float((self.s_end[sel] - self.s_start[sel]).sum())
+
+
+@dataclass(frozen=True, eq=False)
+class Roadside:
+    verge_width_m: float
+    objects: RoadsideObjects
+    linear: LinearFeatures
+
+
+def _runs_covering(length_m: float, fraction: float, rng: np.random.Generator, lo: float, hi: float):
+    """Random non-overlapping runs covering about ``fraction`` of ``[0, length_m]``."""
+    runs = []
+    if fraction <= 0.0:
+        return runs
+    s = float(rng.uniform(0.0, 100.0))
+    while s < length_m:
+        run = float(rng.uniform(lo, hi))
+        gap = run * (1.0 - fraction) / max(fraction, 1e-6) * float(rng.uniform(0.5, 1.5))
+        if fraction >= 1.0:
+            runs.append((0.0, length_m))
+            break
+        runs.append((s, min(length_m, s + run)))
+        s += run + gap
+    return runs
+
+
+def _frozen(**arrays) -> dict:
+    for a in arrays.values():
+        a.setflags(write=False)
+    return arrays
+
+
+def build_roadside(cfg: RoadsideConfig, length_m: float, half_width_m: float, rng: np.random.Generator) -> Roadside:
+    """Place all roadside things along a road of ``length_m`` with border at ``+-half_width_m``."""
+    # --- linear features
+    lin = {k: [] for k in ("kind", "class_id", "side", "s_start", "s_end", "lateral_m", "height_m", "rcs")}
+    guard_runs: dict[int, list[tuple[float, float]]] = {}
+    for side in (-1, 1):
+        guard_runs[side] = _runs_covering(length_m, cfg.guardrail_fraction, rng, 60.0, 250.0)
+        for a, b in guard_runs[side]:
+            lin["kind"].append(0); lin["class_id"].append(5); lin["side"].append(side)  # noqa: E702
+            lin["s_start"].append(a); lin["s_end"].append(b)  # noqa: E702
+            lin["lateral_m"].append(side * (half_width_m + 0.6)); lin["height_m"].append(0.75)  # noqa: E702
+            lin["rcs"].append(5.0)
+        for a, b in _runs_covering(length_m, cfg.curb_fraction, rng, 50.0, 300.0):
+            lin["kind"].append(1); lin["class_id"].append(5); lin["side"].append(side)  # noqa: E702
+            lin["s_start"].append(a); lin["s_end"].append(b)  # noqa: E702
+            lin["lateral_m"].append(side * half_width_m); lin["height_m"].append(cfg.curb_height_m)  # noqa: E702
+            lin["rcs"].append(-8.0)
+    linear = LinearFeatures(**_frozen(
+        kind=np.array(lin["kind"], dtype=np.int64), class_id=np.array(lin["class_id"], dtype=np.int64),
+        side=np.array(lin["side"], dtype=np.int64), s_start=np.array(lin["s_start"], dtype=float),
+        s_end=np.array(lin["s_end"], dtype=float), lateral_m=np.array(lin["lateral_m"], dtype=float),
+        height_m=np.array(lin["height_m"], dtype=float), radar_rcs_dbsm_per_m=np.array(lin["rcs"], dtype=float),
+    ))
+
+    # --- point objects: (kind, s, lateral, side, l, w, h, rcs, retro)
+    rows: list[tuple] = []
+    if cfg.post_spacing_m is not None:
+        sp = cfg.post_spacing_m
+        phase = float(rng.uniform(0.0, sp))
+        for side, shift in ((-1, 0.0), (1, 0.5 * sp)):
+            for s in np.arange(phase + shift, length_m, sp):
+                on_rail = any(a <= s <= b for a, b in guard_runs[side])
+                lat = side * (half_width_m + (0.6 if on_rail else float(rng.uniform(0.5, 0.8))))
+                rows.append(("post", float(s), lat, side, 0.12, 0.12, 0.3 if on_rail else 1.0,
+                             float(rng.normal(-5.0, 1.5)), float(rng.uniform(300.0, 600.0))))
+    n_signs = rng.poisson(cfg.signs_per_km * length_m / 1000.0)
+    for _ in range(n_signs):
+        side = -1 if rng.random() < 0.75 else 1
+        rows.append(("sign", float(rng.uniform(0.0, length_m)), side * (half_width_m + float(rng.uniform(0.7, 2.0))),
+                     side, 0.1, float(rng.uniform(0.6, 1.2)), float(rng.uniform(2.0, 2.8)),
+                     float(rng.normal(10.0, 3.0)), float(rng.uniform(100.0, 400.0))))
+    n_trees = rng.poisson(cfg.trees_per_km * length_m / 1000.0)
+    for _ in range(n_trees):
+        side = -1 if rng.random() < 0.5 else 1
+        crown = float(rng.uniform(2.0, 6.0))
+        lat = side * (half_width_m + cfg.verge_width_m + float(rng.uniform(0.5, 15.0)) + 0.5 * crown)
+        rows.append(("tree", float(rng.uniform(0.0, length_m)), lat, side, crown, crown,
+                     float(rng.uniform(5.0, 18.0)), float(rng.normal(4.0, 2.5)), 0.0))
+    n_build = rng.poisson(cfg.buildings_per_km * length_m / 1000.0)
+    for _ in range(n_build):
+        side = -1 if rng.random() < 0.5 else 1
+        size = float(rng.uniform(8.0, 20.0))
+        lat = side * (half_width_m + cfg.verge_width_m + float(rng.uniform(12.0, 45.0)) + 0.5 * size)
+        rows.append(("building", float(rng.uniform(0.0, length_m)), lat, side, size, float(rng.uniform(8.0, 15.0)),
+                     float(rng.uniform(5.0, 10.0)), float(rng.normal(20.0, 3.0)), 0.0))
+    rows.sort(key=lambda r: (r[1], r[0], r[2]))
+    kinds = np.array([KINDS.index(r[0]) for r in rows], dtype=np.int64)
+    col = (lambda i: np.array([r[i] for r in rows], dtype=float))  # noqa: E731
+    objects = RoadsideObjects(**_frozen(
+        kind=kinds, class_id=np.array([CLASS_OF_KIND[r[0]] for r in rows], dtype=np.int64),
+        s=col(1), lateral_m=col(2), side=np.array([r[3] for r in rows], dtype=np.int64),
+        length_m=col(4), width_m=col(5), height_m=col(6), radar_rcs_dbsm=col(7), retro_mcd=col(8),
+    ))
+    return Roadside(verge_width_m=cfg.verge_width_m, objects=objects, linear=linear)

@@ -1,0 +1,24 @@
+"""Shared fixtures: paths and small scenes."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from roadpred.scene import scene_from_dict
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENES = ROOT / "scenes"
+
+
+@pytest.fixture(scope="session")
+def scenes_dir() -> Path:
+    return SCENES
+
+
+def make_scene(**sections) -> object:
+    """A validated scene from keyword sections, e.g. make_scene(road={"length_m": 400})."""
+    data = {"scene": {"name": sections.pop("name", "test"), "seed": sections.pop("seed", 7)}}
+    data.update(sections)
+    return scene_from_dict(data, source="<test>")
