@@ -1,0 +1,146 @@
+"""Dense full-resolution inference of :class:`~roadpred.perception.network.MultiScaleCNN`.
+
+Limmer et al. (ITSC 2016), "Scene Labeling", after Giusti et al. (2013) and Thom & Hennig (2016):
+the strided patch network is applied to whole images without losing resolution by
+
+1. **overlapping pooling**: every 2x2 max pooling runs with stride 1;
+2. **fragmentation** after each pooling: the pooled map is split into the 4 interleaved sub-maps
+   ``x[..., di::2, dj::2]`` (``di, dj`` in {0, 1}), stacked along the batch axis, which the next
+   block processes independently -- so the subsampling of the strided pooling is kept;
+3. **defragmentation** after the last block: the fragmentations are undone in reverse order,
+   interleaving the sub-maps back into one map at the resolution of the pyramid level;
+4. **upscaling** of lower levels to level-0 resolution by nearest neighbour (level-0 pixel
+   ``(r, c)`` takes level-``l`` pixel ``(r // 2**l, c // 2**l)``, the same alignment as the
+   patch-wise path) and cropping to ``H x W``;
+5. the **fully connected layer as a 1x1 convolution** over the concatenated features of all levels.
+
+Before the first block each normalized level is reflect-padded by the patch margins
+``(P // 2, P - 1 - P // 2)`` (:func:`~roadpred.perception.network.pad_levels`), so the output has
+one logit vector per input pixel and equals the patch-wise output at every pixel up to float
+rounding. Where a pooled map has an odd size it is zero-padded by one row/column at the end before
+fragmenting; such positions only feed outputs outside the valid region, which are cropped.
+
+Because nearest-neighbour upscaling commutes with a 1x1 convolution, each level's slice of the output
+layer is applied at the level's own resolution and the 6-channel result is upscaled: identical to
+upscaling and concatenating the features first, but ``4**l`` times cheaper and without the
+``nl * C_last``-channel full-resolution feature map.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from roadpred.perception.network import (
+    N_CLASSES,
+    MultiScaleCNN,
+    check_image,
+    normalized_pyramid,
+    pad_levels,
+)
+
+
+def fragment(x: torch.Tensor) -> torch.Tensor:
+    """Split a map into its 4 interleaved 2x2 sub-maps.
+
+    Parameters
+    ----------
+    x : (N, C, H, W)
+        ``H`` and ``W`` even.
+
+    Returns
+    -------
+    (4 * N, C, H / 2, W / 2)
+        Fragment ``(di, dj)`` of item ``n`` at batch index ``(2 * di + dj) * N + n`` holds
+        ``x[n, :, di::2, dj::2]``.
+    """
+    n, c, h, w = x.shape
+    if h % 2 or w % 2:
+        raise ValueError(f"fragment needs even spatial sizes, got {h} x {w}")
+    x = x.reshape(n, c, h // 2, 2, w // 2, 2).permute(3, 5, 0, 1, 2, 4)
+    return x.reshape(4 * n, c, h // 2, w // 2)
+
+
+def defragment(x: torch.Tensor) -> torch.Tensor:
+    """Inverse of :func:`fragment`: ``(4 * N, C, h, w)`` -> ``(N, C, 2 * h, 2 * w)``."""
+    n4, c, h, w = x.shape
+    if n4 % 4:
+        raise ValueError(f"defragment needs a batch size divisible by 4, got {n4}")
+    x = x.reshape(2, 2, n4 // 4, c, h, w).permute(2, 3, 4, 0, 5, 1)
+    return x.reshape(n4 // 4, c, 2 * h, 2 * w)
+
+
+def _pad_to_even(x: torch.Tensor) -> torch.Tensor:
+    """Zero-pad one row/column at the end of odd spatial axes of ``(N, C, H, W)``."""
+    h, w = x.shape[-2:]
+    if h % 2 or w % 2:
+        x = F.pad(x, (0, w % 2, 0, h % 2))
+    return x
+
+
+def dense_branch_features(blocks: nn.ModuleList, x: torch.Tensor) -> torch.Tensor:
+    """Run one branch densely: overlapping pooling + fragmentation, then defragmentation.
+
+    Parameters
+    ----------
+    blocks : nn.ModuleList
+        One branch of :attr:`MultiScaleCNN.branches`.
+    x : (B, 1, h + P - 1, w + P - 1) float
+        Normalized level padded by the patch margins.
+
+    Returns
+    -------
+    (B, C_last, >= h, >= w) float
+        Output ``[..., i, j]`` equals the strided branch applied to the patch ``x[..., i:i+P, j:j+P]``;
+        rows/columns beyond ``h``, ``w`` are padding artefacts to crop.
+    """
+    n_frag = 0
+    for k, convs in enumerate(blocks):
+        if k > 0:
+            x = F.max_pool2d(x, kernel_size=2, stride=1)
+            x = fragment(_pad_to_even(x))
+            n_frag += 1
+        for conv in convs:
+            x = F.relu(conv(x))
+    for _ in range(n_frag):
+        x = defragment(x)
+    return x
+
+
+def dense_logits(net: MultiScaleCNN, image: torch.Tensor) -> torch.Tensor:
+    """Class logits for every pixel of whole images (dense application of the patch network).
+
+    Wrap the call in ``torch.inference_mode()`` when no gradients are needed.
+
+    Parameters
+    ----------
+    net : MultiScaleCNN
+    image : (B, 1, H, W) float
+        Intensities in [0, 1], same dtype as the network.
+
+    Returns
+    -------
+    (B, 6, H, W) float
+        Logits; ``[b, :, r, c]`` equals :func:`~roadpred.perception.network.patch_logits` at pixel
+        ``(r, c)`` of image ``b``.
+    """
+    check_image(image)
+    topology = net.topology
+    height, width = image.shape[-2:]
+    levels = normalized_pyramid(image, topology.n_levels)
+    padded = pad_levels(levels, topology.patch_size)
+    channels = topology.block_channels[-1]
+    weight = net.classifier.weight.view(N_CLASSES, topology.n_levels, channels, 1, 1)
+    logits = net.classifier.bias.view(1, N_CLASSES, 1, 1).expand(image.shape[0], -1, height, width)
+    for level, (blocks, level_input, level_image) in enumerate(
+        zip(net.branches, padded, levels, strict=True)
+    ):
+        features = dense_branch_features(blocks, level_input)
+        h_l, w_l = level_image.shape[-2:]
+        level_logits = F.conv2d(features[..., :h_l, :w_l], weight[:, level])
+        # Nearest-neighbour upscaling to level 0 and cropping to H x W in one gather.
+        rows = torch.arange(height, device=image.device) // 2**level
+        cols = torch.arange(width, device=image.device) // 2**level
+        logits = logits + level_logits.index_select(-2, rows).index_select(-1, cols)
+    return logits
