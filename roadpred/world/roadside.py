@@ -116,26 +116,18 @@ def _frozen(**arrays) -> dict:
 
 def build_roadside(cfg: RoadsideConfig, length_m: float, half_width_m: float, rng: np.random.Generator) -> Roadside:
     """Place all roadside things along a road of ``length_m`` with border at ``+-half_width_m``."""
-    # --- linear features
-    lin = {k: [] for k in ("kind", "class_id", "side", "s_start", "s_end", "lateral_m", "height_m", "rcs")}
+    # --- linear features: (kind, side, s_start, s_end, lateral, height, rcs per metre)
+    runs: list[tuple[int, int, float, float, float, float, float]] = []
     guard_runs: dict[int, list[tuple[float, float]]] = {}
     for side in (-1, 1):
         guard_runs[side] = _runs_covering(length_m, cfg.guardrail_fraction, rng, 60.0, 250.0)
-        for a, b in guard_runs[side]:
-            lin["kind"].append(0); lin["class_id"].append(5); lin["side"].append(side)  # noqa: E702
-            lin["s_start"].append(a); lin["s_end"].append(b)  # noqa: E702
-            lin["lateral_m"].append(side * (half_width_m + 0.6)); lin["height_m"].append(0.75)  # noqa: E702
-            lin["rcs"].append(5.0)
-        for a, b in _runs_covering(length_m, cfg.curb_fraction, rng, 50.0, 300.0):
-            lin["kind"].append(1); lin["class_id"].append(5); lin["side"].append(side)  # noqa: E702
-            lin["s_start"].append(a); lin["s_end"].append(b)  # noqa: E702
-            lin["lateral_m"].append(side * half_width_m); lin["height_m"].append(cfg.curb_height_m)  # noqa: E702
-            lin["rcs"].append(-8.0)
+        runs += [(0, side, a, b, side * (half_width_m + 0.6), 0.75, 5.0) for a, b in guard_runs[side]]
+        runs += [(1, side, a, b, side * half_width_m, cfg.curb_height_m, -8.0)
+                 for a, b in _runs_covering(length_m, cfg.curb_fraction, rng, 50.0, 300.0)]
+    lcol = (lambda i, dtype=float: np.array([r[i] for r in runs], dtype=dtype))  # noqa: E731
     linear = LinearFeatures(**_frozen(
-        kind=np.array(lin["kind"], dtype=np.int64), class_id=np.array(lin["class_id"], dtype=np.int64),
-        side=np.array(lin["side"], dtype=np.int64), s_start=np.array(lin["s_start"], dtype=float),
-        s_end=np.array(lin["s_end"], dtype=float), lateral_m=np.array(lin["lateral_m"], dtype=float),
-        height_m=np.array(lin["height_m"], dtype=float), radar_rcs_dbsm_per_m=np.array(lin["rcs"], dtype=float),
+        kind=lcol(0, np.int64), class_id=np.full(len(runs), 5, dtype=np.int64), side=lcol(1, np.int64),
+        s_start=lcol(2), s_end=lcol(3), lateral_m=lcol(4), height_m=lcol(5), radar_rcs_dbsm_per_m=lcol(6),
     ))
 
     # --- point objects: (kind, s, lateral, side, l, w, h, rcs, retro)

@@ -255,14 +255,13 @@ def simulate_drive(road: Road, path: EgoPath, sigma_end_m: float, agents: tuple[
             if abs(lat) < lane.width and abs(lon - lon0) < MIN_SPAWN_GAP_M:
                 return False
         return True
-    rows: dict[str, list] = {k: [] for k in ("x", "y", "h", "v", "act", "lat")}
-    ego_rows: dict[str, list] = {k: [] for k in ("t", "sigma", "v", "a")}
+    rows: list[tuple[np.ndarray, ...]] = []  # per tick: agents' x, y, heading, speed, active, lane lateral
+    ego_rows: list[tuple[float, float, float, float]] = []  # per tick: t, sigma, v, accel
     sigma, v, t = 0.0, float(v_prof[0]), 0.0
     idm_a, idm_b, idm_T, idm_s0 = ego_cfg.max_accel_mps2, ego_cfg.max_decel_mps2, 1.5, 5.0
     accel = 0.0
     while True:
-        ego_rows["t"].append(t); ego_rows["sigma"].append(sigma); ego_rows["v"].append(v)  # noqa: E702
-        ego_rows["a"].append(accel)
+        ego_rows.append((t, sigma, v, accel))
         # record agents at this tick
         xs, ys, hs, vs, act, lat = (np.zeros(n_agents) for _ in range(6))
         act = np.zeros(n_agents, bool)
@@ -272,8 +271,7 @@ def simulate_drive(road: Road, path: EgoPath, sigma_end_m: float, agents: tuple[
                 xs[i], ys[i] = h.position[0], -h.position[1]
                 hs[i], vs[i], act[i] = -h.heading, h.speed, True
                 lat[i] = lanes[agents[i].lane][0].local_coordinates(h.position)[1]
-        rows["x"].append(xs); rows["y"].append(ys); rows["h"].append(hs)  # noqa: E702
-        rows["v"].append(vs); rows["act"].append(act); rows["lat"].append(lat)  # noqa: E702
+        rows.append((xs, ys, hs, vs, act, lat))
         if sigma >= sigma_end_m - 1e-9:
             break
         # spawn and despawn
@@ -318,21 +316,18 @@ def simulate_drive(road: Road, path: EgoPath, sigma_end_m: float, agents: tuple[
         ego.position = to_he(xe + EGO_CENTRE_OFFSET_M * np.cos(he), ye + EGO_CENTRE_OFFSET_M * np.sin(he))
         ego.heading, ego.speed = -float(he), v
 
-    t_arr = np.round(np.array(ego_rows["t"]) / tick_s) * tick_s
-    sg = np.array(ego_rows["sigma"])
-    spd = np.array(ego_rows["v"])
+    t_arr, sg, spd, acc = (np.array(col, dtype=float) for col in zip(*ego_rows, strict=True))
+    t_arr = np.round(t_arr / tick_s) * tick_s
     ex, ey, eh, ek = path.pose(sg)
     s_road = np.interp(sg, path.sigma, path.s_road)
     grade = np.interp(s_road, road.centreline.s, road.centreline.grade)
-    acc = np.array(ego_rows["a"])
     acc = np.append(acc[1:], 0.0)  # accel applied during each tick, indexed at its start
     ego_trace = EgoTrace(
         t_s=t_arr, x_m=ex, y_m=ey, z_m=road.centreline.height(s_road), heading_rad=eh,
         pitch_rad=np.arctan(grade), speed_mps=spd, yaw_rate_rps=spd * ek, accel_mps2=acc, sigma_m=sg,
         s_road_m=s_road, lateral_m=np.interp(sg, path.sigma, path.lateral_m),
     )
-    x = np.array(rows["x"]); y = np.array(rows["y"]); hh = np.array(rows["h"])  # noqa: E702
-    vv = np.array(rows["v"]); aa = np.array(rows["act"]); ll = np.array(rows["lat"])  # noqa: E702
+    x, y, hh, vv, aa, ll = (np.array(col).reshape(len(t_arr), n_agents) for col in zip(*rows, strict=True))
     # VRUs: constant speed along the verge
     for i, a in enumerate(agents):
         if a.lane != "verge":
@@ -346,7 +341,7 @@ def simulate_drive(road: Road, path: EgoPath, sigma_end_m: float, agents: tuple[
     # drop drawn arrivals that the drive ended before (they never entered the road)
     keep = np.array([a.lane == "verge" or bool(spawned[i]) for i, a in enumerate(agents)], dtype=bool)
     agents = tuple(a for a, k in zip(agents, keep, strict=True) if k)
-    x, y, hh, vv, aa, ll = (arr.reshape(len(t_arr), n_agents)[:, keep] for arr in (x, y, hh, vv, aa, ll))
+    x, y, hh, vv, aa, ll = (arr[:, keep] for arr in (x, y, hh, vv, aa, ll))
     traffic = TrafficTrace(
         kind=np.array([AGENT_KINDS.index(a.kind) for a in agents], dtype=np.int64),
         class_id=np.array([AGENT_CLASS[a.kind] for a in agents], dtype=np.int64),
