@@ -18,9 +18,9 @@ from matplotlib.collections import LineCollection  # noqa: E402
 from roadpred.world.roadside import KINDS, LINEAR_KINDS  # noqa: E402
 from roadpred.world.world import CLASS_NAMES, World  # noqa: E402
 
-CLASS_COLOURS = {0: "#2e7d32", 1: "#555555", 2: "#1565c0", 3: "#90caf9", 4: "#e65100", 5: "#6a1b9a"}
+CLASS_COLOURS = {0: "#2e7d32", 1: "#555555", 2: "#1565c0", 3: "#90caf9", 4: "#00897b", 5: "#6a1b9a"}
 KIND_MARKERS = {"post": "|", "tree": "o", "sign": "s", "building": "s"}
-QUALITY_COLOURS = {"good": "#f9a825", "worn": "#bc8f00", "none": "#999999"}
+QUALITY_COLOURS = {"good": "#ffb300", "worn": "#8d6e00", "none": "#999999"}
 
 
 def _segments(world: World, lateral: np.ndarray, s0: np.ndarray, s1: np.ndarray) -> np.ndarray:
