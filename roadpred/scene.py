@@ -219,9 +219,51 @@ class GnssConfig(_Section):
     outages_per_min: Annotated[float, Field(ge=0.0, le=10.0)] = 0.2
 
 
+class OdometryConfig(_Section):
+    """Wheel speeds and yaw rate from the vehicle bus."""
+
+    rate_hz: Annotated[float, Field(ge=10.0, le=200.0)] = 50.0
+    wheel_speed_sigma_mps: Annotated[float, Field(ge=0.0, le=1.0)] = 0.03
+    #: per-wheel tyre-radius scale error, drawn once per sequence with this sigma (relative)
+    wheel_scale_sigma: Annotated[float, Field(ge=0.0, le=0.05)] = 0.003
+    #: speed quantum of the bus signal [m/s]
+    wheel_speed_quantum_mps: Annotated[float, Field(ge=0.0, le=0.5)] = 0.01
+    yaw_rate_sigma_rps: Annotated[float, Field(ge=0.0, le=0.1)] = 0.002
+    #: constant yaw-rate bias drawn once per sequence with this sigma [rad/s]
+    yaw_rate_bias_sigma_rps: Annotated[float, Field(ge=0.0, le=0.05)] = 0.002
+    yaw_rate_quantum_rps: Annotated[float, Field(ge=0.0, le=0.01)] = 0.0002
+    track_width_m: Annotated[float, Field(ge=1.0, le=2.5)] = 1.6
+    wheelbase_m: Annotated[float, Field(ge=1.5, le=4.5)] = 2.8
+
+
+class RadarConfig(_Section):
+    """Imaging automotive radar (77 GHz) behind the front bumper."""
+
+    rate_hz: Annotated[float, Field(ge=1.0, le=50.0)] = 20.0
+    max_range_m: Annotated[float, Field(ge=10.0, le=300.0)] = 150.0
+    half_fov_deg: Annotated[float, Field(gt=0.0, le=90.0)] = 45.0
+    mount_x_m: Annotated[float, Field(ge=-1.0, le=6.0)] = 3.7
+    mount_height_m: Annotated[float, Field(ge=0.1, le=2.0)] = 0.5
+    range_sigma_m: Annotated[float, Field(ge=0.0, le=2.0)] = 0.15
+    azimuth_sigma_deg: Annotated[float, Field(ge=0.0, le=5.0)] = 0.5
+    velocity_sigma_mps: Annotated[float, Field(ge=0.0, le=2.0)] = 0.1
+    #: SNR [dB] of a 0 dBsm target at 1 m (sets the link budget: SNR = C + RCS - 40 log10 R - loss)
+    snr_at_1m_db: Annotated[float, Field(ge=40.0, le=160.0)] = 94.0
+    #: probability of false alarm per resolution cell, and the number of cells in a scan
+    false_alarm_prob: Annotated[float, Field(gt=0.0, le=1e-2)] = 1e-6
+    n_cells: Annotated[int, Field(ge=1000, le=10_000_000)] = 1_000_000
+    #: spacing of scatterers along guardrails, curbs and the verge edge [m]
+    scatterer_spacing_m: Annotated[float, Field(ge=0.2, le=10.0)] = 1.0
+
+
 class MapConfig(_Section):
     """Commercial-style map database quality."""
 
+    #: UTM position (zone 32U) of the scene's local origin [m]
+    utm_origin_easting_m: Annotated[float, Field(ge=166_000.0, le=834_000.0)] = 572_000.0
+    utm_origin_northing_m: Annotated[float, Field(ge=0.0, le=9_400_000.0)] = 5_364_000.0
+    #: chord (sagitta) tolerance of the shape points [m]: spacing ~ sqrt(8 tol R) in curves
+    chord_tolerance_m: Annotated[float, Field(gt=0.0, le=5.0)] = 0.5
     min_spacing_m: Annotated[float, Field(ge=2.0, le=200.0)] = 10.0
     max_spacing_m: Annotated[float, Field(ge=2.0, le=500.0)] = 100.0
     noise_m: Annotated[float, Field(ge=0.0, le=10.0)] = 0.5
@@ -254,6 +296,8 @@ class SceneConfig(_Section):
     camera: CameraConfig = CameraConfig()
     weather: WeatherConfig = WeatherConfig()
     gnss: GnssConfig = GnssConfig()
+    odometry: OdometryConfig = OdometryConfig()
+    radar: RadarConfig = RadarConfig()
     map: MapConfig = MapConfig()
 
     @property

@@ -43,23 +43,12 @@ import numpy as np
 from scipy.interpolate import CubicHermiteSpline
 from scipy.spatial import cKDTree
 
+from roadpred.geo import utm_to_local  # noqa: F401 - re-exported: part of this module's API
+
 MIN_SPACING_M = 1e-3
 """Consecutive shape points closer than this are duplicates."""
 _SUBSTEPS = 16
 _GAUSS_X, _GAUSS_W = np.polynomial.legendre.leggauss(6)
-
-
-def utm_to_local(easting_m, northing_m, origin_easting_m: float, origin_northing_m: float):
-    """UTM easting/northing [m] to local ENU ``(x_m, y_m)`` [m]: a translation by the origin.
-
-    Grid convergence and scale factor are ignored (see module docstring). Works on scalars and on
-    arrays of any (equal) shape; returns float arrays of that shape.
-    """
-    e = np.asarray(easting_m, dtype=float)
-    n = np.asarray(northing_m, dtype=float)
-    if e.shape != n.shape:
-        raise ValueError(f"easting_m and northing_m must have the same shape, got {e.shape} and {n.shape}")
-    return e - float(origin_easting_m), n - float(origin_northing_m)
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,74 @@
+"""Consumer GPS: slowly wandering error, white noise, outages.
+
+Error model per horizontal axis: a first-order Gauss-Markov process ``e_k+1 = phi e_k + sqrt(1-phi^2)
+sigma w_k`` with ``phi = exp(-dt / tau)`` (stationary: std ``drift_sigma_m``, correlation time
+``drift_tau_s``; it starts from its stationary distribution), plus white noise ``white_sigma_m``.
+Outages arrive as a Poisson process (``outages_per_min``) and last 3..15 s; during an outage there is
+no fix. The antenna is at the rear axle (the ego-frame origin). Fixes are reported in UTM.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from roadpred.geo import local_to_utm
+from roadpred.scene import GnssConfig, MapConfig
+from roadpred.sensors.records import GnssTrace
+from roadpred.sensors.truth import ego_at, sample_times
+from roadpred.world.world import World
+
+
+@dataclass(frozen=True, eq=False)
+class GnssErrors:
+    """Truth of the drawn errors (tests only): drift (N, 2) [m], white (N, 2) [m], outage intervals."""
+
+    drift_m: np.ndarray
+    white_m: np.ndarray
+    outages_s: tuple[tuple[float, float], ...]
+
+
+def gauss_markov(n: int, dt_s: float, sigma: float, tau_s: float, rng: np.random.Generator, dims: int = 2) -> np.ndarray:
+    """Stationary first-order Gauss-Markov sequence (n, dims) with std ``sigma`` and time constant ``tau_s``."""
+    phi = np.exp(-dt_s / tau_s)
+    drive = rng.normal(0.0, 1.0, size=(n, dims))
+    out = np.empty((n, dims))
+    if n == 0:
+        return out
+    out[0] = sigma * drive[0]
+    q = sigma * np.sqrt(1.0 - phi * phi)
+    for k in range(1, n):
+        out[k] = phi * out[k - 1] + q * drive[k]
+    return out
+
+
+def draw_outages(duration_s: float, per_min: float, rng: np.random.Generator) -> tuple[tuple[float, float], ...]:
+    """Outage intervals ``(start, end)`` [s] of a Poisson process with 3..15 s durations."""
+    outages = []
+    if per_min <= 0:
+        return ()
+    t = float(rng.exponential(60.0 / per_min))
+    while t < duration_s:
+        length = float(rng.uniform(3.0, 15.0))
+        outages.append((t, t + length))
+        t += length + float(rng.exponential(60.0 / per_min))
+    return tuple(outages)
+
+
+def simulate_gnss(world: World, cfg: GnssConfig, map_cfg: MapConfig, rng: np.random.Generator) -> tuple[GnssTrace, GnssErrors]:
+    """GPS fixes over the whole drive at ``cfg.rate_hz``."""
+    t = sample_times(world.ego.duration_s, cfg.rate_hz)
+    drift = gauss_markov(len(t), 1.0 / cfg.rate_hz, cfg.drift_sigma_m, cfg.drift_tau_s, rng)
+    white = rng.normal(0.0, cfg.white_sigma_m, size=(len(t), 2))
+    outages = draw_outages(float(t[-1]), cfg.outages_per_min, rng)
+    valid = np.ones(len(t), bool)
+    for a, b in outages:
+        valid &= ~((t >= a) & (t < b))
+    truth = ego_at(world, t)
+    e, n = local_to_utm(truth.x_m + drift[:, 0] + white[:, 0], truth.y_m + drift[:, 1] + white[:, 1],
+                        map_cfg.utm_origin_easting_m, map_cfg.utm_origin_northing_m)
+    e = np.where(valid, e, np.nan)
+    n = np.where(valid, n, np.nan)
+    sigma = float(np.hypot(cfg.drift_sigma_m, cfg.white_sigma_m))
+    return GnssTrace(t_s=t, easting_m=e, northing_m=n, valid=valid, sigma_m=sigma), GnssErrors(drift, white, outages)

@@ -1,0 +1,62 @@
+"""Wheel speeds and yaw rate as the vehicle bus reports them.
+
+Model (all drawn from the ``odometry`` stream):
+
+* wheel speeds from the exact kinematics of the ego (no slip): rear wheels at the rear axle,
+  ``v -+ omega b / 2``; front wheels ``sqrt((v -+ omega b/2)^2 + (omega L)^2)`` (track ``b``, wheelbase
+  ``L``); each times ``1 + e_i`` with a per-wheel tyre-radius error ``e_i ~ N(0, wheel_scale_sigma)``
+  drawn once, plus white noise, quantized to the bus resolution;
+* yaw rate: truth plus a constant bias drawn once, white noise, quantization.
+
+The output is what an estimator may read; the drawn bias and scale errors are truth (for tests only).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from roadpred.scene import OdometryConfig
+from roadpred.sensors.records import OdometryTrace
+from roadpred.sensors.truth import ego_at, sample_times
+from roadpred.world.world import World
+
+
+@dataclass(frozen=True)
+class OdometryErrors:
+    """The drawn error parameters (truth, never for estimators)."""
+
+    wheel_scale: tuple[float, float, float, float]
+    yaw_rate_bias_rps: float
+
+
+def wheel_speeds_from_motion(speed_mps, yaw_rate_rps, track_width_m: float, wheelbase_m: float) -> np.ndarray:
+    """Exact no-slip wheel speeds (N, 4) [m/s] (FL, FR, RL, RR) for rear-axle speed and yaw rate (N,)."""
+    v = np.asarray(speed_mps, dtype=float)
+    w = np.asarray(yaw_rate_rps, dtype=float)
+    rl = v - 0.5 * w * track_width_m
+    rr = v + 0.5 * w * track_width_m
+    fl = np.sqrt(rl**2 + (w * wheelbase_m) ** 2)
+    fr = np.sqrt(rr**2 + (w * wheelbase_m) ** 2)
+    return np.stack([fl, fr, rl, rr], axis=-1)
+
+
+def _quantize(x: np.ndarray, q: float) -> np.ndarray:
+    return np.round(x / q) * q if q > 0 else x
+
+
+def simulate_odometry(world: World, cfg: OdometryConfig, rng: np.random.Generator) -> tuple[OdometryTrace, OdometryErrors]:
+    """Odometry over the whole drive at ``cfg.rate_hz``."""
+    scale = rng.normal(0.0, cfg.wheel_scale_sigma, size=4)
+    bias = float(rng.normal(0.0, cfg.yaw_rate_bias_sigma_rps))
+    t = sample_times(world.ego.duration_s, cfg.rate_hz)
+    truth = ego_at(world, t)
+    wheels = wheel_speeds_from_motion(truth.speed_mps, truth.yaw_rate_rps, cfg.track_width_m, cfg.wheelbase_m)
+    wheels = wheels * (1.0 + scale) + rng.normal(0.0, cfg.wheel_speed_sigma_mps, size=wheels.shape)
+    wheels = np.maximum(_quantize(wheels, cfg.wheel_speed_quantum_mps), 0.0)
+    yaw = truth.yaw_rate_rps + bias + rng.normal(0.0, cfg.yaw_rate_sigma_rps, size=len(t))
+    yaw = _quantize(yaw, cfg.yaw_rate_quantum_rps)
+    trace = OdometryTrace(t_s=t, wheel_speeds_mps=wheels, yaw_rate_rps=yaw, track_width_m=cfg.track_width_m,
+                          wheelbase_m=cfg.wheelbase_m)
+    return trace, OdometryErrors(wheel_scale=tuple(float(v) for v in scale), yaw_rate_bias_rps=bias)

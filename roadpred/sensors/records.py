@@ -1,0 +1,133 @@
+"""Sensor records: what the estimation pipeline reads, exactly as it would read a real car's recording.
+
+Plain frozen dataclasses of numpy arrays. This module imports nothing from ``roadpred.world`` or
+``roadpred.scene`` so that estimators may use it (the import-linter contract checks indirect imports
+too). The simulation models in ``roadpred.sensors`` produce these records; nothing here holds truth.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+WHEELS = ("FL", "FR", "RL", "RR")
+
+
+@dataclass(frozen=True, eq=False)
+class OdometryTrace:
+    """Bus readings of wheel speeds and yaw rate.
+
+    Attributes
+    ----------
+    t_s : (N,) float [s]
+    wheel_speeds_mps : (N, 4) float [m/s], order :data:`WHEELS`
+    yaw_rate_rps : (N,) float [rad/s], counter-clockwise positive
+    track_width_m, wheelbase_m : float   vehicle geometry an estimator may know
+    """
+
+    t_s: np.ndarray
+    wheel_speeds_mps: np.ndarray
+    yaw_rate_rps: np.ndarray
+    track_width_m: float
+    wheelbase_m: float
+
+    def window(self, t0_s: float, t1_s: float) -> OdometryTrace:
+        """Readings with ``t0_s < t <= t1_s``."""
+        sel = (self.t_s > t0_s + 1e-9) & (self.t_s <= t1_s + 1e-9)
+        return OdometryTrace(self.t_s[sel], self.wheel_speeds_mps[sel], self.yaw_rate_rps[sel], self.track_width_m,
+                             self.wheelbase_m)
+
+
+@dataclass(frozen=True, eq=False)
+class GnssTrace:
+    """GPS fixes in UTM (zone :data:`roadpred.geo.UTM_ZONE`).
+
+    Attributes
+    ----------
+    t_s : (N,) float [s]
+    easting_m, northing_m : (N,) float [m]   NaN where ``valid`` is False (outage)
+    valid : (N,) bool
+    sigma_m : float   the receiver's stated 1-sigma horizontal accuracy
+    """
+
+    t_s: np.ndarray
+    easting_m: np.ndarray
+    northing_m: np.ndarray
+    valid: np.ndarray
+    sigma_m: float
+
+
+@dataclass(frozen=True, eq=False)
+class RadarScan:
+    """One radar scan: detections in the radar frame (x forward, y left, at the mount point).
+
+    Attributes
+    ----------
+    t_s : float [s]
+    range_m, azimuth_rad, radial_velocity_mps, amplitude_db : (K,) float
+        Azimuth counter-clockwise from the radar's boresight; radial velocity relative to the (moving)
+        radar, positive moving away; amplitude is the measured SNR.
+    """
+
+    t_s: float
+    range_m: np.ndarray
+    azimuth_rad: np.ndarray
+    radial_velocity_mps: np.ndarray
+    amplitude_db: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.range_m)
+
+    def xy(self) -> np.ndarray:
+        """Detections as (K, 2) points [m] in the radar frame."""
+        return np.stack([self.range_m * np.cos(self.azimuth_rad), self.range_m * np.sin(self.azimuth_rad)], axis=1)
+
+
+@dataclass(frozen=True)
+class RadarMount:
+    """Where the radar sits on the ego (ego frame, metres) and what it covers."""
+
+    x_m: float
+    y_m: float
+    z_m: float
+    max_range_m: float
+    half_fov_rad: float
+
+
+@dataclass(frozen=True, eq=False)
+class MapDatabase:
+    """A commercial-style map: sparse road-centreline shape points in UTM, with meta-information.
+
+    Attributes
+    ----------
+    easting_m, northing_m : (P,) float [m]   shape points in driving order
+    lane_count : int                       lanes across both directions
+    lane_width_m : float                   nominal lane width (map precision: 0.25 m)
+    road_class : str
+    utm_zone : str
+    """
+
+    easting_m: np.ndarray
+    northing_m: np.ndarray
+    lane_count: int
+    lane_width_m: float
+    road_class: str
+    utm_zone: str
+
+    def to_dict(self) -> dict:
+        return {
+            "utm_zone": self.utm_zone,
+            "road_class": self.road_class,
+            "lane_count": self.lane_count,
+            "lane_width_m": self.lane_width_m,
+            "shape_points": [[round(float(e), 3), round(float(n), 3)]
+                             for e, n in zip(self.easting_m, self.northing_m, strict=True)],
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict) -> MapDatabase:
+        pts = np.asarray(data["shape_points"], dtype=float).reshape(-1, 2)
+        return cls(easting_m=pts[:, 0], northing_m=pts[:, 1], lane_count=int(data["lane_count"]),
+                   lane_width_m=float(data["lane_width_m"]), road_class=str(data["road_class"]),
+                   utm_zone=str(data["utm_zone"]))
