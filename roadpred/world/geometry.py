@@ -206,7 +206,7 @@ def _piece_samples(pieces: tuple[Piece, ...], ds: float):
     for i, p in enumerate(pieces):
         s_end = s_start + p.length_m
         last = i == len(pieces) - 1
-        sel = (s >= s_start) & ((s <= s_end) if last else (s < s_end))
+        sel = (s >= s_start) & (True if last else (s < s_end))
         u = s[sel] - s_start
         c = Clothoid.StandardParams(x0, y0, th0, p.k0, p.dk, p.length_m)
         x[sel] = [c.X(v) for v in u]
@@ -272,6 +272,8 @@ def grid_length(pieces: tuple[Piece, ...], ds: float = DEFAULT_DS_M) -> np.ndarr
     total = float(sum(p.length_m for p in pieces))
     n = int(np.floor(total / ds + 1e-9))
     s = np.arange(n + 1, dtype=float) * ds
-    if total - s[-1] > 1e-9:
+    if total - s[-1] > 1e-6:
         s = np.append(s, total)
+    else:  # the grid reaches the end within rounding: end exactly at the total length
+        s[-1] = total
     return s

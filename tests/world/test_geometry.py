@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from roadpred.errors import ConfigError
@@ -99,7 +99,7 @@ def test_curvature_jump_in_explicit_layout_is_refused():
         layout_from_pieces(scene.road.pieces)
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=40, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 @given(
     length=st.floats(150.0, 2500.0),
     rmin=st.floats(80.0, 1000.0),
@@ -107,6 +107,8 @@ def test_curvature_jump_in_explicit_layout_is_refused():
     seed=st.integers(0, 2**32 - 1),
     heading=st.floats(-np.pi, np.pi),
 )
+# found by hypothesis: a length just below a multiple of the grid step left the last sample unset
+@example(length=2499.9999999999995, rmin=80.0, straight=0.35776918391410845, seed=221, heading=0.357)
 def test_property_random_valid_configs(length, rmin, straight, seed, heading):
     cfg = RoadConfig(length_m=length, min_radius_m=rmin, max_radius_m=max(rmin, 1500.0), straight_fraction=straight)
     pieces = sample_layout(cfg, np.random.default_rng(seed))
