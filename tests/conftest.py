@@ -5,8 +5,13 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 from roadpred.scene import scene_from_dict
+
+# Property tests draw their examples deterministically: the same code gives the same test run (CI).
+settings.register_profile("roadpred", derandomize=True, deadline=None)
+settings.load_profile("roadpred")
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENES = ROOT / "scenes"
