@@ -144,13 +144,19 @@ class RadarModel:
         self._seed_seq = seed_seq
 
     def scan(self, index: int) -> tuple[RadarScan, ScanTruth]:
-        """Scan ``index`` (at ``times_s[index]``): detections and their truth."""
-        cfg, mount = self.cfg, self.mount
+        """Scan ``index`` (at ``times_s[index]``) from the ego's recorded drive: detections and their truth."""
         t = float(self.times_s[index])
+        ego = ego_at(self.world, np.array([t]))
+        state = tuple(float(a[0]) for a in (ego.x_m, ego.y_m, ego.heading_rad, ego.speed_mps, ego.yaw_rate_rps))
+        return self.scan_from(index, t, *state)
+
+    def scan_from(self, index: int, t: float, x0: float, y0: float, h: float, v: float, w: float
+                  ) -> tuple[RadarScan, ScanTruth]:
+        """Scan number ``index`` at time ``t`` [s] from an ego rear-axle pose ``(x0, y0, h)`` moving at
+        speed ``v`` [m/s] and yaw rate ``w`` [rad/s] (any pose: the environment drives the ego itself)."""
+        cfg, mount = self.cfg, self.mount
         rng = np.random.default_rng(np.random.SeedSequence(self._seed_seq.entropy,
                                                            spawn_key=(*self._seed_seq.spawn_key, index)))
-        ego = ego_at(self.world, np.array([t]))
-        x0, y0, h, v, w = (float(a[0]) for a in (ego.x_m, ego.y_m, ego.heading_rad, ego.speed_mps, ego.yaw_rate_rps))
         ch, sh = np.cos(h), np.sin(h)
         rx, ry = x0 + ch * mount.x_m, y0 + sh * mount.x_m  # radar position (mount_y = 0)
         # radar velocity in the world: v along the heading plus omega x r (lever arm to the mount)
