@@ -1,0 +1,351 @@
+"""Low-polygon scene meshes of a :class:`~roadpred.world.world.World` for the NIR renderer.
+
+Every mesh is a :class:`trimesh.Trimesh` (built with ``process=False``, so vertices are exactly the
+ones given) whose vertex colours do not hold a colour but the *material attributes* the NIR shading in
+:mod:`roadpred.sensors.nir` needs (decode them with :func:`decode_attributes`):
+
+=======  ==================================================================================
+R        diffuse NIR reflectance (albedo) ``rho`` in [0, 1], ``R = round(255 rho)``
+G        coefficient of retroreflected luminance ``R_L`` [mcd m^-2 lx^-1] in sqrt encoding,
+         ``G = round(255 sqrt(R_L / RETRO_MAX_MCD))``
+B        surface normal code: 0 = up (the ground), 1..254 = a vertical face whose outward normal
+         has the world azimuth ``(B - 1) / 254 * 2 pi`` (CCW from east), 255 = "faces the
+         lamps" (moving objects, whose azimuth changes every frame)
+A        ground: lateral offset from the centreline, ``A = round(128 + LATERAL_CODE_PER_M * lateral_m)``
+         clipped to 0..255 (+-8 m; lying snow keeps the wheel tracks clear); other surfaces 255
+=======  ==================================================================================
+
+Static geometry is cut into chunks of :data:`CHUNK_M` metres of road station so the renderer can
+hide chunks far from the camera; each chunk holds one mesh per class id (DESIGN.md), because the label
+pass colours whole meshes.
+
+Geometry (lateral offsets from the centreline, left positive, as in :mod:`roadpred.world.road`):
+
+- road surface: one quad strip between the two road borders, vertices exactly on
+  ``Road.curve_points('left_border' / 'right_border')`` every ``ds_m`` at the centreline height (no
+  cross slope), so projected borders and the label boundary agree;
+- markings: one strip per run, :data:`MARKING_LIFT_M` above the road, label "road";
+- verge and field: strips from each border outwards, coplanar with the road at the border (the
+  label boundary is the border itself), out to :data:`FIELD_M` (less on the inside of tight curves,
+  so the strip does not fold over itself);
+- guardrails: a vertical band 0.45..0.75 m; curbs: a vertical face on the border plus a top strip;
+- posts (box plus a reflector box near the top), signs (pole plus plate with retroreflection),
+  trees (trunk and crown boxes, class background), buildings (boxes); all are yaw-aligned with the
+  road at their station and stand on the centreline height there;
+- vehicles and VRUs: one box per agent, built once (:func:`agent_box`) and moved every frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import trimesh
+
+from roadpred.world.roadside import KINDS, LINEAR_KINDS
+
+#: road-station length of one static chunk [m]
+CHUNK_M = 50.0
+#: height of marking strips above the road surface [m] (depth-buffer safe to ~300 m)
+MARKING_LIFT_M = 0.01
+#: lateral extent of the terrain beyond each road border [m]
+FIELD_M = 60.0
+#: largest retroreflection coefficient the G channel encodes [mcd m^-2 lx^-1]
+RETRO_MAX_MCD = 1200.0
+#: alpha code steps per metre of lateral offset (ground only)
+LATERAL_CODE_PER_M = 16.0
+#: normal code of surfaces assumed to face the lamps
+FACING_CODE = 255
+
+CLASS_BACKGROUND, CLASS_ROAD, CLASS_VEHICLE, CLASS_SKY, CLASS_VRU, CLASS_INFRA = range(6)
+
+
+@dataclass(frozen=True)
+class Materials:
+    """Diffuse NIR reflectance ``*_albedo`` [0..1] and retroreflection ``*_retro_mcd`` of each surface.
+
+    Drawn per sequence by :func:`roadpred.sensors.nir.sample_look`; these defaults are mid values.
+    """
+
+    asphalt_albedo: float = 0.10
+    asphalt_retro_mcd: float = 12.0
+    paint_albedo: float = 0.55
+    verge_albedo: float = 0.40
+    verge_retro_mcd: float = 6.0
+    field_albedo: float = 0.30
+    guardrail_albedo: float = 0.45
+    curb_albedo: float = 0.35
+    post_albedo: float = 0.65
+    reflector_albedo: float = 0.40
+    sign_albedo: float = 0.50
+    trunk_albedo: float = 0.20
+    crown_albedo: float = 0.50
+    building_albedo: float = 0.30
+    vehicle_albedo: float = 0.30
+    vru_albedo: float = 0.35
+
+
+@dataclass(frozen=True, eq=False)
+class StaticChunk:
+    """One mesh of static geometry: all of one class within one station chunk.
+
+    ``mesh`` vertices are world (ENU) coordinates [m]; ``centre`` (3,) and ``radius_m`` bound it.
+    """
+
+    class_id: int
+    chunk: int
+    mesh: trimesh.Trimesh
+    centre: np.ndarray
+    radius_m: float
+
+
+# ---------------------------------------------------------------------------------------- encoding
+def encode_attributes(albedo: np.ndarray, retro_mcd: np.ndarray, normal_code: np.ndarray,
+                      lateral_m: np.ndarray | None = None) -> np.ndarray:
+    """Vertex colours (N, 4) uint8 from albedo (N,) [0..1], retro (N,) [mcd m^-2 lx^-1], code (N,) int
+    and, for the ground, the lateral offset (N,) [m] from the centreline (else alpha 255)."""
+    n = len(normal_code)
+    out = np.empty((n, 4), dtype=np.uint8)
+    out[:, 0] = np.rint(np.clip(np.broadcast_to(albedo, (n,)), 0.0, 1.0) * 255.0)
+    out[:, 1] = np.rint(np.sqrt(np.clip(np.broadcast_to(retro_mcd, (n,)), 0.0, RETRO_MAX_MCD) / RETRO_MAX_MCD) * 255.0)
+    out[:, 2] = normal_code
+    out[:, 3] = 255 if lateral_m is None else np.rint(np.clip(128.0 + LATERAL_CODE_PER_M * lateral_m, 0.0, 255.0))
+    return out
+
+
+def decode_lateral(alpha: np.ndarray) -> np.ndarray:
+    """Lateral offset [m] (float32) of ground pixels from the alpha code (uint8)."""
+    return (alpha.astype(np.float32) - np.float32(128.0)) * np.float32(1.0 / LATERAL_CODE_PER_M)
+
+
+def decode_attributes(rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Albedo (H, W) float32 [0..1], retro (H, W) float32 [mcd m^-2 lx^-1], code (H, W) uint8 from (H, W, 3) uint8."""
+    albedo = rgb[..., 0].astype(np.float32) * np.float32(1.0 / 255.0)
+    g = rgb[..., 1].astype(np.float32) * np.float32(1.0 / 255.0)
+    return albedo, g * g * np.float32(RETRO_MAX_MCD), rgb[..., 2]
+
+
+def azimuth_code(azimuth_rad: np.ndarray) -> np.ndarray:
+    """Normal code 1..254 of vertical faces with outward world azimuth ``azimuth_rad`` (N,)."""
+    turns = np.mod(np.asarray(azimuth_rad, dtype=float) / (2.0 * np.pi), 1.0)
+    return (1 + np.rint(turns * 254.0).astype(np.int64) % 254).astype(np.uint8)
+
+
+def code_azimuth(code: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`azimuth_code` for codes 1..254 -> azimuth [rad]."""
+    return (code.astype(np.float32) - 1.0) * np.float32(2.0 * np.pi / 254.0)
+
+
+# ------------------------------------------------------------------------------------- primitives
+@dataclass
+class _Soup:
+    """Triangles accumulated per (class, chunk): vertices (N, 3), faces (M, 3), colours (N, 4)."""
+
+    vertices: list
+    faces: list
+    colours: list
+    count: int = 0
+
+    def add(self, vertices: np.ndarray, faces: np.ndarray, colours: np.ndarray) -> None:
+        self.vertices.append(vertices)
+        self.faces.append(faces + self.count)
+        self.colours.append(colours)
+        self.count += len(vertices)
+
+
+def strip(first: np.ndarray, second: np.ndarray, facing: str = "up") -> tuple[np.ndarray, np.ndarray]:
+    """A quad strip between two (K, 3) polylines -> vertices (2K, 3), faces (2(K-1), 3) or twice that.
+
+    The label pass culls back faces whatever the material says, so the winding matters:
+    ``facing="up"`` orients every triangle counter-clockwise seen from above (ground strips);
+    ``facing="both"`` emits every triangle in both windings (vertical bands seen from either side).
+    """
+    k = len(first)
+    vertices = np.concatenate([first, second])
+    i = np.arange(k - 1)
+    faces = np.concatenate([np.stack([i, i + 1, k + i], 1), np.stack([i + 1, k + i + 1, k + i], 1)])
+    if facing == "both":
+        return vertices, np.concatenate([faces, faces[:, ::-1]])
+    a, b, c = vertices[faces[:, 0]], vertices[faces[:, 1]], vertices[faces[:, 2]]
+    up = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
+    faces[up < 0] = faces[up < 0][:, ::-1]
+    return vertices, faces
+
+
+_BOX_FACES = (  # corner indices (x, y, z bits) of each face, CCW seen from outside; then its local normal
+    ((0, 2, 6, 4), (-1, 0, 0)), ((1, 5, 7, 3), (1, 0, 0)),
+    ((0, 4, 5, 1), (0, -1, 0)), ((2, 3, 7, 6), (0, 1, 0)),
+    ((0, 1, 3, 2), (0, 0, -1)), ((4, 6, 7, 5), (0, 0, 1)),
+)
+
+
+def boxes(centre_bottom: np.ndarray, yaw_rad: np.ndarray, extents: np.ndarray,
+          albedo: np.ndarray, retro_mcd: np.ndarray, facing: bool = False
+          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """K yaw-rotated boxes standing on their bottom centre, 24 vertices (4 per face) and 12 faces each.
+
+    Parameters
+    ----------
+    centre_bottom : (K, 3) float [m]   centre of the bottom face
+    yaw_rad : (K,) float               rotation about z of the box's x (length) axis, CCW from east
+    extents : (K, 3) float [m]         length (x), width (y), height (z)
+    albedo, retro_mcd : (K,) float
+    facing : bool                      code the side faces as "faces the lamps" instead of azimuths
+
+    Returns
+    -------
+    vertices (24K, 3), faces (12K, 3), colours (24K, 4) uint8
+    """
+    k = len(centre_bottom)
+    bits = np.array([[(c >> 0) & 1, (c >> 1) & 1, (c >> 2) & 1] for c in range(8)], dtype=float)
+    local = (bits - [0.5, 0.5, 0.0])[None] * extents[:, None, :]  # (K, 8, 3)
+    c, s = np.cos(yaw_rad)[:, None], np.sin(yaw_rad)[:, None]
+    corners = np.stack([c * local[..., 0] - s * local[..., 1], s * local[..., 0] + c * local[..., 1],
+                        local[..., 2]], axis=-1) + centre_bottom[:, None, :]
+    quad_idx = np.array([q for q, _ in _BOX_FACES])  # (6, 4)
+    vertices = corners[:, quad_idx.ravel(), :].reshape(k * 24, 3)
+    base = np.arange(k)[:, None, None] * 24 + np.arange(6)[None, :, None] * 4
+    tri = np.array([[0, 2, 1], [0, 3, 2]])  # outward (the corner order above is inward)
+    faces = (base[..., None] + tri[None, None]).reshape(k * 12, 3)
+    codes = np.zeros((k, 6), dtype=np.uint8)
+    for f, (_, n) in enumerate(_BOX_FACES):
+        if n[2] == 0:
+            codes[:, f] = FACING_CODE if facing else azimuth_code(yaw_rad + np.arctan2(n[1], n[0]))
+    colours = encode_attributes(np.repeat(albedo, 24), np.repeat(retro_mcd, 24), np.repeat(codes, 4, axis=1).ravel())
+    return vertices, faces, colours
+
+
+def agent_box(length_m: float, width_m: float, height_m: float, albedo: float) -> trimesh.Trimesh:
+    """The box of one traffic agent in its own frame (x forward, bottom centre at the origin)."""
+    v, f, col = boxes(np.zeros((1, 3)), np.zeros(1), np.array([[length_m, width_m, height_m]]),
+                      np.array([albedo]), np.zeros(1), facing=True)
+    return trimesh.Trimesh(vertices=v, faces=f, vertex_colors=col, process=False)
+
+
+# ------------------------------------------------------------------------------------------ builder
+def _stations(s0: float, s1: float, ds_m: float) -> np.ndarray:
+    n = max(1, int(np.ceil((s1 - s0) / ds_m - 1e-9)))
+    return np.linspace(s0, s1, n + 1)
+
+
+def build_static_chunks(world, materials: Materials = Materials(), ds_m: float = 2.0) -> list[StaticChunk]:
+    """All static geometry of ``world`` as meshes grouped by (class, station chunk).
+
+    Parameters
+    ----------
+    world : roadpred.world.world.World
+    materials : Materials
+    ds_m : float [m]
+        Station step of the road, verge, marking and guardrail strips (chord error ``ds^2 / 8R``,
+        3 mm for 2 m on a 150 m radius).
+    """
+    if not ds_m > 0.0:
+        raise ValueError(f"ds_m must be > 0 m, got {ds_m}")
+    road = world.road
+    cl = road.centreline
+    length = road.length_m
+    half = road.half_width_m
+    m = materials
+    soups: dict[tuple[int, int], _Soup] = {}
+
+    def soup(class_id: int, s: float) -> _Soup:
+        key = (class_id, int(min(max(s, 0.0), length - 1e-9) // CHUNK_M))
+        if key not in soups:
+            soups[key] = _Soup([], [], [])
+        return soups[key]
+
+    def line(lateral: float | np.ndarray, s: np.ndarray, lift: float = 0.0) -> np.ndarray:
+        xy = cl.offset_points(lateral, s)
+        return np.column_stack([xy, cl.height(s) + lift])
+
+    kmax = float(np.abs(cl.curvature_1pm).max())
+    field_m = min(FIELD_M, 0.8 / kmax - half) if kmax > 0 else FIELD_M
+    field_m = max(field_m, world.roadside.verge_width_m + 1.0)
+    verge = world.roadside.verge_width_m
+    n_chunks = int(np.ceil(length / CHUNK_M))
+    for c in range(n_chunks):
+        s = _stations(c * CHUNK_M, min(length, (c + 1) * CHUNK_M), ds_m)
+        mid = float(s[0] + 1e-6)
+        left, right = line(half, s), line(-half, s)
+        v, f = strip(right, left)
+        lat = np.repeat([-half, half], len(s))
+        soup(CLASS_ROAD, mid).add(v, f, encode_attributes(m.asphalt_albedo, m.asphalt_retro_mcd,
+                                                          np.zeros(len(v), np.uint8), lat))
+        for side in (-1.0, 1.0):
+            for inner, outer, albedo, retro in ((half, half + verge, m.verge_albedo, m.verge_retro_mcd),
+                                                (half + verge, half + field_m, m.field_albedo, 0.0)):
+                v, f = strip(line(side * inner, s), line(side * outer, s))
+                lat = np.repeat([side * inner, side * outer], len(s))
+                soup(CLASS_BACKGROUND, mid).add(v, f, encode_attributes(albedo, retro, np.zeros(len(v), np.uint8), lat))
+
+    mk = world.markings
+    for i in range(len(mk)):
+        s = _stations(float(mk.s_start[i]), float(mk.s_end[i]), ds_m)
+        lat, w = float(mk.lateral_m[i]), float(mk.width_m[i])
+        v, f = strip(line(lat - 0.5 * w, s, MARKING_LIFT_M), line(lat + 0.5 * w, s, MARKING_LIFT_M))
+        soup(CLASS_ROAD, float(s[0])).add(
+            v, f, encode_attributes(m.paint_albedo, float(mk.retro_mcd[i]), np.zeros(len(v), np.uint8),
+                                    np.repeat([lat - 0.5 * w, lat + 0.5 * w], len(s))))
+
+    lin = world.roadside.linear
+    for i in range(len(lin)):
+        for c0 in np.arange(float(lin.s_start[i]), float(lin.s_end[i]), CHUNK_M):
+            s = _stations(c0, min(c0 + CHUNK_M, float(lin.s_end[i])), ds_m)
+            if len(s) < 2 or s[-1] - s[0] < 1e-6:
+                continue
+            lat, side = float(lin.lateral_m[i]), float(lin.side[i])
+            out_az = cl.heading(s) + side * 0.5 * np.pi  # the face looking at the road points inwards
+            code = np.concatenate([azimuth_code(out_az + np.pi)] * 2)
+            if LINEAR_KINDS[int(lin.kind[i])] == "guardrail":
+                v, f = strip(line(lat, s, 0.45), line(lat, s, float(lin.height_m[i])), "both")
+                col = encode_attributes(m.guardrail_albedo, 0.0, code)
+            else:
+                h = float(lin.height_m[i])
+                v, f = strip(line(lat, s), line(lat, s, h), "both")
+                v2, f2 = strip(line(lat, s, h), line(lat + side * 0.15, s, h))
+                f = np.concatenate([f, f2 + len(v)])
+                v = np.concatenate([v, v2])
+                col = encode_attributes(m.curb_albedo, 0.0, np.concatenate([code, np.zeros(len(v2), np.uint8)]),
+                                        np.concatenate([np.full(len(code), 255.0), np.full(len(v2), lat)]))
+            soup(int(lin.class_id[i]), float(s[0])).add(v, f, col)
+
+    obj = world.roadside.objects
+    if len(obj):
+        xy = cl.offset_points(obj.lateral_m, obj.s)
+        base = np.column_stack([xy, cl.height(obj.s)])
+        yaw = cl.heading(obj.s)
+        on_rail = np.zeros(len(obj), bool)
+        for i in np.flatnonzero(lin.kind == LINEAR_KINDS.index("guardrail")):
+            on_rail |= (obj.side == lin.side[i]) & (obj.s >= lin.s_start[i]) & (obj.s <= lin.s_end[i])
+        for i in range(len(obj)):
+            kind = KINDS[int(obj.kind[i])]
+            L, W, H = float(obj.length_m[i]), float(obj.width_m[i]), float(obj.height_m[i])  # noqa: N806
+            parts = []  # (bottom centre offset z, extents, albedo, retro)
+            if kind == "post":
+                z0 = 0.75 if (on_rail[i] and H < 0.75) else 0.0
+                parts += [(z0, (L, W, H), m.post_albedo, 0.0),
+                          (z0 + H - 0.25, (L + 0.02, W + 0.02, 0.18), m.reflector_albedo, float(obj.retro_mcd[i]))]
+            elif kind == "sign":
+                plate = min(0.8, 0.5 * H)
+                parts += [(0.0, (0.08, 0.08, H - plate), m.post_albedo, 0.0),
+                          (H - plate, (max(L, 0.04), W, plate), m.sign_albedo, float(obj.retro_mcd[i]))]
+            elif kind == "tree":
+                trunk = float(np.clip(0.06 * H, 0.2, 0.6))
+                parts += [(0.0, (trunk, trunk, 0.35 * H), m.trunk_albedo, 0.0),
+                          (0.3 * H, (L, W, 0.7 * H), m.crown_albedo, 0.0)]
+            else:  # building
+                parts += [(0.0, (L, W, H), m.building_albedo, 0.0)]
+            for z0, ext, albedo, retro in parts:
+                v, f, col = boxes(base[i: i + 1] + [0.0, 0.0, z0], yaw[i: i + 1], np.array([ext]),
+                                  np.array([albedo]), np.array([retro]))
+                soup(int(obj.class_id[i]), float(obj.s[i])).add(v, f, col)
+
+    chunks = []
+    for (class_id, chunk), sp in sorted(soups.items()):
+        vertices = np.concatenate(sp.vertices)
+        mesh = trimesh.Trimesh(vertices=vertices, faces=np.concatenate(sp.faces),
+                               vertex_colors=np.concatenate(sp.colours), process=False)
+        lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+        chunks.append(StaticChunk(class_id=class_id, chunk=chunk, mesh=mesh, centre=0.5 * (lo + hi),
+                                  radius_m=float(0.5 * np.linalg.norm(hi - lo))))
+    return chunks

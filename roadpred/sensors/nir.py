@@ -1,0 +1,525 @@
+"""The NIR night camera: one pyrender scene, two cheap GL passes, photometry in numpy.
+
+Per frame the renderer runs (``bench/perf_nir.py`` times each stage)
+
+1. a **label pass** (pyrender ``SEG``: no multisampling, so every pixel is its pixel centre's
+   surface): class id per pixel and depth [m] along the optical axis (0 where nothing is hit);
+2. an **attribute pass** (pyrender ``FLAT``, multisampled, so edges are anti-aliased): the vertex
+   colours of :mod:`roadpred.sensors.meshes`, i.e. diffuse albedo, retroreflection coefficient and
+   a normal code per pixel;
+3. **shading** (:func:`shade`, numpy): every visible point is lit by the ego's two low-beam
+   headlamps (:class:`LowBeam`, an ECE-style asymmetric pattern with a cutoff line, intensity in cd).
+   The illuminance on a plane facing lamp ``i`` is ``E_i = I_i(direction) / d_i^2`` [lx]; the
+   luminance seen by the camera, which sits next to the lamps, is
+
+   ``L = sum_i E_i (rho / pi * cos(theta_i) + R_L * 1e-3 * g(alpha_i))``  [cd m^-2]
+
+   with ``rho`` the diffuse albedo, ``theta_i`` the angle between the surface normal and the lamp,
+   ``R_L`` [mcd m^-2 lx^-1] the coefficient of retroreflected luminance (paint, reflectors, signs,
+   and a little for asphalt and grass) and ``g`` its fall-off with the observation angle
+   ``alpha_i`` between lamp and camera seen from the point (see :func:`shade`). Retroreflective
+   markings and posts therefore fade with range and beam angle exactly as the headlight
+   illuminance reaching them does; nothing glows by itself. Ground pixels get a world-anchored
+   random texture (two seeded tiles looked up by world x, y, the fine one faded with range so
+   distant asphalt does not shimmer). Wet road and lying snow change the ground's materials here;
+4. **lights and weather** (numpy): the fog's backscatter veil, oncoming headlamps as point sources
+   with glare and bloom (and their mirror images on a wet road, :mod:`nir_lights`), falling snow
+   and rain (:mod:`nir_weather`);
+5. a **sensor model** (:func:`expose`): exposure gain, vignetting, shot and read noise, black level,
+   gamma, 8-bit quantization.
+
+Sky rule: a pixel whose label-pass ray hits no mesh is sky (class 3, depth 0). The scene holds
+geometry up to ``cull_m`` from the camera (and the terrain reaches :data:`meshes.FIELD_M` beside the
+road), so the sky is what lies above the horizon and beyond that range.
+
+Randomness: the per-sequence look (:class:`NirLook`: albedos, beam intensity, exposure, noise
+levels, textures) is drawn from the scene seed's ``"render"`` stream (:mod:`roadpred.rng`); the per
+frame noise from :func:`frame_rng`, a pure function of (seed, frame index), so parallel workers and
+resumed runs render identical frames. Weather (:mod:`roadpred.sensors.nir_weather`: wet road, lying
+snow, fog attenuation and backscatter, falling snow and rain) is read only from ``scene.weather``,
+never from the scene's name, and never changes labels or depth.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+from typing import NamedTuple
+
+import numpy as np
+from scipy.spatial import cKDTree
+from scipy.special import ndtr
+
+from roadpred.rng import component_seeds
+from roadpred.sensors import meshes as mm
+from roadpred.sensors import nir_lights as nl
+from roadpred.sensors import nir_weather as nw
+from roadpred.sensors.camera import (
+    CameraModel,
+    EgoPose,
+    camera_position_ego,
+    ego_to_world_matrix,
+)
+from roadpred.sensors.nir_photometry import (  # noqa: F401 - re-exported: the renderer's public photometry
+    LAMP_POSITIONS_EGO,
+    LowBeam,
+    ShadeGeometry,
+    expose,
+    shade,
+    shade_geometry,
+    smooth_tile,
+    vignette,
+)
+
+#: pixel step of the coarse grid the fog veil is integrated on (then upsampled)
+FOG_GRID_PX = 8
+#: cell of the smooth (coarse) ground texture tile [m]; its correlation length is ``NirLook.coarse_cell_m``
+COARSE_TILE_CELL_M = 0.25
+
+
+@dataclass(frozen=True)
+class NirLook:
+    """Everything that sets the grey values of one sequence; drawn by :func:`sample_look`.
+
+    ``exposure_cd``: luminance [cd m^-2] that reaches full scale before vignetting; ``gamma``: the
+    encoding exponent is ``1 / gamma``; ``vignetting``: relative fall-off at the image corner;
+    ``full_well_e`` and ``read_noise_e``: electrons at full scale and read noise [e-];
+    ``black_level``: offset in full-scale units; ``texture_*``: relative albedo variation of the ground
+    (white noise in cells of ``fine_cell_m``, faded with range, plus smooth noise correlated over
+    ``coarse_cell_m``).
+    """
+
+    materials: mm.Materials = field(default_factory=mm.Materials)
+    beam: LowBeam = field(default_factory=LowBeam)
+    exposure_cd: float = 14.0
+    gamma: float = 2.2
+    vignetting: float = 0.35
+    full_well_e: float = 4000.0
+    read_noise_e: float = 12.0
+    black_level: float = 0.003
+    texture_fine: float = 0.15
+    texture_coarse: float = 0.12
+    fine_cell_m: float = 0.025
+    coarse_cell_m: float = 1.7
+
+
+def sample_look(rng: np.random.Generator) -> NirLook:
+    """Draw a sequence's look within realistic ranges (domain randomization)."""
+    u = rng.uniform
+    materials = mm.Materials(
+        asphalt_albedo=u(0.06, 0.16), asphalt_retro_mcd=u(6.0, 20.0), paint_albedo=u(0.45, 0.7),
+        verge_albedo=u(0.25, 0.55), verge_retro_mcd=u(3.0, 12.0), field_albedo=u(0.2, 0.45),
+        guardrail_albedo=u(0.3, 0.6), curb_albedo=u(0.25, 0.45), post_albedo=u(0.5, 0.8),
+        reflector_albedo=u(0.3, 0.5), sign_albedo=u(0.4, 0.6), trunk_albedo=u(0.12, 0.3),
+        crown_albedo=u(0.35, 0.65), building_albedo=u(0.2, 0.45), vehicle_albedo=u(0.15, 0.5),
+        vru_albedo=u(0.2, 0.5),
+    )
+    beam = LowBeam(peak_cd=u(15000.0, 30000.0), cutoff_deg=u(-0.9, -0.4), sigma_h_deg=u(10.0, 16.0),
+                   sigma_v_deg=u(2.0, 3.5), foreground_fraction=u(0.08, 0.18))
+    return NirLook(materials=materials, beam=beam, exposure_cd=u(10.0, 20.0), gamma=u(2.0, 2.4),
+                   vignetting=u(0.2, 0.45), full_well_e=u(2500.0, 6000.0), read_noise_e=u(6.0, 20.0),
+                   black_level=u(0.001, 0.005), texture_fine=u(0.08, 0.2), texture_coarse=u(0.06, 0.18))
+
+
+def render_stream(seed: int, *key: int) -> np.random.Generator:
+    """A generator on the scene seed's ``"render"`` stream (:mod:`roadpred.rng`), sub-keyed by ``key``.
+
+    Sub-keys: 0 the look, 1 per-frame noise (then the frame index), 2 texture tiles, 3 particles.
+    Each is a pure function of its arguments, independent of what else was drawn.
+    """
+    base = component_seeds(seed)["render"]
+    return np.random.default_rng(np.random.SeedSequence(base.entropy, spawn_key=(*base.spawn_key, *key)))
+
+
+def frame_rng(seed: int, frame: int) -> np.random.Generator:
+    """The generator of frame ``frame``: a pure function of (seed, frame), independent of other frames."""
+    return render_stream(seed, 1, int(frame))
+
+
+def look_rng(seed: int) -> np.random.Generator:
+    """The generator of the per-sequence look (materials, beam, exposure, noise levels)."""
+    return render_stream(seed, 0)
+
+
+def texture_rng(seed: int) -> np.random.Generator:
+    """The generator of the per-sequence ground texture and snow tiles."""
+    return render_stream(seed, 2)
+
+
+def particle_rng(seed: int) -> np.random.Generator:
+    """The generator of the falling particles' start offsets (their motion is deterministic in time)."""
+    return render_stream(seed, 3)
+
+
+class NirLayers(NamedTuple):
+    """What one frame's passes and shading produce (all (H, W)).
+
+    radiance : float32 [cd m^-2]   scene luminance before the sensor
+    label : uint8                   class ids 0..5 (3 = sky)
+    depth : float32 [m]             camera z, 0 = sky
+    albedo, retro_mcd : float32     decoded attribute pass
+    """
+
+    radiance: np.ndarray
+    label: np.ndarray
+    depth: np.ndarray
+    albedo: np.ndarray
+    retro_mcd: np.ndarray
+
+
+def frame_tick(world, frame: int) -> int:
+    """The simulation tick of camera frame ``frame``; a clear ValueError when out of range."""
+    n = world.n_frames
+    if isinstance(frame, bool) or not isinstance(frame, int | np.integer) or not 0 <= frame < n:
+        raise ValueError(f"frame must be an integer within 0..{n - 1} (this world's camera frames), got {frame!r}")
+    return int(world.frame_ticks[frame])
+
+
+def ego_pose_at(world, frame: int) -> EgoPose:
+    """The ego's :class:`EgoPose` at camera frame ``frame``.
+
+    The world's ``pitch_rad`` is nose-up positive; camera.py's ``EgoPose.pitch_rad`` is right-handed
+    about the ego y axis (nose *down* positive), hence the sign flip. No roll (the road has no cross
+    slope).
+    """
+    k = frame_tick(world, frame)
+    e = world.ego
+    return EgoPose(float(e.x_m[k]), float(e.y_m[k]), float(e.z_m[k]), float(e.heading_rad[k]),
+                   -float(e.pitch_rad[k]), 0.0)
+
+
+class NirRenderer:
+    """Renders the NIR image, the label image and depth of every camera frame of one world.
+
+    One pyrender scene and one ``OffscreenRenderer`` serve the whole sequence: the static scene is
+    built once (:func:`meshes.build_static_chunks`); per frame only the camera pose, the agents'
+    poses and the chunk visibility (hidden beyond ``cull_m`` from the camera or wholly behind it)
+    change.
+
+    Parameters
+    ----------
+    world : roadpred.world.world.World
+    camera : CameraModel
+        Its image size must equal the renderer's viewport.
+    renderer : pyrender.OffscreenRenderer
+        From :func:`roadpred.sensors.gl.make_offscreen_renderer` (which selects the GL backend);
+        the caller owns it and deletes it.
+    look : NirLook, optional
+        Default: drawn from the world's seed (:func:`sample_look` on :func:`look_rng`).
+    cull_m : float [m]
+        Geometry farther than this from the camera is not drawn (and the far clipping plane).
+    """
+
+    def __init__(self, world, camera: CameraModel, renderer, look: NirLook | None = None,
+                 cull_m: float = 400.0, znear_m: float = 0.3) -> None:
+        if (renderer.viewport_width, renderer.viewport_height) != (camera.width_px, camera.height_px):
+            raise ValueError(
+                f"renderer viewport {renderer.viewport_width}x{renderer.viewport_height} px must equal the "
+                f"camera image {camera.width_px}x{camera.height_px} px"
+            )
+        if not cull_m > 10.0:
+            raise ValueError(f"cull_m must be > 10 m, got {cull_m}")
+        if not 0.0 < znear_m < 1.0:
+            raise ValueError(f"znear_m must be within (0, 1) m, got {znear_m}")
+        import pyrender  # after the checks: the caller's make_offscreen_renderer chose the GL backend
+
+        self._pr = pyrender
+        self.world = world
+        self.camera = camera
+        self.renderer = renderer
+        self.seed = int(world.seed)
+        self.look = sample_look(look_rng(self.seed)) if look is None else look
+        self.weather = nw.Weather.from_config(world.scene.weather)
+        self.cull_m = float(cull_m)
+        self._geometry = shade_geometry(camera)
+        self._vignette = vignette(camera, self.look.vignetting)
+        trng = texture_rng(self.seed)
+        self._tex_fine = trng.standard_normal((512, 512)).astype(np.float32)
+        self._tex_coarse = smooth_tile(trng, 512, self.look.coarse_cell_m / COARSE_TILE_CELL_M)
+        self._tex_snow = ndtr(smooth_tile(trng, 512, 3.0 / COARSE_TILE_CELL_M)).astype(np.float32)
+        prng = particle_rng(self.seed)
+        self._flake_base = prng.random((nw.SNOWFLAKES.count, 3))
+        self._drop_base = prng.random((nw.RAINDROPS.count, 3))
+        scale = camera.width_px / 640.0
+        self._glare_psf = nl.Psf().scaled(scale).patch()
+        self._mirror_psf = nl.Psf(core_px=1.2, halo_px=2.0, halo_fraction=0.1, radius_px=30,
+                                  stretch_v=6.0).scaled(scale).patch()
+
+        material = pyrender.MetallicRoughnessMaterial(baseColorFactor=[1.0, 1.0, 1.0, 1.0], metallicFactor=0.0,
+                                                      roughnessFactor=1.0, alphaMode="OPAQUE")
+        self._material = material
+        self.scene = pyrender.Scene(bg_color=[0.0, 0.0, 0.0, 0.0], ambient_light=[0.0, 0.0, 0.0])
+        self._seg_map: dict = {}
+        self._chunks = []
+        for chunk in mm.build_static_chunks(world, self.look.materials):
+            node = self.scene.add(self._pyrender_mesh(chunk.mesh))
+            self._seg_map[node] = (chunk.class_id + 1, 0, 0)
+            self._chunks.append((node, chunk.centre, chunk.radius_m))
+        self._chunk_centres = np.array([c for _, c, _ in self._chunks]).reshape(-1, 3)
+        self._chunk_radii = np.array([r for _, _, r in self._chunks])
+        tr = world.traffic
+        self._agents = []
+        m = self.look.materials
+        for a in range(tr.n_agents):
+            cid = int(tr.class_id[a])
+            albedo = m.vru_albedo if cid == mm.CLASS_VRU else m.vehicle_albedo
+            box = mm.agent_box(float(tr.length_m[a]), float(tr.width_m[a]), float(tr.height_m[a]), albedo)
+            node = self.scene.add(self._pyrender_mesh(box))
+            node.mesh.is_visible = False
+            self._seg_map[node] = (cid + 1, 0, 0)
+            self._agents.append(node)
+        cl = world.road.centreline
+        self._cl_tree = cKDTree(np.column_stack([cl.x, cl.y]))
+        self._cam_node = self.scene.add(pyrender.IntrinsicsCamera(**camera.pyrender_intrinsics(znear_m, self.cull_m)))
+        self.n_triangles = sum(len(p.indices) for n, _, _ in self._chunks for p in n.mesh.primitives)
+
+    def _pyrender_mesh(self, mesh):
+        colours = np.asarray(mesh.visual.vertex_colors, dtype=np.float32) / 255.0
+        primitive = self._pr.Primitive(positions=np.asarray(mesh.vertices, dtype=np.float32),
+                                       indices=np.asarray(mesh.faces, dtype=np.uint32), color_0=colours,
+                                       material=self._material, mode=4)
+        return self._pr.Mesh([primitive])
+
+    # ------------------------------------------------------------------------------------ per frame
+    def ego_pose(self, frame: int) -> EgoPose:
+        """See :func:`ego_pose_at`."""
+        return ego_pose_at(self.world, frame)
+
+    def agent_poses(self, frame: int) -> tuple[np.ndarray, np.ndarray]:
+        """Active agents at ``frame``: indices (K,) and (K, 4) ``x, y, z, yaw`` of their box's bottom centre.
+
+        ``z`` is the road height at the nearest centreline sample (the road has no cross slope).
+        """
+        k = frame_tick(self.world, frame)
+        tr = self.world.traffic
+        idx = np.flatnonzero(tr.active[k]) if tr.n_agents else np.zeros(0, np.int64)
+        xy = np.column_stack([tr.x_m[k, idx], tr.y_m[k, idx]])
+        z = self.world.road.centreline.z[self._cl_tree.query(xy)[1]] if len(idx) else np.zeros(0)
+        return idx, np.column_stack([xy, z, tr.heading_rad[k, idx]])
+
+    def _update(self, frame: int) -> EgoPose:
+        pose = self.ego_pose(frame)
+        cam_pose = self.camera.opengl_pose(pose)
+        self.scene.set_pose(self._cam_node, cam_pose)
+        offset = self._chunk_centres - cam_pose[:3, 3]
+        far = np.linalg.norm(offset, axis=1) - self._chunk_radii > self.cull_m
+        behind = offset @ -cam_pose[:3, 2] < -self._chunk_radii  # wholly behind the camera plane
+        for (node, _, _), hidden in zip(self._chunks, far | behind, strict=True):
+            node.mesh.is_visible = not hidden
+        for node in self._agents:
+            node.mesh.is_visible = False
+        idx, poses = self.agent_poses(frame)
+        for a, (x, y, z, yaw) in zip(idx, poses, strict=True):
+            m = np.eye(4)
+            c, s = math.cos(yaw), math.sin(yaw)
+            m[:2, :2] = [[c, -s], [s, c]]
+            m[:3, 3] = (x, y, z)
+            node = self._agents[a]
+            self.scene.set_pose(node, m)
+            node.mesh.is_visible = True
+        return pose
+
+    def label_pass(self, frame: int) -> tuple[np.ndarray, np.ndarray]:
+        """Label (H, W) uint8 and depth (H, W) float32 [m] of ``frame`` (one GL pass)."""
+        self._update(frame)
+        return self._label_pass()
+
+    def _label_pass(self) -> tuple[np.ndarray, np.ndarray]:
+        flags = self._pr.RenderFlags.SEG | self._pr.RenderFlags.SKIP_CULL_FACES
+        colour, depth = self.renderer.render(self.scene, flags=flags, seg_node_map=self._seg_map)
+        code = colour[..., 0]
+        label = np.where((code == 0) | (depth <= 0), np.uint8(mm.CLASS_SKY), code - np.uint8(1)).astype(np.uint8)
+        return label, np.ascontiguousarray(depth, dtype=np.float32)
+
+    def _attribute_pass(self) -> np.ndarray:
+        flags = self._pr.RenderFlags.FLAT | self._pr.RenderFlags.SKIP_CULL_FACES | self._pr.RenderFlags.RGBA
+        colour, _ = self.renderer.render(self.scene, flags=flags)
+        return colour
+
+    def _normal_lut(self, pose: EgoPose) -> np.ndarray:
+        """(3, 256) float32: unit normal in ego axes of each normal code (see :mod:`meshes`)."""
+        lut = np.zeros((3, 256), dtype=np.float32)
+        # ground: world up in ego axes (pitch only; camera.py's pitch is nose down, positive about ego y)
+        lut[:, 0] = (-math.sin(pose.pitch_rad), 0.0, math.cos(pose.pitch_rad))
+        az = mm.code_azimuth(np.arange(1, 255)) - np.float32(pose.heading_rad)
+        lut[0, 1:255], lut[1, 1:255] = np.cos(az), np.sin(az)
+        return lut
+
+    def _ground_xy(self, depth: np.ndarray, ray_ego: np.ndarray, pose: EgoPose) -> tuple[np.ndarray, np.ndarray]:
+        """World x, y (N,) float32 [m] of ground points at ``depth`` (N,) along ``ray_ego`` (3, N).
+
+        Pitch is neglected: textures and snow only have to stick to the ground, not to the millimetre.
+        """
+        f32 = np.float32
+        c, s = math.cos(pose.heading_rad), math.sin(pose.heading_rad)
+        cam = (self.camera.mount_x_m, self.camera.mount_y_m)
+        cx, cy = pose.x_m + c * cam[0] - s * cam[1], pose.y_m + s * cam[0] + c * cam[1]
+        rx, ry = depth * ray_ego[0], depth * ray_ego[1]
+        return f32(cx) + f32(c) * rx - f32(s) * ry, f32(cy) + f32(s) * rx + f32(c) * ry
+
+    def _texture(self, wx: np.ndarray, wy: np.ndarray, depth: np.ndarray) -> np.ndarray:
+        """World-anchored albedo factor (N,) float32 of ground points at world ``wx, wy`` (N,) [m]."""
+        f32 = np.float32
+        look = self.look
+        k = f32(1.0 / look.fine_cell_m)
+        fine = self._tex_fine[(wy * k).astype(np.int32) & 511, (wx * k).astype(np.int32) & 511]
+        k = f32(1.0 / COARSE_TILE_CELL_M)
+        coarse = self._tex_coarse[(wy * k).astype(np.int32) & 511, (wx * k).astype(np.int32) & 511]
+        fade = f32(1.0) / (f32(1.0) + np.square(depth * f32(1.0 / 15.0)))
+        return np.maximum(f32(1.0) + f32(look.texture_fine) * fine * fade + f32(look.texture_coarse) * coarse, f32(0.2))
+
+    def _snow_field(self, wx: np.ndarray, wy: np.ndarray) -> np.ndarray:
+        """World-anchored smooth noise (N,) float32, uniform on [0, 1], deciding where snow lies."""
+        k = np.float32(1.0 / COARSE_TILE_CELL_M)
+        return self._tex_snow[(wy * k).astype(np.int32) & 511, (wx * k).astype(np.int32) & 511]
+
+    def render_layers(self, frame: int, timings: dict[str, float] | None = None) -> NirLayers:
+        """Both GL passes, the shading and the weather of ``frame`` (no sensor effects).
+
+        Shading runs on the hit (non-sky) pixels only. ``timings``, when given, receives the wall time
+        [ms] of each stage (``update``, ``label_pass``, ``attribute_pass``, ``shading``, ``weather``).
+        """
+        f32 = np.float32
+        clock = _Clock(timings)
+        pose = self._update(frame)
+        clock("update")
+        label, depth = self._label_pass()
+        clock("label_pass")
+        attributes = self._attribute_pass()
+        clock("attribute_pass")
+        shape = depth.shape
+        hit = np.flatnonzero(depth.ravel() > 0)
+        d = depth.ravel()[hit]
+        rgba = attributes.reshape(-1, 4)[hit]
+        albedo, retro, code = mm.decode_attributes(rgba[:, :3])
+        ray = self._geometry.ray_ego[:, hit]
+        ground = np.flatnonzero(code == 0)
+        dg, rg = d[ground], ray[:, ground]
+        wx, wy = self._ground_xy(dg, rg, pose)
+        texture = self._texture(wx, wy, dg)
+        lit_albedo, lit_retro = albedo.copy(), retro.copy()
+        ga, gr = albedo[ground] * texture, retro[ground] * texture
+        weather = self.weather
+        on_road = label.ravel()[hit][ground] == mm.CLASS_ROAD
+        if weather.wetness > 0.0:
+            paint = retro[ground] > f32(2.5 * self.look.materials.asphalt_retro_mcd)
+            wa, wr = nw.wet_road(ga, gr, paint, weather.wetness)
+            ga, gr = np.where(on_road, wa, ga), np.where(on_road, wr, gr)
+        if weather.snow_cover > 0.0:
+            cover = nw.snow_coverage(self._snow_field(wx, wy), mm.decode_lateral(rgba[ground, 3]), on_road,
+                                     weather.snow_cover, self.world.road.lane_width_m)
+            ga = ga + cover * (f32(nw.SNOW_ALBEDO) - ga)
+            gr = gr + cover * (f32(nw.SNOW_RETRO_MCD) - gr)
+        lit_albedo[ground], lit_retro[ground] = ga, gr
+        normal = self._normal_lut(pose)[:, code]
+        lum = shade(d, lit_albedo, lit_retro, normal, code == mm.FACING_CODE, ray,
+                    self._geometry.lamps_cam_ego, self.look.beam, extinction_per_m=weather.fog_density_per_m)
+        out = []
+        for values in (lum, albedo, retro):
+            full = np.zeros(depth.size, dtype=np.float32)
+            full[hit] = values
+            out.append(full.reshape(shape))
+        clock("shading")
+        radiance = self._lights_and_weather(out[0], depth, label, frame, pose)
+        clock("lights_weather")
+        return NirLayers(radiance=radiance, label=label, depth=depth, albedo=out[1], retro_mcd=out[2])
+
+    def _lights_and_weather(self, radiance: np.ndarray, depth: np.ndarray, label: np.ndarray, frame: int,
+                            pose: EgoPose) -> np.ndarray:
+        """Fog veil, oncoming headlamps (glare, wet mirror images), falling snow and rain, rain blur,
+        added to ``radiance`` (H, W) (returns a new array)."""
+        import cv2
+
+        weather = self.weather
+        h, w = depth.shape
+        radiance = radiance.copy()
+        sigma = weather.fog_density_per_m
+        if sigma > 0.0:
+            step = FOG_GRID_PX
+            ray = self._geometry.ray_ego.reshape(3, h, w)[:, step // 2:: step, step // 2:: step]
+            coarse = depth[step // 2:: step, step // 2:: step]
+            veil = nw.fog_veil(coarse.ravel(), ray.reshape(3, -1), self._geometry.lamps_cam_ego, self.look.beam,
+                               sigma).reshape(coarse.shape)
+            radiance += cv2.resize(veil, (w, h), interpolation=cv2.INTER_LINEAR)
+        self._add_headlamps(radiance, depth, label, frame, pose)
+        t_s = float(self.world.frame_times_s[frame])
+        speed = float(self.world.ego.speed_mps[frame_tick(self.world, frame)])
+        for kind, intensity, base in ((nw.SNOWFLAKES, weather.snow, self._flake_base),
+                                      (nw.RAINDROPS, weather.rain, self._drop_base)):
+            n = int(round(kind.count * intensity))
+            if n > 0:
+                nw.add_particles(radiance, depth, base[:n], kind, t_s, pose, self.camera, speed, self.look.beam,
+                                 np.asarray(LAMP_POSITIONS_EGO), sigma)
+        if weather.rain > 0.0:
+            radiance = nw.gaussian_blur(radiance, 1.2 * weather.rain * w / 640.0)
+        return radiance
+
+    def _add_headlamps(self, radiance: np.ndarray, depth: np.ndarray, label: np.ndarray, frame: int,
+                       pose: EgoPose) -> None:
+        """Glare of oncoming headlamps and, on a wet road, their mirror images (see :mod:`nir_lights`)."""
+        idx, poses = self.agent_poses(frame)
+        tr = self.world.traffic
+        lamps, yaw = nl.oncoming_lamps(tr.kind[idx], poses, tr.length_m[idx], tr.width_m[idx], pose.heading_rad)
+        if not len(lamps):
+            return
+        h, w = depth.shape
+        cam = (ego_to_world_matrix(pose) @ np.append(camera_position_ego(self.camera), 1.0))[:3]
+        dist = np.linalg.norm(lamps - cam, axis=1)
+        illuminance = nl.intensity_towards(lamps, yaw, cam, self.look.beam) * np.exp(
+            -self.weather.fog_density_per_m * dist) / dist ** 2
+        energy = illuminance * self.camera.fx * self.camera.fy
+        proj = self.camera.world_to_pixel(lamps, pose)
+        ok = proj.valid & (energy > 0)
+        if ok.any():
+            u = np.clip(np.rint(np.nan_to_num(proj.pixels[:, 0])), 0, w - 1).astype(int)
+            v = np.clip(np.rint(np.nan_to_num(proj.pixels[:, 1])), 0, h - 1).astype(int)
+            behind = depth[v, u]
+            ok &= (behind == 0) | (proj.depth_m < behind + 0.3)
+            nl.add_psf(radiance, proj.pixels[ok], energy[ok], self._glare_psf)
+        if self.weather.wetness <= 0.0:
+            return
+        mirror = lamps.copy()
+        for i in range(len(lamps)):  # each lamp mirrored at the road height below it
+            j = int(np.argmin(np.linalg.norm(poses[:, :2] - lamps[i, :2], axis=1)))
+            mirror[i, 2] = 2.0 * poses[j, 2] - lamps[i, 2]
+        mp = self.camera.world_to_pixel(mirror, pose)
+        ok = mp.valid & (energy > 0)
+        if not ok.any():
+            return
+        u = np.clip(np.rint(np.nan_to_num(mp.pixels[:, 0])), 0, w - 1).astype(int)
+        v = np.clip(np.rint(np.nan_to_num(mp.pixels[:, 1])), 0, h - 1).astype(int)
+        ok &= np.isin(label[v, u], (mm.CLASS_ROAD, mm.CLASS_BACKGROUND))  # the road surface is what mirrors
+        nl.add_psf(radiance, mp.pixels[ok], energy[ok] * nl.WET_MIRROR_REFLECTANCE * self.weather.wetness,
+                   self._mirror_psf)
+
+    def render(self, frame: int, timings: dict[str, float] | None = None
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(nir (H, W) uint8, label (H, W) uint8 class ids, depth (H, W) float32 [m], 0 = sky)`` of ``frame``.
+
+        ``timings`` as in :meth:`render_layers`, plus ``sensor``.
+        """
+        layers = self.render_layers(frame, timings)
+        clock = _Clock(timings)
+        nir = expose(layers.radiance, self.look, self._vignette, frame_rng(self.seed, frame))
+        clock("sensor")
+        return nir, layers.label, layers.depth
+
+
+class _Clock:
+    """Adds the milliseconds since the last call to ``timings[name]`` (a no-op without a dict)."""
+
+    def __init__(self, timings: dict[str, float] | None) -> None:
+        self.timings = timings
+        self.last = time.perf_counter()
+
+    def __call__(self, name: str) -> None:
+        if self.timings is not None:
+            now = time.perf_counter()
+            self.timings[name] = self.timings.get(name, 0.0) + 1e3 * (now - self.last)
+            self.last = now
+
+
+def with_materials(look: NirLook, **changes: float) -> NirLook:
+    """``look`` with some :class:`meshes.Materials` fields replaced (tests, sweeps)."""
+    return replace(look, materials=replace(look.materials, **changes))

@@ -1,0 +1,105 @@
+"""Other road users' headlamps in the NIR image: glare with bloom, and their mirror image on a wet road.
+
+A headlamp is far too small and bright to render as geometry: it is a point source of intensity
+``I`` [cd] towards the camera (its own low-beam pattern, evaluated in the oncoming vehicle's frame:
+the ego sits on its oncoming side, mostly above the cutoff). The illuminance it makes at the camera is
+``E = I exp(-sigma d) / d^2`` [lx]; spread over the image by the lens's point-spread function (a
+sharp core plus a wide stray-light halo), it adds the equivalent luminance ``E fx fy PSF(pixel)``
+[cd m^-2] (``fx fy`` converts illuminance to luminance per pixel solid angle). The core saturates the
+sensor; the halo is the bloom around oncoming lights.
+
+On a wet road the water film mirrors each lamp at the road plane: the mirror image is drawn where the
+camera sees the road, smeared vertically (the film is not flat), with reflectance ``0.2 * wetness``.
+Neither changes labels or depth.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+#: headlamp height above the road per agent kind (roadpred.world.traffic.AGENT_KINDS order) [m];
+#: pedestrians carry none
+LAMP_HEIGHT_M = (0.65, 0.95, None, 1.0)
+#: water-film reflectance of a fully wet road at grazing angles
+WET_MIRROR_REFLECTANCE = 0.2
+
+
+@dataclass(frozen=True)
+class Psf:
+    """Point-spread function: a Gaussian core of ``core_px`` and a halo ``(1 + (r / halo_px)^2)^-1.5``
+    carrying ``halo_fraction`` of the energy, faded out by ``radius_px``; ``stretch_v`` elongates the
+    core and halo vertically."""
+
+    core_px: float = 0.8
+    halo_px: float = 3.0
+    halo_fraction: float = 0.03
+    radius_px: int = 40
+    stretch_v: float = 1.0
+
+    def patch(self) -> np.ndarray:
+        """(2R+1, 2R+1) float32, summing to 1."""
+        r = np.arange(-self.radius_px, self.radius_px + 1, dtype=float)
+        y, x = np.meshgrid(r / self.stretch_v, r, indexing="ij")
+        rho2 = x * x + y * y
+        core = np.exp(-0.5 * rho2 / self.core_px ** 2)
+        # the halo fades to 0 at the patch's inscribed circle, so no patch edge shows in the image
+        window = np.clip(1.0 - (x * x + (y * self.stretch_v) ** 2) / self.radius_px ** 2, 0.0, 1.0) ** 2
+        halo = (1.0 + rho2 / self.halo_px ** 2) ** -1.5 * window
+        psf = (1.0 - self.halo_fraction) * core / core.sum() + self.halo_fraction * halo / halo.sum()
+        return (psf / psf.sum()).astype(np.float32)
+
+    def scaled(self, factor: float) -> Psf:
+        """The same PSF for an image ``factor`` times as wide (sizes in pixels scale with it)."""
+        return Psf(self.core_px * factor, self.halo_px * factor, self.halo_fraction,
+                   max(2, int(round(self.radius_px * factor))), self.stretch_v)
+
+
+def oncoming_lamps(kind: np.ndarray, poses: np.ndarray, length_m: np.ndarray, width_m: np.ndarray,
+                   ego_heading_rad: float) -> tuple[np.ndarray, np.ndarray]:
+    """World positions (M, 3) [m] and yaw (M,) of the headlamps of agents driving towards the ego.
+
+    Parameters
+    ----------
+    kind : (K,) int                 agent kinds (index into AGENT_KINDS)
+    poses : (K, 4)                  ``x, y, z, yaw`` of each box's bottom centre [m, rad]
+    length_m, width_m : (K,) float
+    ego_heading_rad : float
+    """
+    out, yaws = [], []
+    for k, (x, y, z, yaw), length, width in zip(kind, poses, length_m, width_m, strict=True):
+        height = LAMP_HEIGHT_M[int(k)]
+        if height is None or math.cos(yaw - ego_heading_rad) > -0.3:
+            continue
+        c, s = math.cos(yaw), math.sin(yaw)
+        lateral = (0.0,) if int(k) == 3 else (0.5 * width - 0.2, -(0.5 * width - 0.2))
+        for side in lateral:
+            fx, fy = 0.5 * length + 0.05, side
+            out.append((x + c * fx - s * fy, y + s * fx + c * fy, z + height))
+            yaws.append(yaw)
+    return np.array(out, dtype=float).reshape(-1, 3), np.array(yaws, dtype=float)
+
+
+def intensity_towards(lamps_world: np.ndarray, yaw_rad: np.ndarray, target_world: np.ndarray, beam) -> np.ndarray:
+    """Intensity (M,) [cd] of each lamp (aimed along its yaw, level) towards ``target_world`` (3,)."""
+    rel = target_world[None, :] - lamps_world
+    c, s = np.cos(yaw_rad), np.sin(yaw_rad)
+    x = rel[:, 0] * c + rel[:, 1] * s
+    y = -rel[:, 0] * s + rel[:, 1] * c
+    ahead = x > 0.05
+    inv_x = 1.0 / np.where(ahead, x, 1.0)
+    i = beam.intensity_cd((y * inv_x).astype(np.float32), (rel[:, 2] * inv_x).astype(np.float32))
+    return np.where(ahead, i, 0.0)
+
+
+def add_psf(radiance: np.ndarray, centres_px: np.ndarray, energy: np.ndarray, psf: np.ndarray) -> None:
+    """Add ``energy`` (M,) [cd m^-2 px] spread by ``psf`` (2R+1, 2R+1) at ``centres_px`` (M, 2) in place."""
+    h, w = radiance.shape
+    r = psf.shape[0] // 2
+    for (u, v), e in zip(np.rint(centres_px).astype(int), energy, strict=True):
+        u0, u1, v0, v1 = max(0, u - r), min(w, u + r + 1), max(0, v - r), min(h, v + r + 1)
+        if u0 >= u1 or v0 >= v1:
+            continue
+        radiance[v0:v1, u0:u1] += np.float32(e) * psf[v0 - (v - r): v1 - (v - r), u0 - (u - r): u1 - (u - r)]

@@ -1,0 +1,247 @@
+"""Weather in the NIR image: wet road, lying snow, fog (attenuation and headlight backscatter),
+falling snow and rain. Pure numpy functions called by :class:`roadpred.sensors.nir.NirRenderer`.
+
+Intensities come only from ``scene.weather`` (:class:`roadpred.scene.WeatherConfig`), never from the
+scene's name. Weather changes what the camera sees, never the labels or the depth: the road under snow
+is still road, a flake in front of a car does not make it sky.
+
+- **Wet road** (``wetness`` w): a water film turns diffuse and retroreflected light into a mirror
+  reflection away from the camera: the road's albedo falls by ``35 %`` of w, asphalt
+  retroreflection by ``60 %`` and paint retroreflection by ``80 %`` (wet marking R_L of 30..60 mcd
+  against 250 dry, the figures of EN 1436 wet-night classes). Mirror images of other lights are not
+  rendered yet (the scene has no other lights yet).
+- **Lying snow** (``snow_cover`` c): a world-anchored smooth noise field decides where snow lies;
+  the verge is covered where the field exceeds about ``1 - 2c``, the road ``1 - c``, except
+  in the wheel tracks of both lanes (cleared by traffic), so markings (outside the tracks) vanish
+  first. Snow: NIR albedo 0.8, R_L 15 mcd.
+- **Fog** (extinction ``sigma`` [1/m]): lamp -> surface -> camera light is attenuated by
+  ``exp(-sigma (d_lamp + d_camera))`` (inside :func:`roadpred.sensors.nir.shade`), and the beam
+  scattered back along each pixel's ray adds the veil ``int sigma p E(s) exp(-sigma (r + s)) ds``
+  (:func:`fog_veil`, on a coarse pixel grid, then upsampled).
+- **Falling snow and rain** (``snow``, ``rain``): particles in a box that travels with the camera,
+  world-anchored so they fall and stream past between frames (a pure function of seed and frame
+  time); each is lit by the headlamps, depth-tested against the scene and splatted (rain drops as
+  short motion-blur streaks). Rain also blurs the image slightly (water on the windscreen).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from roadpred.sensors.camera import camera_position_ego, world_to_ego
+
+#: albedo and retroreflection of lying snow
+SNOW_ALBEDO = 0.8
+SNOW_RETRO_MCD = 15.0
+#: backscatter phase function of fog droplets near 180 deg [1/sr]
+FOG_BACKSCATTER_PER_SR = 0.03
+#: most samples along one rain streak
+STREAK_SAMPLES = 24
+#: range the fog veil is integrated to where a ray hits nothing [m]
+FOG_SKY_RANGE_M = 150.0
+
+
+@dataclass(frozen=True)
+class Weather:
+    """The weather intensities the renderer uses (see :class:`roadpred.scene.WeatherConfig`)."""
+
+    wetness: float = 0.0
+    rain: float = 0.0
+    snow: float = 0.0
+    snow_cover: float = 0.0
+    fog_density_per_m: float = 0.0
+
+    @classmethod
+    def from_config(cls, cfg) -> Weather:
+        """From a scene's ``weather`` section (validated there)."""
+        return cls(wetness=float(cfg.wetness), rain=float(cfg.rain), snow=float(cfg.snow),
+                   snow_cover=float(cfg.snow_cover), fog_density_per_m=float(cfg.fog_density_per_m))
+
+    @property
+    def is_clear(self) -> bool:
+        return not any((self.wetness, self.rain, self.snow, self.snow_cover, self.fog_density_per_m))
+
+
+def wet_road(albedo: np.ndarray, retro_mcd: np.ndarray, paint: np.ndarray, wetness: float
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """Albedo and retroreflection (N,) float32 of road points under a water film of ``wetness`` 0..1.
+
+    ``paint`` (N,) bool marks marking paint (its retroreflection suffers most).
+    """
+    w = np.float32(wetness)
+    retro_loss = np.where(paint, np.float32(0.8), np.float32(0.6)) * w
+    return albedo * (np.float32(1.0) - np.float32(0.35) * w), retro_mcd * (np.float32(1.0) - retro_loss)
+
+
+def snow_coverage(field: np.ndarray, lateral_m: np.ndarray, on_road: np.ndarray, cover: float,
+                  lane_width_m: float) -> np.ndarray:
+    """Fraction (N,) float32 of each ground point covered by lying snow.
+
+    Parameters
+    ----------
+    field : (N,) float32        world-anchored smooth noise, about uniform in [0, 1]
+    lateral_m : (N,) float32    offset from the centreline [m]
+    on_road : (N,) bool
+    cover : float               ``snow_cover`` 0..1
+    lane_width_m : float        lane width; wheel tracks at lane centre +- 0.8 m, 0.6 m wide
+    """
+    f32 = np.float32
+    soft = 0.08
+
+    def covered(fraction: float) -> np.ndarray:
+        # 0 everywhere for fraction 0, 1 everywhere for fraction 1, a soft edge of `soft` between
+        start = (1.0 - fraction) * (1.0 + soft) - soft
+        return np.clip((field - f32(start)) * f32(1.0 / soft), 0.0, 1.0)
+
+    verge = covered(min(1.0, 2.0 * cover))
+    road = covered(cover)
+    # distance to the nearest wheel track (lane centres at +-w/2, tracks at +-0.8 m around them)
+    lane = np.abs(np.abs(lateral_m) - f32(0.5 * lane_width_m))
+    track = np.clip((np.abs(lane - f32(0.8)) - f32(0.3)) / f32(0.25), 0.0, 1.0)  # 0 inside a track
+    return np.where(on_road, road * track, verge).astype(np.float32)
+
+
+def fog_veil(depth: np.ndarray, ray_ego: np.ndarray, lamps_cam_ego: np.ndarray, beam, sigma_per_m: float,
+             n_samples: int = 16) -> np.ndarray:
+    """Luminance [cd m^-2] of headlight light scattered back by fog along each ray, (N,) float32.
+
+    Parameters
+    ----------
+    depth : (N,) float32 [m]     camera depth of the hit surface, 0 = sky (integrated to FOG_SKY_RANGE_M)
+    ray_ego : (3, N) float32     ray per unit camera depth, ego axes
+    lamps_cam_ego : (L, 3)       lamp positions relative to the camera [m]
+    beam : LowBeam
+    sigma_per_m : float          extinction coefficient [1/m]
+    """
+    f32 = np.float32
+    ray_len = np.sqrt((ray_ego * ray_ego).sum(axis=0))  # metres of path per metre of camera depth
+    far = np.where(depth > 0, depth, f32(FOG_SKY_RANGE_M) / ray_len)
+    # log-spaced depths from 0.3 m to the surface; midpoint rule
+    u = (np.arange(n_samples, dtype=np.float32) + f32(0.5)) / f32(n_samples)
+    near = f32(0.3)
+    ratio = np.maximum(far / near, f32(1.0001))
+    z = near * ratio[None, :] ** u[:, None]  # (K, N)
+    dz = z * np.log(ratio)[None, :] / f32(n_samples)
+    px, py, pz = z * ray_ego[0], z * ray_ego[1], z * ray_ego[2]
+    s = z * ray_len[None, :]
+    veil = np.zeros(z.shape, dtype=np.float32)
+    for lx, ly, lz in lamps_cam_ego:
+        dx, dy, dz_ = px - lx, py - ly, pz - lz
+        r2 = np.maximum(dx * dx + dy * dy + dz_ * dz_, f32(0.01))
+        ahead = dx > f32(0.05)
+        inv_x = f32(1.0) / np.where(ahead, dx, f32(1.0))
+        intensity = np.where(ahead, beam.intensity_cd(dy * inv_x, dz_ * inv_x), f32(0.0))
+        veil += intensity / r2 * np.exp(-f32(sigma_per_m) * (np.sqrt(r2) + s))
+    return (f32(sigma_per_m * FOG_BACKSCATTER_PER_SR) * (veil * dz * ray_len[None, :]).sum(axis=0)).astype(np.float32)
+
+
+@dataclass(frozen=True)
+class Particles:
+    """Falling particles: count per unit intensity, fall speed, size, albedo, box around the camera."""
+
+    count: int
+    fall_mps: float
+    diameter_m: float
+    albedo: float
+    streak_s: float  # exposure time that smears a particle into a streak [s]
+    box_m: tuple[float, float, float] = (40.0, 40.0, 12.0)
+
+
+SNOWFLAKES = Particles(count=60000, fall_mps=1.0, diameter_m=0.006, albedo=0.9, streak_s=0.0)
+RAINDROPS = Particles(count=60000, fall_mps=8.0, diameter_m=0.003, albedo=0.6, streak_s=0.008)
+
+
+def particle_positions(base: np.ndarray, kind: Particles, t_s: float, centre_world: np.ndarray,
+                       wind_mps: tuple[float, float] = (1.0, 0.5)) -> np.ndarray:
+    """World positions (M, 3) [m] at time ``t_s`` of particles with start offsets ``base`` (M, 3) in [0, 1).
+
+    Each falls at ``kind.fall_mps`` and drifts with the wind; positions wrap in a box of
+    ``kind.box_m`` centred at ``centre_world`` (3,), so the box travels with the camera while each
+    particle stays put in the world between wraps.
+    """
+    box = np.asarray(kind.box_m)
+    velocity = np.array([wind_mps[0], wind_mps[1], -kind.fall_mps])
+    p = base * box + velocity * t_s
+    return np.mod(p - centre_world + 0.5 * box, box) - 0.5 * box + centre_world
+
+
+def splat(radiance: np.ndarray, pixels: np.ndarray, depth_m: np.ndarray, value: np.ndarray,
+          scene_depth: np.ndarray) -> None:
+    """Add ``value`` (M,) [cd m^-2] at ``pixels`` (M, 2) [px] in place, where the particle at camera
+    depth ``depth_m`` (M,) is in front of the scene (``scene_depth`` (H, W), 0 = sky)."""
+    h, w = radiance.shape
+    ok = (depth_m > 0.3) & np.isfinite(pixels).all(axis=1)
+    ok[ok] = (pixels[ok, 0] > -0.5) & (pixels[ok, 0] < w - 0.5) & (pixels[ok, 1] > -0.5) & (pixels[ok, 1] < h - 0.5)
+    u = np.rint(pixels[ok, 0]).astype(np.int64)
+    v = np.rint(pixels[ok, 1]).astype(np.int64)
+    d, val = depth_m[ok], value[ok]
+    behind = scene_depth[v, u]
+    visible = (behind == 0) | (d < behind)
+    flat = v[visible] * w + u[visible]
+    radiance += np.bincount(flat, weights=val[visible], minlength=h * w).reshape(h, w).astype(np.float32)
+
+
+def add_particles(radiance: np.ndarray, depth: np.ndarray, base: np.ndarray, kind: Particles, t_s: float,
+              pose, camera, ego_speed_mps: float, beam, lamps_ego: np.ndarray, sigma_per_m: float) -> None:
+    """Splat the lit particles of ``kind`` into ``radiance`` (H, W) [cd m^-2] in place.
+
+    Parameters
+    ----------
+    depth : (H, W) float32 [m]      the scene's depth (particles behind it are hidden), 0 = sky
+    base : (M, 3) float             start offsets in [0, 1) (see :func:`particle_positions`)
+    t_s : float [s]                 frame time
+    pose : EgoPose; camera : CameraModel
+    ego_speed_mps : float           the camera's speed (rain streaks)
+    beam : LowBeam; lamps_ego : (L, 3) [m] the headlamps in the ego frame
+    sigma_per_m : float             fog extinction
+    """
+    f32 = np.float32
+    c, s = math.cos(pose.heading_rad), math.sin(pose.heading_rad)
+    forward = np.array([c, s, 0.0])
+    centre = np.array([pose.x_m, pose.y_m, pose.z_m + camera.mount_height_m]) + (
+        camera.mount_x_m + 0.4 * kind.box_m[0] - 2.0) * forward
+    ego = world_to_ego(particle_positions(base, kind, t_s, centre), pose)
+    rel_v = np.array([-ego_speed_mps, 0.0, -kind.fall_mps])
+    proj = camera.ego_to_pixel(ego)
+    # keep particles whose image (streak end or start) can fall inside the image
+    start = camera.ego_to_pixel(ego - rel_v * kind.streak_s) if kind.streak_s > 0.0 else proj
+    keep = (proj.depth_m > 0.3) & (start.depth_m > 0.3) & (proj.valid | start.valid)
+    ego, p0, p1 = ego[keep], proj.pixels[keep], start.pixels[keep]
+    z0, z1 = proj.depth_m[keep], start.depth_m[keep]
+    light = np.zeros(len(ego), dtype=np.float32)
+    sigma = sigma_per_m
+    cam_dist = np.linalg.norm(ego - camera_position_ego(camera), axis=1)
+    for lamp in np.asarray(lamps_ego):
+        rel = (ego - lamp).astype(np.float32)
+        ahead = rel[:, 0] > 0.05
+        inv_x = f32(1.0) / np.where(ahead, rel[:, 0], f32(1.0))
+        r2 = np.maximum((rel * rel).sum(axis=1), f32(1e-4))
+        intensity = np.where(ahead, beam.intensity_cd(rel[:, 1] * inv_x, rel[:, 2] * inv_x), 0.0)
+        light += (intensity / r2 * np.exp(-sigma * (np.sqrt(r2) + cam_dist))).astype(np.float32)
+    coverage = np.minimum(np.pi * (0.5 * kind.diameter_m * camera.fx / z0) ** 2, 1.0)
+    value = light * (kind.albedo / np.pi) * coverage
+    if kind.streak_s <= 0.0:
+        splat(radiance, p0, z0, value, depth)
+        return
+    # motion blur over the exposure (the particle falls, the camera drives forward): samples along
+    # the streak in the image, about one per pixel of its length, at most STREAK_SAMPLES
+    length = np.linalg.norm(p1 - p0, axis=1)
+    n = np.clip(np.ceil(length), 1, STREAK_SAMPLES).astype(np.int64)
+    owner = np.repeat(np.arange(len(n)), n)
+    first = np.cumsum(n) - n
+    a = ((np.arange(owner.size) - first[owner]) / np.maximum(n[owner] - 1, 1))[:, None]
+    splat(radiance, p0[owner] + a * (p1[owner] - p0[owner]), z0[owner] + a[:, 0] * (z1[owner] - z0[owner]),
+             value[owner] / n[owner], depth)
+
+
+def gaussian_blur(image: np.ndarray, sigma_px: float) -> np.ndarray:
+    """Separable Gaussian blur (H, W) float32 (OpenCV)."""
+    import cv2
+
+    if sigma_px <= 0.05:
+        return image
+    k = 2 * int(math.ceil(3.0 * sigma_px)) + 1
+    return cv2.GaussianBlur(image, (k, k), sigma_px)
