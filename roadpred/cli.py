@@ -68,7 +68,39 @@ def build_parser() -> argparse.ArgumentParser:
                    help="camera frames to mark and report (default: 0,100,200)")
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
     p.set_defaults(func=_cmd_preview)
+
+    g = sub.add_parser(
+        "generate",
+        help="export a labelled data set (NIR images, labels, depth, lanes, all sensor readings, truth)",
+        description="Simulate and render a data set in the layout of DESIGN.md: images/, labels/, depth/, lanes/ "
+        "(OpenLane-style), frames.jsonl (odometry, GPS, radar and the truth road course per frame), map.json, "
+        "calib.json and manifest.json (sha256 of every file). FILE is a scene (its first N frames) or a training "
+        "mix (sequences drawn from it). Interrupted runs continue with --resume; corrupted files are detected "
+        "by their checksums and regenerated. Output does not depend on --workers.",
+    )
+    g.add_argument("--scene", type=Path, required=True, metavar="FILE", help="scene or training-mix TOML file")
+    g.add_argument("--frames", type=int, required=True, metavar="N", help="number of frames to export")
+    g.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder (empty, or this data set)")
+    g.add_argument("--seed", type=_seed, default=None,
+                   help="scene: override its seed; mix: seed of the draw of sequences (default: the mix's seed_min)")
+    g.add_argument("--workers", type=int, default=1, metavar="K", help="parallel render processes (default 1)")
+    g.add_argument("--frames-per-sequence", type=int, default=50, metavar="M",
+                   help="mix only: frames taken from each drawn sequence, spread over its drive (default 50)")
+    g.add_argument("--resume", action="store_true", help="continue (or verify and repair) a data set in DIR")
+    g.set_defaults(func=_cmd_generate)
     return parser
+
+
+def _cmd_generate(args: argparse.Namespace) -> int:
+    from roadpred.dataset.generate import generate
+
+    if not args.scene.is_file():
+        raise RoadpredError(f"--scene {args.scene}: no such file")
+    manifest = generate(args.scene, args.frames, args.out, seed=args.seed, workers=args.workers,
+                        resume=args.resume, frames_per_sequence=args.frames_per_sequence)
+    print(f"{args.out}: {manifest['frame_count']} frames, {len(manifest['files'])} files, "
+          f"{len(manifest['sequences'])} sequence(s)")
+    return 0
 
 
 def _cmd_preview(args: argparse.Namespace) -> int:

@@ -1,0 +1,112 @@
+"""Per-frame JSON records of a data set (one line of ``frames.jsonl`` each) and OpenLane-style lanes.
+
+A record holds what a real car would have recorded at that camera frame - odometry since the previous
+camera frame of the sequence, the latest GPS fix, the radar scans since the previous frame - and,
+under ``"truth"``, the exact pose and road course (a real recording has no ``truth``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from roadpred.sensors.camera import ego_to_camera
+from roadpred.sensors.suite import SensorSuite
+from roadpred.world.markings import LINE_NAMES
+from roadpred.world.world import World
+
+DECIMALS = 6
+#: OpenLane lane categories used here (OpenLane v1: 1 white-dash, 2 white-solid, 20/21 left/right curbside)
+OPENLANE_CATEGORY = {"centre": 1, "right_edge": 2, "left_edge": 2, "left_border": 20, "right_border": 21}
+
+
+def _r(a) -> list:
+    return np.round(np.asarray(a, dtype=float), DECIMALS).tolist()
+
+
+def image_paths(frame: int) -> dict[str, str]:
+    return {"nir": f"images/{frame:06d}_nir.png", "label": f"labels/{frame:06d}_label.png",
+            "depth": f"depth/{frame:06d}_depth.png", "lanes": f"lanes/{frame:06d}.json"}
+
+
+def frame_record(world: World, suite: SensorSuite, seq_frame: int, frame: int, sequence: int) -> dict:
+    """The ``frames.jsonl`` record of camera frame ``seq_frame`` of a sequence, exported as ``frame``."""
+    t = float(world.frame_times_s[seq_frame])
+    t_prev = float(world.frame_times_s[seq_frame - 1]) if seq_frame > 0 else -1.0  # frame 0: from t = 0
+    odo = suite.odometry.window(t_prev, t)
+    g = suite.gnss
+    last = np.nonzero(g.t_s <= t + 1e-9)[0]
+    gps = None
+    if len(last):
+        i = int(last[-1])
+        gps = {"t_s": round(float(g.t_s[i]), DECIMALS), "valid": bool(g.valid[i]),
+               "easting_m": None if not g.valid[i] else round(float(g.easting_m[i]), 3),
+               "northing_m": None if not g.valid[i] else round(float(g.northing_m[i]), 3),
+               "sigma_m": round(g.sigma_m, 3)}
+    radar = [{"t_s": round(s.t_s, DECIMALS), "range_m": _r(s.range_m), "azimuth_rad": _r(s.azimuth_rad),
+              "radial_velocity_mps": _r(s.radial_velocity_mps), "amplitude_db": _r(s.amplitude_db)}
+             for s in suite.radar_scans(t_prev, t)]
+    k = int(world.frame_ticks[seq_frame])
+    e = world.ego
+    return {
+        "frame": frame, "sequence": sequence, "scene": world.scene.name, "seed": world.seed,
+        "seq_frame": seq_frame, "t_s": round(t, DECIMALS), "files": image_paths(frame),
+        "odometry": {"t_s": _r(odo.t_s), "wheel_speeds_mps": np.round(odo.wheel_speeds_mps, DECIMALS).tolist(),
+                     "yaw_rate_rps": _r(odo.yaw_rate_rps)},
+        "gps": gps,
+        "radar": radar,
+        "truth": {
+            "pose": {"x_m": round(float(e.x_m[k]), DECIMALS), "y_m": round(float(e.y_m[k]), DECIMALS),
+                     "z_m": round(float(e.z_m[k]), DECIMALS), "heading_rad": round(float(e.heading_rad[k]), DECIMALS),
+                     "pitch_rad": round(float(e.pitch_rad[k]), DECIMALS),
+                     "speed_mps": round(float(e.speed_mps[k]), DECIMALS),
+                     "yaw_rate_rps": round(float(e.yaw_rate_rps[k]), DECIMALS)},
+            "road_course": world.road_course(seq_frame).to_dict(),
+        },
+    }
+
+
+def openlane_lanes(world: World, suite: SensorSuite, seq_frame: int, image_path: str) -> dict:
+    """OpenLane-style 3D lane lines of a frame in the camera frame (OpenCV: x right, y down, z forward).
+
+    Each painted line (edge lines, centre line) and both road borders, sampled every 1 m along the
+    road from 3 m to 100 m ahead; ``visibility`` is 1 where paint is present (borders: always) and
+    the point lies in the image. Heights follow the road's elevation.
+    """
+    cam = suite.camera
+    k = int(world.frame_ticks[seq_frame])
+    e = world.ego
+    c = world.road.centreline
+    s_ego = float(e.s_road_m[k])
+    s = np.arange(s_ego + 3.0, min(c.length_m, s_ego + 100.0), 1.0)
+    lines = []
+    m = world.markings
+    offsets = {"right_edge": -world.road.lane_width_m, "centre": 0.0, "left_edge": world.road.lane_width_m,
+               "left_border": world.road.half_width_m, "right_border": -world.road.half_width_m}
+    for name, lateral in offsets.items():
+        if name in LINE_NAMES:
+            idx = LINE_NAMES.index(name)
+            if not (m.line == idx).any():
+                continue
+            sel = m.line == idx
+            painted = ((s[:, None] >= m.s_start[sel][None, :]) & (s[:, None] <= m.s_end[sel][None, :])).any(axis=1)
+        else:
+            painted = np.ones(len(s), bool)
+        xy = c.offset_points(np.full(len(s), lateral), s)
+        z = c.height(s) - float(e.z_m[k])
+        ch, sh = np.cos(e.heading_rad[k]), np.sin(e.heading_rad[k])
+        dx, dy = xy[:, 0] - e.x_m[k], xy[:, 1] - e.y_m[k]
+        pts_ego = np.stack([ch * dx + sh * dy, -sh * dx + ch * dy, z], axis=1)
+        pts_cam = ego_to_camera(cam, pts_ego)
+        proj = cam.ego_to_pixel(pts_ego)
+        vis = painted & proj.valid
+        if len(s) == 0:
+            continue
+        lines.append({
+            "category": OPENLANE_CATEGORY[name], "name": name,
+            "xyz": np.round(pts_cam.T, 4).tolist(),
+            "uv": np.round(np.nan_to_num(proj.pixels.T, nan=-1.0), 2).tolist(),
+            "visibility": vis.astype(int).tolist(),
+            "attribute": 0,
+        })
+    return {"file_path": image_path, "coordinate_system": "camera_opencv (x right, y down, z forward) [m]",
+            "intrinsic": np.round(cam.K, 6).tolist(), "lane_lines": lines}
