@@ -88,7 +88,19 @@ def build_parser() -> argparse.ArgumentParser:
                    help="mix only: frames taken from each drawn sequence, spread over its drive (default 50)")
     g.add_argument("--resume", action="store_true", help="continue (or verify and repair) a data set in DIR")
     g.set_defaults(func=_cmd_generate)
+
+    # train / evaluate: their parsers live with the code (torch loads only when they run)
+    for name, module, text in (
+        ("train", "roadpred.perception.train", "train a multi-scale CNN on generated data sets, write a model file"),
+        ("evaluate", "roadpred.perception.evaluate", "MCC, ACC and IU (the paper's Table I columns) of a model on a data set"),
+    ):
+        sub.add_parser(name, help=text, add_help=False, description=f"{text}; see `roadpred {name} --help`")
+        DELEGATED[name] = module
     return parser
+
+
+#: commands whose parser and code live in their own module (loaded only when they run)
+DELEGATED: dict[str, str] = {}
 
 
 def _cmd_generate(args: argparse.Namespace) -> int:
@@ -144,6 +156,15 @@ def _cmd_preview(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv and argv[0] in DELEGATED:
+        import importlib
+
+        try:
+            return int(importlib.import_module(DELEGATED[argv[0]]).main(argv[1:]) or 0)
+        except RoadpredError as exc:
+            print(f"roadpred: error: {exc}", file=sys.stderr)
+            return 2
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)

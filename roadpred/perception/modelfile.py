@@ -1,0 +1,173 @@
+"""Model files of the road-detection CNN: weights plus everything needed to apply them correctly.
+
+A model file (``torch.save`` of a plain dict, loaded with ``weights_only=True``) holds::
+
+    format "roadpred.cnn", version 1
+    topology      "topo-{nl}-{nc}-{nf}"        n_pool   pooling layers per branch
+    classes       ["background", "road", ...]   the output channels, DESIGN.md ids 0..5
+    input_size    {"width_px", "height_px"}     the image size the network was trained at
+    normalization input scaling, pyramid and local-normalization constants
+    state_dict    the weights
+    card          training data (folders, fingerprints, seeds), steps, learn rate, metrics, seed
+
+:func:`load_model` refuses a file whose format, class list, normalization or weights do not match this
+code, and :meth:`RoadModel.logits` refuses images of another size unless ``resize=True`` is asked.
+"""
+
+from __future__ import annotations
+
+import io
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+
+from roadpred.errors import RoadpredError
+from roadpred.io import write_bytes_atomic
+from roadpred.perception import network
+from roadpred.perception.dense import dense_logits
+from roadpred.perception.metrics import CLASS_NAMES
+from roadpred.perception.network import MultiScaleCNN, build_network
+
+MODEL_FORMAT = "roadpred.cnn"
+MODEL_VERSION = 1
+DEFAULT_MODEL = Path(__file__).resolve().parents[2] / "models" / "default.pt"
+"""The shipped default model, used when no model is named."""
+
+
+class ModelError(RoadpredError, ValueError):
+    """A model file that does not fit this code or the images it is given."""
+
+
+def normalization_spec() -> dict:
+    """The preprocessing this code applies (stored in and checked against every model file)."""
+    return {
+        "input": "uint8 / 255",
+        "pyramid": "2x2 box average per level, bottom/right reflect padding to a multiple of 2**(nl-1)",
+        "local_norm_sigma_px": network.NORM_SIGMA_PX,
+        "local_norm_radius_px": network.NORM_RADIUS_PX,
+        "local_norm_eps": network.NORM_EPS,
+    }
+
+
+@dataclass(frozen=True)
+class RoadModel:
+    """A loaded model: the network, its input size ``(width_px, height_px)`` and its card."""
+
+    net: MultiScaleCNN
+    input_size: tuple[int, int]
+    card: dict
+
+    @property
+    def name(self) -> str:
+        """Topology name, e.g. ``"topo-4-3-32"``."""
+        return self.net.topology.name
+
+    def prepare(self, image: np.ndarray | torch.Tensor, *, resize: bool = False) -> torch.Tensor:
+        """Check (and optionally resize) input images.
+
+        Parameters
+        ----------
+        image : (H, W) uint8 array, or (B, 1, H, W) float tensor in [0, 1]
+        resize : bool
+            Resize a ``uint8`` image of another size to :attr:`input_size` (area averaging) instead of
+            refusing it.
+
+        Returns
+        -------
+        (B, 1, H, W) float32 at :attr:`input_size`.
+        """
+        width, height = self.input_size
+        if isinstance(image, np.ndarray):
+            if image.ndim != 2 or image.dtype != np.uint8:
+                raise ModelError(f"image must be an (H, W) uint8 array, got {image.dtype} {image.shape}")
+            if image.shape != (height, width):
+                if not resize:
+                    raise ModelError(
+                        f"{self.name} was trained on {width}x{height} images, got {image.shape[1]}x"
+                        f"{image.shape[0]}; resize them (resize=True / --resize) or use a matching model"
+                    )
+                image = cv2.resize(image, (width, height), interpolation=cv2.INTER_AREA)
+            return torch.from_numpy(image).float().div_(255.0)[None, None]
+        network.check_image(image)
+        if tuple(image.shape[-2:]) != (height, width):
+            raise ModelError(
+                f"{self.name} was trained on {width}x{height} images, got {image.shape[-1]}x{image.shape[-2]}"
+                "; resize them or use a matching model"
+            )
+        return image.float()
+
+    def logits(self, image: np.ndarray | torch.Tensor, *, resize: bool = False) -> torch.Tensor:
+        """Dense class logits ``(B, 6, H, W)`` at :attr:`input_size` (no gradients)."""
+        x = self.prepare(image, resize=resize)
+        with torch.inference_mode():
+            return dense_logits(self.net, x)
+
+
+def save_model(path: Path | str, net: MultiScaleCNN, *, input_size: tuple[int, int], card: dict) -> None:
+    """Write a model file atomically (see module docstring); ``card`` must be JSON-like."""
+    path = Path(path)
+    payload = {
+        "format": MODEL_FORMAT,
+        "version": MODEL_VERSION,
+        "topology": net.topology.name,
+        "n_pool": net.topology.n_pool,
+        "classes": list(CLASS_NAMES),
+        "input_size": {"width_px": int(input_size[0]), "height_px": int(input_size[1])},
+        "normalization": normalization_spec(),
+        "state_dict": {k: v.detach().clone() for k, v in net.state_dict().items()},
+        "card": card,
+    }
+    buffer = io.BytesIO()
+    torch.save(payload, buffer)
+    write_bytes_atomic(path, buffer.getvalue())
+
+
+def load_model(path: Path | str | None = None, *, topology: str | None = None) -> RoadModel:
+    """Load a model file (default :data:`DEFAULT_MODEL`), refusing anything that does not match.
+
+    Parameters
+    ----------
+    path : path, optional
+    topology : str, optional
+        Also refuse a file of another topology.
+    """
+    path = DEFAULT_MODEL if path is None else Path(path)
+    if not path.is_file():
+        hint = " (no default model is shipped yet; pass --model)" if path == DEFAULT_MODEL else ""
+        raise ModelError(f"model file {path} not found{hint}")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises several types for a file that is not a model
+        raise ModelError(f"{path}: not a roadpred model file ({type(exc).__name__})") from None
+    if not isinstance(payload, dict) or payload.get("format") != MODEL_FORMAT:
+        raise ModelError(f"{path}: not a roadpred model file (format {MODEL_FORMAT!r} expected)")
+    if payload.get("version") != MODEL_VERSION:
+        raise ModelError(f"{path}: model file version {payload.get('version')}, this code reads {MODEL_VERSION}")
+    if list(payload.get("classes", [])) != list(CLASS_NAMES):
+        raise ModelError(f"{path}: classes {payload.get('classes')} differ from this code's {list(CLASS_NAMES)}")
+    if payload.get("normalization") != normalization_spec():
+        raise ModelError(
+            f"{path}: trained with normalization {payload.get('normalization')}, this code applies "
+            f"{normalization_spec()}"
+        )
+    name = payload.get("topology")
+    if topology is not None and name != topology:
+        raise ModelError(f"{path}: holds {name}, expected {topology}")
+    try:
+        net = build_network(name, generator=0, n_pool=int(payload.get("n_pool", 2)))
+    except ValueError as exc:
+        raise ModelError(f"{path}: {exc}") from None
+    try:
+        net.load_state_dict(payload["state_dict"], strict=True)
+    except (RuntimeError, KeyError) as exc:
+        raise ModelError(f"{path}: weights do not fit {name} (n_pool {net.topology.n_pool}): {exc}") from None
+    size = payload.get("input_size", {})
+    try:
+        input_size = (int(size["width_px"]), int(size["height_px"]))
+    except (KeyError, TypeError, ValueError):
+        raise ModelError(f"{path}: no valid input_size {size!r}") from None
+    net.eval()
+    return RoadModel(net=net, input_size=input_size, card=dict(payload.get("card", {})))

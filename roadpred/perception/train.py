@@ -1,0 +1,455 @@
+"""``roadpred train``: train a ``topo-{nl}-{nc}-{nf}`` network as the paper does, on the CPU.
+
+Limmer et al. (ITSC 2016), "Training of the CNN":
+
+* **Loss**: multinomial logistic regression (softmax cross-entropy) over class-balanced examples.
+* **Examples**: trained *densely on image crops* (not patch by patch). Each step takes
+  ``crops_per_step`` crops of ``crop_px x crop_px`` output pixels; each crop is placed around a pixel
+  drawn by :class:`~roadpred.perception.data.ClassBalancedSampler` (class uniform, then pixel), so rare
+  classes get crops. Inside the batch ``samples_per_class`` pixels of every class present are drawn
+  (with replacement) and their counts form the per-pixel loss weights; the weighted dense loss equals
+  the mean patch-wise loss over exactly those drawn pixels (``tests/perception/test_data.py`` and
+  ``test_train.py``), at a fraction of the cost because neighbouring patches share their
+  convolutions (``balance="inverse"`` uses the expectation instead: inverse class frequency
+  weights over all crop pixels). See :mod:`roadpred.perception.crops`. The crop's network
+  input is cut from the normalized, padded pyramid of the *whole* image, so the local normalization
+  sees the same context as at inference; crops are aligned to multiples of ``2**(nl - 1)`` pixels.
+* **Optimizer**: SGD with momentum 0.9 and weight decay 5e-4 (the paper is silent; the usual
+  cuda-convnet values), learn rate annealed linearly from ``lr`` to ``final_lr_fraction * lr``.
+* **Initialization**: Gaussian (:func:`~roadpred.perception.network.init_weights`).
+* **Learn rate**: if not given, short mini-trainings (``mini_steps``, same initial weights, same
+  batches) for every rate of ``lr_grid``; the one with the best validation MCC (ties: lower balanced
+  validation loss) is used for the full training.
+* **Bias adjustment**: after training, a coordinate search over the 6 output biases maximizes the
+  multi-class MCC on the validation split (:func:`adjust_biases`; never lowers it).
+
+Determinism: one ``seed`` gives the initial weights (``torch.Generator``) and every batch (a numpy
+Generator per step from ``SeedSequence(seed, spawn_key=(1, step))``), so a run resumed from a
+checkpoint (weights, momentum buffers, step, loss history) ends with the same weights as an
+uninterrupted one; ``torch.use_deterministic_algorithms`` is on while training. Bit-identical
+results need the same torch thread count (``--threads``); other counts differ by float rounding.
+``resume`` with a checkpoint file that does not exist yet starts a fresh run (which writes it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import sys
+from collections.abc import Callable
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from roadpred.errors import RoadpredError
+from roadpred.io import write_bytes_atomic, write_json_atomic
+from roadpred.perception.crops import BALANCE_MODES, CropBatches, batch_loss
+from roadpred.perception.data import (
+    DataError,
+    RoadpredDataset,
+    check_not_evaluation,
+    inverse_frequency_weights,
+    weighted_cross_entropy,
+)
+from roadpred.perception.evaluate import collect_logits, evaluate, frame_logits
+from roadpred.perception.metrics import N_CLASSES, mcc
+from roadpred.perception.modelfile import save_model
+from roadpred.perception.network import MultiScaleCNN, build_network, parse_topology
+
+CHECKPOINT_FORMAT = "roadpred.checkpoint"
+_INIT, _BATCH, _PROBE, _BIAS = 0, 1, 2, 3  # spawn keys of the random streams
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Settings of one training run (validated when built); see the module docstring."""
+
+    topology: str = "topo-1-1-16"
+    n_pool: int = 2
+    steps: int = 1000
+    lr: float | None = None
+    lr_grid: tuple[float, ...] = (0.003, 0.01, 0.03)
+    mini_steps: int = 100
+    momentum: float = 0.9
+    weight_decay: float = 5e-4
+    final_lr_fraction: float = 0.0
+    crop_px: int = 32
+    crops_per_step: int = 8
+    samples_per_class: int = 256
+    balance: str = "sample"
+    seed: int = 0
+    checkpoint_every: int = 100
+    val_max_frames: int = 16
+    bias_max_pixels: int = 500_000
+    mode: str = field(default="dense-crops", init=False)
+
+    def __post_init__(self) -> None:
+        topo = parse_topology(self.topology, n_pool=self.n_pool)
+        align = 2 ** (topo.n_levels - 1)
+        if self.crop_px < align or self.crop_px % align:
+            raise ValueError(f"crop_px must be a positive multiple of 2**(nl-1) = {align}, got {self.crop_px}")
+        for name in ("steps", "mini_steps", "crops_per_step", "samples_per_class", "checkpoint_every",
+                     "val_max_frames", "bias_max_pixels"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.lr is not None and not self.lr > 0:
+            raise ValueError(f"lr must be positive, got {self.lr}")
+        if not self.lr_grid or any(not v > 0 for v in self.lr_grid):
+            raise ValueError(f"lr_grid must hold positive learn rates, got {self.lr_grid}")
+        if not 0 <= self.final_lr_fraction <= 1 or not 0 <= self.momentum < 1 or self.weight_decay < 0:
+            raise ValueError("need 0 <= final_lr_fraction <= 1, 0 <= momentum < 1, weight_decay >= 0")
+        if self.balance not in BALANCE_MODES:
+            raise ValueError(f"balance must be one of {BALANCE_MODES}, got {self.balance!r}")
+        if self.seed < 0:
+            raise ValueError(f"seed must be non-negative, got {self.seed}")
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["lr_grid"] = list(self.lr_grid)
+        return d
+
+
+def _stream(seed: int, *key: int) -> np.random.Generator:
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=key))
+
+
+def initial_network(cfg: TrainConfig) -> MultiScaleCNN:
+    """The Gaussian-initialized network of a run (a function of ``cfg.seed`` only)."""
+    torch_seed = int(np.random.SeedSequence(cfg.seed, spawn_key=(_INIT,)).generate_state(1)[0])
+    return build_network(cfg.topology, generator=torch.Generator().manual_seed(torch_seed), n_pool=cfg.n_pool)
+
+
+@contextmanager
+def deterministic_torch():
+    """Turn on ``torch.use_deterministic_algorithms`` for the block, restoring the previous setting."""
+    previous, warn = torch.are_deterministic_algorithms_enabled(), torch.is_deterministic_algorithms_warn_only_enabled()
+    torch.use_deterministic_algorithms(True, warn_only=True)
+    try:
+        yield
+    finally:
+        torch.use_deterministic_algorithms(previous, warn_only=warn)
+
+
+def make_batches(cfg: TrainConfig, dataset: RoadpredDataset) -> CropBatches:
+    """The crop batch source of a run."""
+    return CropBatches(dataset, parse_topology(cfg.topology, n_pool=cfg.n_pool), crop_px=cfg.crop_px,
+                       crops_per_step=cfg.crops_per_step, samples_per_class=cfg.samples_per_class,
+                       balance=cfg.balance)
+
+
+def learn_rate(lr: float, step: int, total_steps: int, final_fraction: float) -> float:
+    """Linear annealing: ``lr`` at step 0 to ``final_fraction * lr`` at ``total_steps``."""
+    return lr * (1.0 - (1.0 - final_fraction) * step / total_steps)
+
+
+def make_optimizer(net: MultiScaleCNN, cfg: TrainConfig, lr: float) -> torch.optim.SGD:
+    return torch.optim.SGD(net.parameters(), lr=lr, momentum=cfg.momentum, weight_decay=cfg.weight_decay)
+
+
+def run_steps(net, optimizer, source: CropBatches, cfg: TrainConfig, lr: float, *, total: int, start: int,
+              stop: int, losses: list[float], on_step: Callable[[int], None] | None = None) -> None:
+    """SGD steps ``start .. stop - 1`` of a run of ``total`` steps; appends each step's loss."""
+    for step in range(start, stop):
+        for group in optimizer.param_groups:
+            group["lr"] = learn_rate(lr, step, total, cfg.final_lr_fraction)
+        batch = source.batch(_stream(cfg.seed, _BATCH, step))
+        optimizer.zero_grad(set_to_none=True)
+        loss = batch_loss(net, batch)
+        loss.backward()
+        optimizer.step()
+        losses.append(float(loss.detach()))
+        if on_step is not None:
+            on_step(step)
+
+
+def validation_scores(net: MultiScaleCNN, val_data: RoadpredDataset, max_frames: int) -> tuple[float, float]:
+    """``(MCC, class-balanced cross-entropy)`` on the first ``max_frames`` validation frames."""
+    cm = np.zeros((N_CLASSES, N_CLASSES), np.int64)
+    loss_sum = 0.0
+    n = min(len(val_data), max_frames)
+    for i in range(n):
+        logits = frame_logits(net, val_data, i)
+        label = val_data.load_label(i)
+        pred = logits.argmax(0).numpy()
+        valid = label != 255
+        cm += np.bincount(label[valid].astype(np.int64) * N_CLASSES + pred[valid],
+                          minlength=N_CLASSES * N_CLASSES).reshape(N_CLASSES, N_CLASSES)
+        w = torch.from_numpy(inverse_frequency_weights(label[None]))
+        if float(w.sum()) > 0:
+            loss_sum += float(weighted_cross_entropy(logits[None], torch.from_numpy(label[None].astype(np.int64)), w))
+    return mcc(cm), loss_sum / max(n, 1)
+
+
+def choose_learning_rate(cfg: TrainConfig, source: CropBatches, val_data: RoadpredDataset) -> tuple[float, list[dict]]:
+    """Mini-trainings over ``cfg.lr_grid``; returns the chosen rate and one record per rate."""
+    records = []
+    for lr in cfg.lr_grid:
+        net = initial_network(cfg)
+        losses: list[float] = []
+        run_steps(net, make_optimizer(net, cfg, lr), source, cfg, lr, total=cfg.mini_steps, start=0,
+                  stop=cfg.mini_steps, losses=losses)
+        score, val_loss = validation_scores(net, val_data, cfg.val_max_frames)
+        finite = bool(np.isfinite(losses).all()) and np.isfinite(val_loss)
+        records.append({"lr": lr, "val_mcc": score if finite else -1.0, "val_loss": val_loss if finite else None,
+                        "final_train_loss": losses[-1] if finite else None})
+    best = max(records, key=lambda r: (r["val_mcc"], -(r["val_loss"] if r["val_loss"] is not None else np.inf)))
+    return float(best["lr"]), records
+
+
+def adjust_biases(logits: np.ndarray, truth: np.ndarray, *, step_sizes=(2.0, 1.0, 0.5, 0.25, 0.1),
+                  span: int = 4, max_rounds: int = 4) -> tuple[np.ndarray, float, float]:
+    """Coordinate search for output-bias offsets maximizing the multi-class MCC.
+
+    Parameters
+    ----------
+    logits : (N, 6) float
+        Validation logits.
+    truth : (N,) int
+        True classes 0..5.
+    step_sizes : sequence of float
+        Offsets tried per class are ``+-1..span`` times each step size, coarse to fine [logit units].
+        Only the biases of classes present in ``truth`` move: a class missing from the validation data
+        would otherwise be pushed down without bound, which says nothing about its real frequency.
+
+    Returns
+    -------
+    offsets : (6,) float64
+        To add to the output biases; zeros if nothing improves.
+    mcc_before, mcc_after : float
+        ``mcc_after >= mcc_before`` always.
+    """
+    logits = np.asarray(logits, np.float64)
+    truth = np.asarray(truth, np.int64)
+
+    def score(offsets: np.ndarray) -> float:
+        pred = np.argmax(logits + offsets, axis=1)
+        return mcc(np.bincount(truth * N_CLASSES + pred, minlength=N_CLASSES**2).reshape(N_CLASSES, N_CLASSES))
+
+    offsets = np.zeros(N_CLASSES)
+    before = best = score(offsets)
+    for size in step_sizes:
+        for _ in range(max_rounds):
+            improved = False
+            for k in np.unique(truth):
+                for m in [i for j in range(1, span + 1) for i in (j, -j)]:
+                    cand = offsets.copy()
+                    cand[k] += m * size
+                    value = score(cand)
+                    if value > best + 1e-12:
+                        best, offsets, improved = value, cand, True
+            if not improved:
+                break
+    return offsets, before, best
+
+
+@dataclass
+class TrainResult:
+    """Outcome of :func:`train`; ``complete`` is False when stopped early by ``stop_after``."""
+
+    net: MultiScaleCNN
+    lr: float
+    lr_search: list[dict]
+    losses: list[float]
+    steps_done: int
+    complete: bool
+    probe_loss_start: float = float("nan")
+    probe_loss_end: float = float("nan")
+    bias_offsets: list[float] = field(default_factory=list)
+    val_mcc_before_bias: float | None = None
+    val_mcc_after_bias: float | None = None
+    val_metrics: dict | None = None
+
+
+def _save_checkpoint(path: Path, cfg: TrainConfig, lr: float, lr_search, net, optimizer, step: int,
+                     losses: list[float]) -> None:
+    buffer = io.BytesIO()
+    torch.save({"format": CHECKPOINT_FORMAT, "config": cfg.to_dict(), "lr": lr, "lr_search": lr_search,
+                "step": step, "model": net.state_dict(), "optimizer": optimizer.state_dict(),
+                "losses": list(losses)}, buffer)
+    write_bytes_atomic(path, buffer.getvalue())
+
+
+def _load_checkpoint(path: Path, cfg: TrainConfig) -> dict:
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:
+        raise DataError(f"{path}: not a readable training checkpoint ({type(exc).__name__})") from None
+    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
+        raise DataError(f"{path}: not a roadpred training checkpoint")
+    if state["config"] != cfg.to_dict():
+        diff = sorted(k for k, v in cfg.to_dict().items() if state["config"].get(k) != v)
+        raise DataError(f"{path}: checkpoint of a run with other settings ({', '.join(diff)}); cannot resume")
+    return state
+
+
+def train(cfg: TrainConfig, train_data: RoadpredDataset, val_data: RoadpredDataset, *,
+          checkpoint: Path | None = None, resume: bool = False, stop_after: int | None = None,
+          on_step: Callable[[int, float], None] | None = None) -> TrainResult:
+    """Train, optionally resuming from / writing ``checkpoint``; see the module docstring.
+
+    ``stop_after`` ends the run after that many total steps (a checkpoint is written) without the
+    bias adjustment, as an interrupted run would. ``on_step(step, loss)`` reports progress.
+    """
+    check_not_evaluation(train_data.seeds, purpose="training")
+    check_not_evaluation(val_data.seeds, purpose="validation")
+    if len(val_data) == 0:
+        raise DataError("the validation split holds no frames (use more drives, or pass separate validation data)")
+    with deterministic_torch():
+        source = make_batches(cfg, train_data)
+        state = _load_checkpoint(Path(checkpoint), cfg) if resume and checkpoint and Path(checkpoint).exists() else None
+        net = initial_network(cfg)
+        probe = source.batch(_stream(cfg.seed, _PROBE))
+        with torch.no_grad():
+            probe_start = float(batch_loss(net, probe))
+        if state is None:
+            lr, lr_search = (cfg.lr, []) if cfg.lr is not None else choose_learning_rate(cfg, source, val_data)
+            optimizer = make_optimizer(net, cfg, lr)
+            start, losses = 0, []
+        else:
+            lr, lr_search = float(state["lr"]), list(state["lr_search"])
+            net.load_state_dict(state["model"])
+            optimizer = make_optimizer(net, cfg, lr)
+            optimizer.load_state_dict(state["optimizer"])
+            start, losses = int(state["step"]), list(state["losses"])
+        stop = cfg.steps if stop_after is None else min(cfg.steps, stop_after)
+
+        def after_step(step: int) -> None:
+            if on_step is not None:
+                on_step(step, losses[-1])
+            done = step + 1
+            if checkpoint is not None and (done % cfg.checkpoint_every == 0 or done == stop):
+                _save_checkpoint(Path(checkpoint), cfg, lr, lr_search, net, optimizer, done, losses)
+
+        run_steps(net, optimizer, source, cfg, lr, total=cfg.steps, start=start, stop=stop, losses=losses,
+                  on_step=after_step)
+        result = TrainResult(net=net, lr=lr, lr_search=lr_search, losses=losses, steps_done=max(stop, start),
+                             complete=stop >= cfg.steps, probe_loss_start=probe_start)
+        with torch.no_grad():
+            result.probe_loss_end = float(batch_loss(net, probe))
+        if not result.complete:
+            return result
+        logits, truth = collect_logits(net, val_data, max_pixels=cfg.bias_max_pixels, rng=_stream(cfg.seed, _BIAS))
+        offsets, before, after = adjust_biases(logits, truth)
+        with torch.no_grad():
+            net.classifier.bias += torch.as_tensor(offsets, dtype=net.classifier.bias.dtype)
+        result.bias_offsets = [float(v) for v in offsets]
+        result.val_mcc_before_bias, result.val_mcc_after_bias = before, after
+        result.val_metrics = evaluate(net, val_data)
+    return result
+
+
+def data_summary(dataset: RoadpredDataset) -> dict:
+    """What a model card records about a split: folders, fingerprints, drives, seeds, frame count."""
+    return {"folders": [str(r) for r in dataset.manifests],
+            "fingerprints": [m.get("fingerprint") for m in dataset.manifests.values()],
+            "split": dataset.split, "n_frames": len(dataset), "seeds": dataset.seeds,
+            "drives": [list(d) for d in dataset.drives]}
+
+
+def model_card(cfg: TrainConfig, result: TrainResult, train_data: RoadpredDataset, val_data: RoadpredDataset) -> dict:
+    """The card stored in the model file (JSON-ready)."""
+    metrics = None
+    if result.val_metrics is not None:
+        metrics = {k: v for k, v in result.val_metrics.items() if k not in ("confusion", "per_scene")}
+    return _json_safe({"config": cfg.to_dict(), "training_mode": cfg.mode, "seed": cfg.seed, "steps": result.steps_done,
+            "lr": result.lr, "lr_search": result.lr_search,
+            "probe_loss": [result.probe_loss_start, result.probe_loss_end],
+            "bias_offsets": result.bias_offsets, "val_mcc_before_bias": result.val_mcc_before_bias,
+            "val_mcc_after_bias": result.val_mcc_after_bias, "val_metrics": metrics,
+            "data": {"train": data_summary(train_data), "val": data_summary(val_data)}})
+
+
+def _json_safe(value):
+    """Replace non-finite floats (a diverged run) by None, recursively, so the card is valid JSON."""
+    if isinstance(value, float):
+        return value if np.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_json_safe(v) for v in value]
+    return value
+
+
+def _resolution(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--resolution {text!r}: expected WIDTHxHEIGHT, e.g. 320x240") from None
+    return w, h
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Parser of ``roadpred train``."""
+    d = TrainConfig()
+    p = argparse.ArgumentParser(prog="roadpred train", description=(
+        "Train a multi-scale CNN (dense on class-balanced crops, SGD with linear learn-rate annealing, learn "
+        "rate from mini-trainings, output biases tuned for validation MCC) and write a model file."))
+    p.add_argument("--data", type=Path, nargs="+", required=True, metavar="DIR", help="training data set folder(s)")
+    p.add_argument("--val-data", type=Path, nargs="+", default=None, metavar="DIR",
+                   help="validation folder(s), all frames (default: the val split of --data)")
+    p.add_argument("--resolution", type=_resolution, default=None, help="WIDTHxHEIGHT (default native)")
+    p.add_argument("--topology", default=d.topology)
+    p.add_argument("--n-pool", type=int, default=d.n_pool)
+    p.add_argument("--steps", type=int, default=d.steps)
+    p.add_argument("--lr", type=float, default=None, help="learn rate (default: chosen by mini-trainings)")
+    p.add_argument("--lr-grid", type=lambda s: tuple(float(v) for v in s.split(",")), default=d.lr_grid)
+    p.add_argument("--mini-steps", type=int, default=d.mini_steps)
+    p.add_argument("--crop", type=int, default=d.crop_px, help="crop side [output pixels]")
+    p.add_argument("--crops-per-step", type=int, default=d.crops_per_step)
+    p.add_argument("--samples-per-class", type=int, default=d.samples_per_class)
+    p.add_argument("--balance", choices=BALANCE_MODES, default=d.balance,
+                   help="loss weights: counts of a class-balanced pixel draw, or inverse class frequency")
+    p.add_argument("--seed", type=int, default=d.seed)
+    p.add_argument("--checkpoint", type=Path, default=None, help="checkpoint file (written every 100 steps)")
+    p.add_argument("--checkpoint-every", type=int, default=d.checkpoint_every)
+    p.add_argument("--resume", action="store_true", help="continue from --checkpoint")
+    p.add_argument("--out", type=Path, required=True, metavar="MODEL.pt")
+    p.add_argument("--threads", type=int, default=None, metavar="N",
+                   help="torch CPU threads (default torch's choice; 1 is much faster on a busy shared machine)")
+    return p
+
+
+def run(args: argparse.Namespace, on_step: Callable[[int, float], None] | None = None) -> dict:
+    """Execute parsed arguments: train, write the model file and ``<out>.json`` (its card); returns the card."""
+    if getattr(args, "threads", None) is not None:  # the command-line edge sets torch's thread count
+        torch.set_num_threads(max(1, args.threads))
+    try:
+        cfg = TrainConfig(topology=args.topology, n_pool=args.n_pool, steps=args.steps, lr=args.lr,
+                          lr_grid=args.lr_grid, mini_steps=args.mini_steps, crop_px=args.crop,
+                          crops_per_step=args.crops_per_step, samples_per_class=args.samples_per_class,
+                          balance=args.balance, seed=args.seed, checkpoint_every=args.checkpoint_every)
+    except ValueError as exc:
+        raise DataError(str(exc)) from None
+    if args.resume and args.checkpoint is None:
+        raise DataError("--resume needs --checkpoint")
+    train_data = RoadpredDataset(args.data, split="train", resolution=args.resolution)
+    if args.val_data:
+        val_data = RoadpredDataset(args.val_data, split="all", resolution=train_data.resolution)
+    else:
+        val_data = RoadpredDataset(args.data, split="val", resolution=train_data.resolution)
+    result = train(cfg, train_data, val_data, checkpoint=args.checkpoint, resume=args.resume, on_step=on_step)
+    card = model_card(cfg, result, train_data, val_data)
+    save_model(args.out, result.net, input_size=train_data.resolution, card=card)
+    write_json_atomic(args.out.with_suffix(".json"), card)
+    return card
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command-line entry; reports progress on stderr, the summary on stdout."""
+    args = build_parser().parse_args(argv)
+
+    def report(step: int, loss: float) -> None:
+        if (step + 1) % 50 == 0:
+            sys.stderr.write(f"step {step + 1}: loss {loss:.4f}\n")
+
+    try:
+        card = run(args, on_step=report)
+    except RoadpredError as exc:
+        sys.stderr.write(f"roadpred train: error: {exc}\n")
+        return 2
+    sys.stdout.write(f"{args.out}: {card['steps']} steps, lr {card['lr']:g}, validation MCC "
+                     f"{card['val_mcc_before_bias']:.3f} -> {card['val_mcc_after_bias']:.3f} after bias adjustment\n")
+    return 0

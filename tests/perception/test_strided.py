@@ -1,0 +1,33 @@
+"""Strided fast mode: exact on its grid, cheap approximation elsewhere."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from roadpred.perception.dense import dense_logits
+from roadpred.perception.network import build_network
+from roadpred.perception.strided import strided_logits
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
+
+@pytest.mark.parametrize("name, height, width", [("topo-1-1-16", 41, 57), ("topo-1-3-16", 40, 56), ("topo-3-1-16", 43, 61)])
+def test_strided_equals_dense_on_its_grid(name, height, width):
+    gen = torch.Generator().manual_seed(0)
+    net = build_network(name, generator=gen)
+    image = torch.rand(2, 1, height, width, generator=gen)
+    with torch.no_grad():
+        dense, fast = dense_logits(net, image), strided_logits(net, image)
+    assert fast.shape == dense.shape
+    step = 2**net.topology.n_pool * 2 ** (net.topology.n_levels - 1)  # every level pixel on its grid
+    grid = (slice(None), slice(None), slice(None, None, step), slice(None, None, step))
+    assert float((dense[grid] - fast[grid]).abs().max()) <= 1e-4
+    assert float(dense[grid].std()) > 1e-3
+    assert float((dense - fast).abs().max()) > 1e-3  # elsewhere it is an approximation
+
+
+def test_strided_rejects_bad_images():
+    net = build_network("topo-1-1-16", generator=0)
+    with pytest.raises(ValueError, match="float"):
+        strided_logits(net, torch.zeros(1, 1, 8, 8, dtype=torch.uint8))
