@@ -12,3 +12,16 @@ except PackageNotFoundError:  # running from a source tree without installation
     __version__ = "0.0.0+unknown"
 
 __all__ = ["__version__"]
+
+
+def _register_environments() -> None:
+    """Register ``roadpred/RuralNight-v0`` with gymnasium (the environment itself loads on make)."""
+    try:
+        from gymnasium.envs.registration import register, registry
+    except ImportError:  # gymnasium comes with highway-env; without it there is simply no environment
+        return
+    if "roadpred/RuralNight-v0" not in registry:
+        register(id="roadpred/RuralNight-v0", entry_point="roadpred.env:RuralNightEnv")
+
+
+_register_environments()

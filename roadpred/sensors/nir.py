@@ -58,6 +58,7 @@ from roadpred.sensors import nir_weather as nw
 from roadpred.sensors.camera import (
     CameraModel,
     EgoPose,
+    as_ego_pose,
     camera_position_ego,
     ego_to_world_matrix,
 )
@@ -226,6 +227,7 @@ class NirRenderer:
 
         self._pr = pyrender
         self.world = world
+        self._override: tuple | None = None  # (pose, tick, t_s, speed) while render_pose runs
         self.camera = camera
         self.renderer = renderer
         self.seed = int(world.seed)
@@ -283,15 +285,25 @@ class NirRenderer:
 
     # ------------------------------------------------------------------------------------ per frame
     def ego_pose(self, frame: int) -> EgoPose:
-        """See :func:`ego_pose_at`."""
+        """See :func:`ego_pose_at` (or the pose given to :meth:`render_pose`)."""
+        if self._override is not None:
+            return self._override[0]
         return ego_pose_at(self.world, frame)
+
+    def _tick(self, frame: int) -> int:
+        return self._override[1] if self._override is not None else frame_tick(self.world, frame)
+
+    def _time_speed(self, frame: int) -> tuple[float, float]:
+        if self._override is not None:
+            return self._override[2], self._override[3]
+        return float(self.world.frame_times_s[frame]), float(self.world.ego.speed_mps[frame_tick(self.world, frame)])
 
     def agent_poses(self, frame: int) -> tuple[np.ndarray, np.ndarray]:
         """Active agents at ``frame``: indices (K,) and (K, 4) ``x, y, z, yaw`` of their box's bottom centre.
 
         ``z`` is the road height at the nearest centreline sample (the road has no cross slope).
         """
-        k = frame_tick(self.world, frame)
+        k = self._tick(frame)
         tr = self.world.traffic
         idx = np.flatnonzero(tr.active[k]) if tr.n_agents else np.zeros(0, np.int64)
         xy = np.column_stack([tr.x_m[k, idx], tr.y_m[k, idx]])
@@ -443,8 +455,7 @@ class NirRenderer:
                                sigma).reshape(coarse.shape)
             radiance += cv2.resize(veil, (w, h), interpolation=cv2.INTER_LINEAR)
         self._add_headlamps(radiance, depth, label, frame, pose)
-        t_s = float(self.world.frame_times_s[frame])
-        speed = float(self.world.ego.speed_mps[frame_tick(self.world, frame)])
+        t_s, speed = self._time_speed(frame)
         for kind, intensity, base in ((nw.SNOWFLAKES, weather.snow, self._flake_base),
                                       (nw.RAINDROPS, weather.rain, self._drop_base)):
             n = int(round(kind.count * intensity))
@@ -504,6 +515,21 @@ class NirRenderer:
         nir = expose(layers.radiance, self.look, self._vignette, frame_rng(self.seed, frame))
         clock("sensor")
         return nir, layers.label, layers.depth
+
+    def render_pose(self, pose: EgoPose | tuple[float, ...], t_s: float, speed_mps: float, frame_id: int
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Like :meth:`render`, from any ego pose (an interactive ego, e.g. the gym environment).
+
+        Other road users are shown as recorded at the simulation tick nearest ``t_s``; ``frame_id`` keys
+        the per-frame noise (a pure function of the seed and ``frame_id``).
+        """
+        ticks = self.world.ego.t_s
+        tick = int(np.clip(np.searchsorted(ticks, t_s - 0.5 * self.world.tick_s), 0, len(ticks) - 1))
+        self._override = (as_ego_pose(pose), tick, float(t_s), float(speed_mps))
+        try:
+            return self.render(frame_id)
+        finally:
+            self._override = None
 
 
 class _Clock:
