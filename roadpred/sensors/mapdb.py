@@ -1,8 +1,9 @@
 """A commercial-style map database made from the true road.
 
 Shape points of the road centreline are placed the way map makers do: sparse on straights, denser in
-curves, with the spacing that keeps the chord (sagitta) error within a tolerance, ``sqrt(8 tol R)``,
-clipped to ``[min_spacing_m, max_spacing_m]`` and jittered by +-30 %. Each point is then displaced by
+curves, with the spacing that keeps the chord (sagitta) error within a tolerance, ``sqrt(8 tol R)``
+for the tightest radius of the segment, clipped to ``[min_spacing_m, max_spacing_m]`` and shortened
+by up to 30 % at random. Each point is then displaced by
 white noise (``noise_m`` per axis) plus a slowly varying systematic offset (a Gauss-Markov process
 along the road with correlation length 300 m and std ``offset_sigma_m`` per axis) - the digitizing
 error of the provider. Meta-information: lane count, lane width (rounded to the map's 0.25 m), road
@@ -14,7 +15,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import maximum_filter1d
 
 from roadpred.geo import UTM_ZONE, local_to_utm
 from roadpred.scene import MapConfig
@@ -34,16 +34,27 @@ class MapErrors:
 
 
 def shape_point_stations(road: Road, cfg: MapConfig, rng: np.random.Generator) -> np.ndarray:
-    """Stations [m] of the shape points along the centreline, first and last included."""
+    """Stations [m] of the shape points along the centreline, first and last included.
+
+    Each step is the longest that keeps the chord error of the segment within the tolerance, judged
+    by the largest curvature *over the whole segment* (``sqrt(8 tol / kappa_max)``), clipped to
+    ``[min_spacing_m, max_spacing_m]`` and shortened by a random factor in [0.7, 1] (irregular spacing).
+    """
     c = road.centreline
-    step = float(np.median(np.diff(c.s)))
-    kappa = maximum_filter1d(np.abs(c.curvature_1pm), size=max(1, int(20.0 / step)) | 1, mode="nearest")
-    spacing = np.clip(np.sqrt(8.0 * cfg.chord_tolerance_m / np.maximum(kappa, 1e-9)), cfg.min_spacing_m,
-                      cfg.max_spacing_m)
+    kappa = np.abs(c.curvature_1pm)
     stations = [0.0]
     while True:
         s = stations[-1]
-        nxt = s + float(np.interp(s, c.s, spacing)) * float(rng.uniform(0.7, 1.3))
+        step = cfg.max_spacing_m
+        for _ in range(4):  # shrink until the segment's own curvature allows the step
+            sel = (c.s >= s) & (c.s <= s + step)
+            kmax = float(kappa[sel].max()) if sel.any() else 0.0
+            allowed = np.sqrt(8.0 * cfg.chord_tolerance_m / kmax) if kmax > 0 else cfg.max_spacing_m
+            new_step = float(np.clip(allowed, cfg.min_spacing_m, cfg.max_spacing_m))
+            if new_step >= step:
+                break
+            step = new_step
+        nxt = s + step * float(rng.uniform(0.7, 1.0))
         if nxt >= c.length_m - 0.5 * cfg.min_spacing_m:
             break
         stations.append(nxt)

@@ -1,0 +1,237 @@
+"""Localization report: raw GPS vs radar/map matching, and the road course without optical map.
+
+Usage::
+
+    .venv/bin/python bench/localization_report.py [--scenes A B ...] [--json OUT.json] [--figure FIG.png]
+                                                  [--figure-frames N ...] [--pf-seed 0]
+                                                  [--map-noise-m X] [--map-offset-sigma-m X]
+
+For each scene (letters A-E map to ``scenes/<letter>_*.toml``) it simulates the sensors, runs the
+localization chain (:mod:`roadpred.localization.localizer`) and scores against the truth:
+
+* localization error of the raw GPS (latest valid fix) and of the matched pose, split into the
+  *longitudinal* and *lateral* components in the true ego frame [m]: median and 95th percentile of
+  the absolute values over the frames (GPS: only frames with a fix); ``absolute`` against the true
+  pose, ``map_frame_*`` against the true pose moved by the map's local displacement (the pose that
+  lays the map onto the true road: the error relative to the map, which the road course sees);
+* the road course without optical map: per frame and look-ahead distance ``d``,
+  ``|estimated ego-lane-centre offset - true trajectory offset|`` in the true ego frame (issue 8's
+  metric, after Schuele 2013), averaged over the distances of a bin and over the frames (0-30, 30-60,
+  60-100 m); also against the true lane centre. Invalid estimates are counted, not dropped;
+* the share of degraded frames.
+
+``--figure`` writes a Fig. 3-like picture: the grid map in the odometry frame at the chosen frames, with
+the matched digital map (centreline, borders, reflector bands, ego lane) and the true road borders
+over it. ``--map-noise-m`` / ``--map-offset-sigma-m`` override the scene's map errors (what-if runs).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from roadpred.geo import utm_to_local  # noqa: E402
+from roadpred.localization.localizer import Localizer  # noqa: E402
+from roadpred.scene import load_scene, scene_from_dict  # noqa: E402
+from roadpred.sensors.suite import simulate_sensors  # noqa: E402
+from roadpred.world.world import build_world  # noqa: E402
+
+BINS = ((0, 30), (30, 60), (60, 100))
+
+
+def scene_path(letter: str) -> Path:
+    hits = sorted((ROOT / "scenes").glob(f"{letter}_*.toml"))
+    if not hits:
+        raise SystemExit(f"no scene file scenes/{letter}_*.toml")
+    return hits[0]
+
+
+def ego_frame_error(truth_pose, xy) -> tuple[float, float]:
+    """(longitudinal, lateral) components [m] of ``xy - truth`` in the true ego frame."""
+    c, s = np.cos(truth_pose[2]), np.sin(truth_pose[2])
+    dx, dy = xy[0] - truth_pose[0], xy[1] - truth_pose[1]
+    return c * dx + s * dy, -s * dx + c * dy
+
+
+def run_scene(scene, rng_seed: int, keep_frames=(), config=None, world=None, suite=None):
+    """Run the chain over a scene; returns (world, suite, frames, {frame: grid snapshot} for ``keep_frames``)."""
+    world = build_world(scene) if world is None else world
+    suite = simulate_sensors(world) if suite is None else suite
+    m = scene.map
+    loc = Localizer(suite.odometry, suite.gnss, suite.map_db, suite.radar_scans, suite.radar.mount,
+                    m.utm_origin_easting_m, m.utm_origin_northing_m, np.random.default_rng(rng_seed), config)
+    frames, snapshot = [], {}
+    for f, t in enumerate(world.frame_times_s):
+        frames.append(loc.step(float(t)))
+        if f in keep_frames:
+            snapshot[f] = (loc.grid.occupancy().copy(), loc.grid.origin_xy.copy(), loc.grid.config.cell_m, loc.map,
+                        frames[-1])
+    return world, suite, frames, snapshot
+
+
+def map_error_at(suite, s_road_m) -> np.ndarray:
+    """Displacement (2,) [m, local frame] of the map database against the true road at station ``s_road_m``:
+    the drawn offset plus point noise, interpolated between the shape points (truth; bench only)."""
+    e = suite.map_errors
+    total = e.offset_m + e.noise_m
+    return np.array([np.interp(s_road_m, e.s_m, total[:, 0]), np.interp(s_road_m, e.s_m, total[:, 1])])
+
+
+def evaluate(world, suite, frames) -> dict:
+    """Scores of one run (module docstring). ``map_frame`` errors are taken against the truth moved by
+    the local map displacement, i.e. the pose that lays the map onto the true road: the error of the
+    localization *relative to the map*, which is what the map-based road course depends on."""
+    m = world.scene.map
+    gx, gy = utm_to_local(suite.gnss.easting_m, suite.gnss.northing_m, m.utm_origin_easting_m, m.utm_origin_northing_m)
+    errs = {(who, frame): [] for who in ("gps", "matched") for frame in ("absolute", "map_frame")}
+    course = {"trajectory": [], "ego_lane_centre": []}
+    invalid = 0
+    for f, fr in enumerate(frames):
+        truth = np.asarray(world.ego_pose(f))
+        aligned = truth.copy()
+        aligned[:2] += map_error_at(suite, float(world.ego.s_road_m[world.frame_ticks[f]]))
+        ok = np.flatnonzero(suite.gnss.valid & (suite.gnss.t_s <= fr.t_s + 1e-9))
+        if ok.size and fr.t_s - suite.gnss.t_s[ok[-1]] < 1.0:
+            g = (gx[ok[-1]], gy[ok[-1]])
+            errs["gps", "absolute"].append(ego_frame_error(truth, g))
+            errs["gps", "map_frame"].append(ego_frame_error(aligned, g))
+        if not np.isfinite(fr.pose).all():
+            continue
+        errs["matched", "absolute"].append(ego_frame_error(truth, fr.pose[:2]))
+        errs["matched", "map_frame"].append(ego_frame_error(aligned, fr.pose[:2]))
+        rc = world.road_course(f, fr.lookahead_m)
+        # the course is what the car believes in its own frame: compared as it is (issue 8's metric)
+        est = fr.lane_centre_m
+        invalid += int(np.sum(~fr.valid & (fr.lookahead_m <= 30)))
+        for name in course:
+            course[name].append(np.abs(est - rc.lateral_m[name]))
+    out = {"frames": len(frames), "degraded_share": float(np.mean([fr.degraded for fr in frames]))}
+    for who in ("gps", "matched"):
+        out[who] = {"n": len(errs[who, "absolute"])}
+        for frame in ("absolute", "map_frame"):
+            e = np.array(errs[who, frame]).reshape(-1, 2)
+            key = "" if frame == "absolute" else "map_frame_"
+            out[who][f"{key}longitudinal_m"] = _stats(e[:, 0])
+            out[who][f"{key}lateral_m"] = _stats(e[:, 1])
+    x = frames[0].lookahead_m
+    for name, errs_c in course.items():
+        e = np.array(errs_c)
+        out[f"road_course_vs_{name}_m"] = {
+            f"{a}-{b}": float(np.nanmean(e[:, (x >= a) & (x <= b)])) for a, b in BINS}
+    out["road_course_invalid_0_30"] = invalid
+    return out
+
+
+def _stats(v) -> dict:
+    a = np.abs(np.asarray(v, dtype=float))
+    if a.size == 0:
+        return {"median": None, "p95": None}
+    return {"median": float(np.median(a)), "p95": float(np.percentile(a, 95))}
+
+
+def figure(snapshots: dict, world, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(snapshots), figsize=(8 * len(snapshots), 8.5), squeeze=False)
+    for ax, (frame, snap) in zip(axes[0], sorted(snapshots.items()), strict=True):
+        _panel(ax, snap, world, frame)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def _panel(ax, snapshot, world, frame: int) -> None:
+    occ, origin, cell, dmap, fr = snapshot
+    # transform local-frame curves into the odometry frame: odo = E + R(eh - h)(p - P)
+    P, E = fr.pose, fr.odometry_pose
+    a = E[2] - P[2]
+    ca, sa = np.cos(a), np.sin(a)
+
+    def to_odo(pts):
+        r = pts - P[:2]
+        return np.stack([E[0] + ca * r[:, 0] - sa * r[:, 1], E[1] + sa * r[:, 0] + ca * r[:, 1]], axis=1)
+
+    s0 = fr.map_state[0]
+    s = np.linspace(max(0.0, s0 - 60), min(dmap.length_m, s0 + 100), 400)
+    border = dmap.meta.left_border_offset_m
+    ext = (origin[0], origin[0] + occ.shape[0] * cell, origin[1], origin[1] + occ.shape[1] * cell)
+    ax.imshow(occ.T, origin="lower", extent=ext, cmap="gray_r", vmin=0, vmax=1)
+    for off, style, label in ((0.0, "b--", "map centreline"), (border, "b-", "map borders"),
+                              (-border, "b-", None), (border + 1.25, "c:", "reflector band"),
+                              (-(border + 1.25), "c:", None), (dmap.meta.lane_centre_offset_m(0), "g-.", "map ego lane")):
+        q = to_odo(dmap.offset_points(s, off))
+        ax.plot(q[:, 0], q[:, 1], style, lw=1.2, label=label)
+    truth = world.ego_pose(frame)
+    c = world.road.centreline
+    sel = np.abs(c.s - world.ego.s_road_m[world.frame_ticks[frame]]) < 100
+    for name in ("left_border", "right_border"):
+        pts = world.road.curve_points(name)[sel]
+        q = to_odo_truth(pts, truth, E)
+        ax.plot(q[:, 0], q[:, 1], "r-", lw=0.8, alpha=0.8, label="true border" if name == "left_border" else None)
+    ax.plot(E[0], E[1], "m^", ms=10, label="ego")
+    ax.set_xlim(E[0] - 70, E[0] + 70)
+    ax.set_ylim(E[1] - 70, E[1] + 70)
+    ax.set_aspect("equal")
+    ax.set_xlabel("odometry x [m]")
+    ax.set_ylabel("odometry y [m]")
+    ax.set_title(f"{world.scene.name} frame {frame}: radar grid map (log-odds / max) with the matched digital map\n"
+                 f"fit score {fr.score:.2f}, std (s, d) = ({fr.std[0]:.2f}, {fr.std[1]:.2f}) m", fontsize=10)
+    ax.legend(loc="upper right", fontsize=8)
+
+
+def to_odo_truth(pts, truth, E):
+    """Local-frame points -> odometry frame, using the *true* pose at the frame (for the truth overlay)."""
+    a = E[2] - truth[2]
+    ca, sa = np.cos(a), np.sin(a)
+    r = pts - np.asarray(truth[:2])
+    return np.stack([E[0] + ca * r[:, 0] - sa * r[:, 1], E[1] + sa * r[:, 0] + ca * r[:, 1]], axis=1)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--scenes", nargs="+", default=["A"])
+    p.add_argument("--json", type=Path, default=None)
+    p.add_argument("--figure", type=Path, default=None)
+    p.add_argument("--figure-frames", type=int, nargs="+", default=[100, 250])
+    p.add_argument("--pf-seed", type=int, default=0)
+    p.add_argument("--map-noise-m", type=float, default=None, help="override [map] noise_m (what-if)")
+    p.add_argument("--map-offset-sigma-m", type=float, default=None, help="override [map] offset_sigma_m")
+    args = p.parse_args(argv)
+    results = {}
+    for letter in args.scenes:
+        scene = load_scene(scene_path(letter))
+        overrides = {k: v for k, v in (("noise_m", args.map_noise_m), ("offset_sigma_m", args.map_offset_sigma_m))
+                     if v is not None}
+        if overrides:
+            data = scene.model_dump()
+            data["map"].update(overrides)
+            scene = scene_from_dict(data, f"{letter} with map {overrides}")
+        t0 = time.perf_counter()
+        keep = tuple(args.figure_frames) if (args.figure is not None and letter == args.scenes[0]) else ()
+        world, suite, frames, snap = run_scene(scene, args.pf_seed, keep)
+        res = evaluate(world, suite, frames)
+        res["map_config"] = {"noise_m": scene.map.noise_m, "offset_sigma_m": scene.map.offset_sigma_m}
+        results[letter] = res  # no timings in the JSON: it is deterministic
+        print(f"{letter} ({time.perf_counter() - t0:.1f} s for world, sensors and chain): {json.dumps(res, indent=1)}")
+        if snap:
+            figure(snap, world, args.figure)
+            print(f"figure written to {args.figure}")
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(results, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

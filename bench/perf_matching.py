@@ -1,0 +1,62 @@
+"""Time one map-matching update (grid fit + GPS + resampling) with 1,000 particles.
+
+Usage: ``.venv/bin/python bench/perf_matching.py [--particles 1000] [--repeat 200]``. Builds a
+synthetic straight-and-curve road, a grid map with reflector lines along both borders, and times
+:meth:`MapMatcher.predict` + :meth:`MapMatcher.update` (the issue's target: well under 5 ms).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from roadpred.localization.digital_map import DigitalMap, RoadMeta  # noqa: E402
+from roadpred.localization.gridmap import RadarGridMap  # noqa: E402
+from roadpred.localization.matching import MapMatcher, MatchingConfig, grid_fit_score, padded_occupancy  # noqa: E402
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--particles", type=int, default=1000)
+    p.add_argument("--repeat", type=int, default=200)
+    args = p.parse_args(argv)
+    rng = np.random.default_rng(0)
+    theta = np.linspace(0.0, 0.8, 30)
+    pts = np.column_stack([300.0 * np.sin(theta), 300.0 * (1 - np.cos(theta))])
+    dmap = DigitalMap(pts, RoadMeta(2, 3.25))
+    grid = RadarGridMap(centre_xy=dmap.offset_points(np.array([100.0]), 0.0)[0])
+    s = np.linspace(40.0, 160.0, 600)
+    for off in (3.6, -3.6):
+        xy = dmap.offset_points(s, off)
+        grid.logodds[((xy[:, 0] - grid.origin_xy[0]) / 0.5).astype(int), ((xy[:, 1] - grid.origin_xy[1]) / 0.5).astype(int)] = 3.5
+    x, y, h, _ = dmap.evaluate(100.0)
+    ego = np.array([float(x), float(y), float(h)])
+    pf = MapMatcher(dmap, MatchingConfig(n_particles=args.particles), rng)
+    pf.initialize_from_gps(ego[:2], 3.0)
+    for _ in range(10):
+        pf.update(grid, ego, ego[:2], 3.0)
+    t0 = time.perf_counter()
+    for _ in range(args.repeat):
+        pf.predict((0.0, 0.0, 0.0))
+        pf.update(grid, ego, ego[:2] + rng.normal(0, 3, 2), 3.0)
+    dt = (time.perf_counter() - t0) / args.repeat
+    occ = padded_occupancy(grid)
+    cfg = pf.config
+    t0 = time.perf_counter()
+    for _ in range(args.repeat):
+        grid_fit_score(pf.table, pf.s, pf.d, pf.psi, occ, grid.origin_xy, 0.5, ego, cfg.stations_m, pf._offsets,
+                       pf._band, cfg.surface_weight)
+    dt_fit = (time.perf_counter() - t0) / args.repeat
+    print(f"{args.particles} particles, {cfg.stations_m.size} stations x {pf._offsets.size} offsets: "
+          f"predict+update {dt * 1e3:.2f} ms, grid_fit_score alone {dt_fit * 1e3:.2f} ms")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,523 @@
+"""Map matching: a particle filter that fits the radar grid map into the digital map (paper, "Map Matching").
+
+State of one particle: the ego pose *relative to the digital map* (a road-aligned, Frenet-type frame)
+
+* ``s_m``: arc length of the ego's foot point on the map centreline [m];
+* ``d_m``: lateral offset of the ego from the centreline, left positive [m];
+* ``psi_rad``: heading error, ego heading minus the road heading at ``s_m`` [rad].
+
+The ego drives in the map's shape-point order (increasing ``s``, :class:`roadpred.sensors.records.MapDatabase`).
+
+Cycle (:class:`MapMatcher`)
+---------------------------
+1. *Initialize* from a GPS fix (``s`` normal about the fix's projection with the GPS sigma, ``d``
+   uniform across the road, ``psi`` normal) or from a given prior pose.
+2. *Predict* with the ego-motion filter's relative motion ``(dx_m, dy_m, dheading_rad)`` between two
+   frames (ego frame at the earlier one): each particle's pose is moved rigidly and projected back
+   onto the map (:func:`propagate`), plus process noise (map errors vary along the road, and the
+   odometry drifts).
+3. *Weight* by how well the grid map fits the map's expected reflector lines
+   (:func:`grid_fit_score`, three features in the spirit of Szczot et al. 2010), times a weak GPS
+   likelihood (:func:`gps_log_likelihood`; a fix far from the cloud is ignored as an outlier).
+4. *Resample* with the seeded low-variance resampler when the effective sample size drops below
+   ``ess_fraction * N``; after resampling, a small share of particles is re-drawn about the GPS fix
+   (sensor-resetting localization, Lenser & Veloso 2000), so that a wrong prior or a long
+   divergence is recovered from.
+
+Features (:func:`grid_fit_score`), sampled at stations ``ds`` behind and ahead of the ego along the map
+-----------------------------------------------------------------------------------------------
+* **left and right reflector bands**: occupancy just outside the map's road borders
+  (``+-(B + b)`` for the band offsets ``b``, default 0.25, 0.75, 1.25 m, ``B = lane_count *
+  lane_width / 2``), the maximum over the band per station. The grass-verge edge, delineator posts
+  and guardrails all stand there, whatever the exact distance of each, so the band's maximum
+  answers "is there a reflector line where the map says the road ends?". Left and right count
+  separately (mean of both), so a guardrail on one side does not decide alone.
+* **free road surface** (penalty): mean occupancy at lateral offsets across the paved road
+  (``+-(B - surface_margin)`` and 0). Moving vehicles are removed by Doppler, so the road is free
+  of static echoes; a pose that puts the verge line onto the road is wrong. This sharpens the
+  lateral fit (a shifted pose moves one side's verge line onto the road) and suppresses the
+  otherwise equally good "one lane off" pose.
+
+The score ``mean(bands) - surface_weight * mean(surface)`` lies in [-1, 1]; its log-likelihood is
+``score / temperature`` (the grid cells are correlated between frames, so this is a tempered
+pseudo-likelihood, not a sensor model). Everything is vectorized over particles x stations x offsets.
+The GPS term uses an inflated sigma and gates outliers (:class:`MatchingConfig`).
+
+Limits (measured with bench/localization_report.py): the fit fixes ``d`` and ``psi`` tightly, but ``s``
+only where the road's curvature changes; on straights and constant-radius arcs ``s`` follows the GPS
+and odometry, and the map's shape-point noise can make spurious longitudinal locks.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from roadpred.localization.digital_map import DigitalMap
+from roadpred.localization.gridmap import RadarGridMap
+from roadpred.localization.resampling import effective_sample_size, low_variance_resample
+
+
+@dataclass(frozen=True)
+class MatchingConfig:
+    """Particle-filter parameters (validated when built).
+
+    Attributes
+    ----------
+    n_particles : int
+    station_start_m, station_stop_m, station_step_m : float
+        Feature stations along the map relative to the ego [m] (default -20..40 m every 2 m).
+    band_offsets_m : tuple of float
+        Reflector-band offsets outside the map border [m].
+    surface_margin_m : float
+        The road-surface samples stay this far inside the map borders [m].
+    surface_weight : float
+        Weight of the free-surface penalty.
+    temperature : float
+        Score-to-log-likelihood divisor.
+    gps_sigma_scale : float
+        The GPS likelihood uses ``gps_sigma_scale * sigma_m`` (the GPS error is correlated over a
+        minute, so each fix carries much less information than its stated sigma suggests).
+    init_heading_std_rad : float
+    noise_s_m, noise_s_rel, noise_d_m, noise_psi_rad : float
+        Process noise per prediction: ``s`` std ``noise_s_m + noise_s_rel * |ds|`` [m], ``d`` std [m],
+        ``psi`` std [rad].
+    ess_fraction : float
+        Resample when ESS < ``ess_fraction * n_particles``.
+    inject_fraction : float
+        Share of particles re-drawn about the GPS fix after each resampling.
+    max_abs_heading_rad : float
+        Heading errors are clipped to this [rad].
+    lateral_margin_m : float
+        ``d`` is clipped to ``+-(B + lateral_margin_m)`` (the ego is on or beside the road).
+    table_step_m : float
+        Sampling step of the map table used by the vectorized code [m].
+    gps_gate_sigma : float
+        A GPS fix farther than ``gps_gate_sigma * gps_sigma_scale * sigma_m`` from the cloud's mean
+        position is ignored as an outlier (:attr:`MapMatcher.last_gps_gated`).
+    decorrelation_m : float
+        If > 0, the grid log-likelihood of an update is scaled by ``min(1, travelled / decorrelation_m)``
+        (successive frames see mostly the same grid and map errors, so their evidence is not
+        independent). Off by default: measured on scenes A and D (3 seeds each), 10 m made the
+        longitudinal error smaller on A (median 0.7-1.3 m instead of 0.3-2.2 m) but the road course
+        at 0-30 m worse (0.36-0.42 m instead of 0.23 m).
+    """
+
+    n_particles: int = 1000
+    station_start_m: float = -20.0
+    station_stop_m: float = 40.0
+    station_step_m: float = 2.5
+    band_offsets_m: tuple[float, ...] = (0.25, 0.75, 1.25)
+    surface_margin_m: float = 1.0
+    surface_weight: float = 1.0
+    temperature: float = 0.1
+    gps_sigma_scale: float = 3.0
+    init_heading_std_rad: float = 0.03
+    noise_s_m: float = 0.05
+    noise_s_rel: float = 0.003
+    noise_d_m: float = 0.04
+    noise_psi_rad: float = 0.002
+    ess_fraction: float = 0.5
+    inject_fraction: float = 0.02
+    max_abs_heading_rad: float = 0.3
+    lateral_margin_m: float = 1.5
+    decorrelation_m: float = 0.0
+    gps_gate_sigma: float = 5.0
+    table_step_m: float = 0.25
+
+    def __post_init__(self) -> None:
+        if int(self.n_particles) != self.n_particles or self.n_particles < 10:
+            raise ValueError(f"MatchingConfig.n_particles must be an integer >= 10, got {self.n_particles!r}")
+        if not self.station_stop_m > self.station_start_m or not self.station_step_m > 0.0:
+            raise ValueError("MatchingConfig stations need station_stop_m > station_start_m and station_step_m > 0")
+        if len(self.band_offsets_m) == 0:
+            raise ValueError("MatchingConfig.band_offsets_m must name at least one offset")
+        for name in ("temperature", "gps_sigma_scale", "table_step_m", "max_abs_heading_rad", "gps_gate_sigma"):
+            value = getattr(self, name)
+            if not np.isfinite(value) or value <= 0.0:
+                raise ValueError(f"MatchingConfig.{name} must be finite and > 0, got {value!r}")
+        for name in ("surface_margin_m", "surface_weight", "init_heading_std_rad", "noise_s_m", "noise_s_rel",
+                     "noise_d_m", "noise_psi_rad", "lateral_margin_m", "decorrelation_m"):
+            value = getattr(self, name)
+            if not np.isfinite(value) or value < 0.0:
+                raise ValueError(f"MatchingConfig.{name} must be finite and >= 0, got {value!r}")
+        if not 0.0 < self.ess_fraction <= 1.0:
+            raise ValueError(f"MatchingConfig.ess_fraction must be in (0, 1], got {self.ess_fraction!r}")
+        if not 0.0 <= self.inject_fraction < 0.5:
+            raise ValueError(f"MatchingConfig.inject_fraction must be in [0, 0.5), got {self.inject_fraction!r}")
+
+    @property
+    def stations_m(self) -> np.ndarray:
+        """(J,) feature stations relative to the ego [m]."""
+        return np.arange(self.station_start_m, self.station_stop_m + 1e-9, self.station_step_m)
+
+
+@dataclass(frozen=True, eq=False)
+class MapTable:
+    """The digital map sampled every ``step_m`` from s = 0 (all arrays (M,)): centreline ``x_m``,
+    ``y_m`` [m], unwrapped ``heading_rad``, ``curvature_1pm``; for vectorized look-ups."""
+
+    step_m: float
+    x_m: np.ndarray
+    y_m: np.ndarray
+    heading_rad: np.ndarray
+    curvature_1pm: np.ndarray
+
+    @classmethod
+    def from_map(cls, digital_map: DigitalMap, step_m: float) -> MapTable:
+        n = max(2, int(np.floor(digital_map.length_m / step_m)) + 1)
+        s = np.minimum(np.arange(n) * step_m, digital_map.length_m)
+        x, y, heading, kappa = digital_map.evaluate(s)
+        return cls(float(step_m), x, y, np.unwrap(heading), kappa)
+
+    @property
+    def s_m(self) -> np.ndarray:
+        return np.arange(self.x_m.size) * self.step_m
+
+    def index(self, s_m) -> np.ndarray:
+        """Nearest table index (int) of arc lengths ``s_m`` (any shape), clipped to the table."""
+        return np.clip(np.rint(np.asarray(s_m) / self.step_m), 0, self.x_m.size - 1).astype(np.intp)
+
+    def heading_at(self, s_m) -> np.ndarray:
+        """Road heading (linear interpolation) at ``s_m`` (any shape) [rad]."""
+        return np.interp(s_m, self.s_m, self.heading_rad)
+
+    def poses(self, s_m, d_m, psi_rad) -> np.ndarray:
+        """Local-frame ego poses (N, 3) ``(x_m, y_m, heading_rad)`` of map states (N,) (interpolated)."""
+        grid = self.s_m
+        x, y = np.interp(s_m, grid, self.x_m), np.interp(s_m, grid, self.y_m)
+        th = np.interp(s_m, grid, self.heading_rad)
+        return np.stack([x - d_m * np.sin(th), y + d_m * np.cos(th), th + psi_rad], axis=-1)
+
+
+def feature_offsets(border_m: float, config: MatchingConfig) -> tuple[np.ndarray, int]:
+    """Lateral offsets (K,) [m] sampled per station: left band, right band, road surface; and the band size."""
+    band = np.asarray(config.band_offsets_m, dtype=float)
+    inner = max(border_m - config.surface_margin_m, 0.0)
+    surface = np.array([-inner, 0.0, inner])
+    return np.concatenate([border_m + band, -(border_m + band), surface]), band.size
+
+
+def padded_occupancy(grid: RadarGridMap) -> np.ndarray:
+    """(S + 2, S + 2) float32 occupancy with a ring of zeros (out-of-window look-ups read 0)."""
+    return np.pad(grid.occupancy().astype(np.float32), 1)
+
+
+def grid_fit_score(table: MapTable, s_m, d_m, psi_rad, occ_padded, grid_origin_xy, cell_m: float,
+                   ego_pose_odo, stations_m, offsets_m, band_size: int, surface_weight: float):
+    """How well the grid map fits the digital map, per particle (module docstring, "Features").
+
+    Parameters
+    ----------
+    table : MapTable
+    s_m, d_m, psi_rad : (N,) float
+        Particle states [m], [m], [rad].
+    occ_padded : (S + 2, S + 2) float
+        :func:`padded_occupancy` of the grid.
+    grid_origin_xy : (2,) float
+        Odometry-frame corner of the grid window [m]; ``cell_m`` its cell size [m].
+    ego_pose_odo : (3,) float
+        Ego pose in the odometry frame at this frame [m, m, rad].
+    stations_m : (J,) float
+        Stations along the map relative to the ego [m].
+    offsets_m : (K,) float
+        Lateral sample offsets from :func:`feature_offsets`; the first ``2 * band_size`` are the
+        left and right bands, the rest the road surface.
+    surface_weight : float
+
+    Returns
+    -------
+    score : (N,) float
+        ``mean(bands) - surface_weight * mean(surface)``, in [-surface_weight, 1].
+    band : (N,) float
+        Mean band occupancy; ``surface`` : (N,) float mean surface occupancy.
+    """
+    s = np.asarray(s_m, dtype=float)
+    step = table.step_m
+    i0 = table.index(s)
+    jstep = np.rint(np.asarray(stations_m) / step).astype(np.intp)
+    idx = np.clip(i0[:, None] + jstep[None, :], 0, table.x_m.size - 1)
+    th0 = table.heading_rad[i0]
+    px = table.x_m[i0] - d_m * np.sin(th0)
+    py = table.y_m[i0] + d_m * np.cos(th0)
+    alpha = ego_pose_odo[2] - (th0 + psi_rad)  # rotation local -> odometry frame, per particle
+    ca, sa = np.cos(alpha)[:, None], np.sin(alpha)[:, None]
+    rx = table.x_m[idx] - px[:, None]
+    ry = table.y_m[idx] - py[:, None]
+    inv = 1.0 / cell_m
+    ax = ((ca * rx - sa * ry) + (ego_pose_odo[0] - grid_origin_xy[0])) * inv + 1.0  # +1: padding ring
+    ay = ((sa * rx + ca * ry) + (ego_pose_odo[1] - grid_origin_xy[1])) * inv + 1.0
+    th = table.heading_rad[idx]
+    nx0, ny0 = -np.sin(th), np.cos(th)
+    nx = ((ca * nx0 - sa * ny0) * inv).astype(np.float32)
+    ny = ((sa * nx0 + ca * ny0) * inv).astype(np.float32)
+    ax, ay = ax.astype(np.float32), ay.astype(np.float32)
+    size = occ_padded.shape[0]
+    flat_occ = occ_padded.ravel()
+
+    def sample(offset: float) -> np.ndarray:  # (N, J) occupancy at one lateral offset
+        # truncation == floor: the window check in MapMatcher.update keeps every sample inside
+        ix = (ax + np.float32(offset) * nx).astype(np.intp)
+        iy = (ay + np.float32(offset) * ny).astype(np.intp)
+        ix *= size
+        ix += iy
+        return flat_occ.take(ix, mode="clip") if ix.size else ix.astype(np.float32)
+
+    offs = [float(o) for o in offsets_m]
+    b = band_size
+    left = sample(offs[0])
+    for o in offs[1:b]:
+        np.maximum(left, sample(o), out=left)
+    right = sample(offs[b])
+    for o in offs[b + 1:2 * b]:
+        np.maximum(right, sample(o), out=right)
+    left += right
+    band = 0.5 * left.mean(axis=1)
+    surf = np.zeros_like(left)
+    for o in offs[2 * b:]:
+        surf += sample(o)
+    surface = surf.mean(axis=1) / max(len(offs) - 2 * b, 1)
+    return band - surface_weight * surface, band, surface
+
+
+def gps_log_likelihood(poses, gps_xy, sigma_m: float) -> np.ndarray:
+    """Gaussian log-likelihood (N,) of a GPS fix (2,) [m] for local poses (N, 3), up to a constant."""
+    diff = poses[:, :2] - np.asarray(gps_xy, dtype=float)[None, :]
+    return -0.5 * np.sum(diff * diff, axis=1) / (sigma_m * sigma_m)
+
+
+def propagate(table: MapTable, s_m, d_m, psi_rad, motion, config: MatchingConfig, rng: np.random.Generator):
+    """Move particle states (N,) by an ego motion ``(dx_m, dy_m, dheading_rad)``, plus process noise.
+
+    Each particle's local pose is moved rigidly by the motion and projected back onto the map: the
+    Frenet prediction ``s + (dx cos psi - dy sin psi) / (1 - kappa d)`` refined by two Gauss-Newton
+    steps on the table's centreline (exact to well below a millimetre for steps of a few metres,
+    where the first-order Frenet update would drift by ``ds^2 kappa / 2`` per step). Then
+    ``d`` is the offset from the foot point and ``psi`` the heading minus the road's heading there.
+    Returns new ``(s, d, psi)``.
+    """
+    dx, dy, dh = (float(v) for v in motion)
+    grid = table.s_m
+    poses = table.poses(s_m, d_m, psi_rad)
+    ch, sh = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+    px = poses[:, 0] + ch * dx - sh * dy
+    py = poses[:, 1] + sh * dx + ch * dy
+    c, sn = np.cos(psi_rad), np.sin(psi_rad)
+    along = dx * c - dy * sn
+    kappa = table.curvature_1pm[table.index(s_m)]
+    s_new = s_m + along / np.maximum(1.0 - kappa * d_m, 0.5)
+    for _ in range(2):
+        th = np.interp(s_new, grid, table.heading_rad)
+        rx, ry = px - np.interp(s_new, grid, table.x_m), py - np.interp(s_new, grid, table.y_m)
+        s_new = s_new + rx * np.cos(th) + ry * np.sin(th)
+    th = np.interp(s_new, grid, table.heading_rad)
+    rx, ry = px - np.interp(s_new, grid, table.x_m), py - np.interp(s_new, grid, table.y_m)
+    d_new = -rx * np.sin(th) + ry * np.cos(th)
+    psi_new = poses[:, 2] + dh - th
+    n = s_new.size
+    s_new = s_new + rng.normal(0.0, 1.0, n) * (config.noise_s_m + config.noise_s_rel * np.abs(along))
+    d_new = d_new + rng.normal(0.0, config.noise_d_m, n)
+    psi_new = psi_new + rng.normal(0.0, config.noise_psi_rad, n)
+    return s_new, d_new, psi_new
+
+
+@dataclass(frozen=True, eq=False)
+class MatchEstimate:
+    """Weighted-mean estimate of the particle cloud.
+
+    Attributes
+    ----------
+    pose : (3,) float
+        ``(x_m, y_m, heading_rad)`` in the local frame.
+    state : (3,) float
+        ``(s_m, d_m, psi_rad)`` relative to the map.
+    cov : (3, 3) float
+        Weighted covariance of ``(s, d, psi)`` [m^2, m^2, rad^2].
+    ess : float
+        Effective sample size before any resampling of the last update.
+    score : float
+        Weighted mean grid-fit score of the last update (0 without a grid update).
+    """
+
+    pose: np.ndarray
+    state: np.ndarray
+    cov: np.ndarray
+    ess: float
+    score: float
+
+
+class MapMatcher:
+    """Particle filter over the ego pose relative to a digital map (module docstring).
+
+    Parameters
+    ----------
+    digital_map : DigitalMap
+    config : MatchingConfig, optional
+    rng : numpy.random.Generator
+        The filter's only source of randomness.
+    """
+
+    def __init__(self, digital_map: DigitalMap, config: MatchingConfig | None, rng: np.random.Generator) -> None:
+        if not isinstance(rng, np.random.Generator):
+            raise TypeError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+        self.config = config if config is not None else MatchingConfig()
+        self.rng = rng
+        self.s = self.d = self.psi = None
+        self.log_w = np.zeros(self.config.n_particles)
+        self.last_ess = float(self.config.n_particles)
+        self.last_score = 0.0
+        self._travelled_m = np.inf  # the first grid update counts fully
+        self.last_gps_gated = False
+        self._set_map_only(digital_map)
+
+    def _set_map_only(self, digital_map: DigitalMap) -> None:
+        self.map = digital_map
+        self.table = MapTable.from_map(digital_map, self.config.table_step_m)
+        self.border_m = digital_map.meta.left_border_offset_m
+        self._offsets, self._band = feature_offsets(self.border_m, self.config)
+
+    @property
+    def initialized(self) -> bool:
+        return self.s is not None
+
+    @property
+    def weights(self) -> np.ndarray:
+        """(N,) normalized weights."""
+        w = np.exp(self.log_w - self.log_w.max())
+        return w / w.sum()
+
+    def _clip(self) -> None:
+        lim = self.border_m + self.config.lateral_margin_m
+        self.d = np.clip(self.d, -lim, lim)
+        self.psi = np.clip(self.psi, -self.config.max_abs_heading_rad, self.config.max_abs_heading_rad)
+        self.s = np.clip(self.s, 0.0, self.map.length_m)
+
+    def _draw_about_gps(self, n: int, gps_xy, sigma_m: float):
+        s0 = float(self.map.project(np.asarray(gps_xy, dtype=float)[None, :])[0][0])
+        s = s0 + self.rng.normal(0.0, sigma_m, n)
+        d = self.rng.uniform(-self.border_m, self.border_m, n)
+        psi = self.rng.normal(0.0, self.config.init_heading_std_rad, n)
+        return s, d, psi
+
+    def initialize_from_gps(self, gps_xy, sigma_m: float) -> None:
+        """Spread the particles about a GPS fix (2,) [m, local frame] with std ``sigma_m`` [m] along the road."""
+        self.s, self.d, self.psi = self._draw_about_gps(self.config.n_particles, gps_xy, sigma_m)
+        self.log_w = np.zeros(self.config.n_particles)
+        self._clip()
+
+    def initialize_from_pose(self, pose, std) -> None:
+        """Spread the particles about a prior local pose (3,) with ``std`` (3,) of (s [m], d [m], psi [rad])."""
+        pose = np.asarray(pose, dtype=float)
+        std = np.asarray(std, dtype=float)
+        if pose.shape != (3,) or std.shape != (3,) or not (np.isfinite(pose).all() and np.isfinite(std).all()):
+            raise ValueError(f"pose and std must be finite (3,) arrays, got {pose!r}, {std!r}")
+        s0, d0 = (float(v[0]) for v in self.map.project(pose[None, :2]))
+        psi0 = float(np.angle(np.exp(1j * (pose[2] - self.table.heading_at(s0)))))
+        n = self.config.n_particles
+        self.s = s0 + self.rng.normal(0.0, std[0], n)
+        self.d = d0 + self.rng.normal(0.0, std[1], n)
+        self.psi = psi0 + self.rng.normal(0.0, std[2], n)
+        self.log_w = np.zeros(n)
+        self._clip()
+
+    def set_map(self, digital_map: DigitalMap) -> None:
+        """Switch to another digital map (e.g. a new window of shape points), re-expressing the particles."""
+        if not self.initialized:
+            self._set_map_only(digital_map)
+            return
+        poses = self.table.poses(self.s, self.d, self.psi)
+        self._set_map_only(digital_map)
+        s, d = digital_map.project(poses[:, :2])
+        self.s, self.d = s, d
+        self.psi = np.angle(np.exp(1j * (poses[:, 2] - self.table.heading_at(s))))
+        self._clip()
+
+    def _check_window(self, grid: RadarGridMap) -> None:
+        """The feature samples must stay inside the grid window for any particle (no clipping there)."""
+        cfg = self.config
+        reach = np.hypot(max(abs(cfg.station_start_m), abs(cfg.station_stop_m)),
+                         self.border_m + max(cfg.band_offsets_m) + cfg.lateral_margin_m)
+        gc = grid.config
+        if gc.recentre_m + reach + 2.0 * gc.cell_m >= 0.5 * gc.extent_m:
+            raise ValueError(
+                f"grid window too small for the matching stations: half extent {0.5 * gc.extent_m} m must exceed "
+                f"recentre_m + feature reach = {gc.recentre_m + reach:.1f} m")
+
+    def predict(self, motion) -> None:
+        """Propagate by the ego motion ``(dx_m, dy_m, dheading_rad)`` (ego frame at the earlier time)."""
+        m = np.asarray(motion, dtype=float)
+        if m.shape != (3,) or not np.isfinite(m).all():
+            raise ValueError(f"motion must be a finite (3,) (dx_m, dy_m, dheading_rad), got {motion!r}")
+        self.s, self.d, self.psi = propagate(self.table, self.s, self.d, self.psi, m, self.config, self.rng)
+        self._travelled_m += float(np.hypot(m[0], m[1]))
+        self._clip()
+
+    def update(self, grid: RadarGridMap | None, ego_pose_odo, gps_xy=None, gps_sigma_m: float | None = None) -> bool:
+        """Weight by the grid fit (when ``grid`` is given) and a GPS fix (when given); resample if needed.
+
+        Parameters
+        ----------
+        grid : RadarGridMap or None
+        ego_pose_odo : (3,) float
+            Ego pose in the grid's odometry frame at this frame.
+        gps_xy : (2,) float, optional
+            GPS fix in the local frame [m]; ``gps_sigma_m`` its stated 1-sigma [m].
+
+        Returns
+        -------
+        bool
+            Whether the particles were resampled.
+        """
+        cfg = self.config
+        log_lik = np.zeros(self.s.size)
+        self.last_score = 0.0
+        if grid is not None:
+            self._check_window(grid)
+            score, _, _ = grid_fit_score(
+                self.table, self.s, self.d, self.psi, padded_occupancy(grid), grid.origin_xy, grid.config.cell_m,
+                np.asarray(ego_pose_odo, dtype=float), cfg.stations_m, self._offsets, self._band,
+                cfg.surface_weight)
+            gain = 1.0 if cfg.decorrelation_m <= 0.0 else min(1.0, self._travelled_m / cfg.decorrelation_m)
+            log_lik += gain * score / cfg.temperature
+            self._travelled_m = 0.0
+            self.last_score = float(np.dot(self.weights, score))
+        self.last_gps_gated = False
+        if gps_xy is not None:
+            poses = self.table.poses(self.s, self.d, self.psi)
+            sigma = cfg.gps_sigma_scale * float(gps_sigma_m)
+            mean_xy = self.weights @ poses[:, :2]
+            if np.hypot(*(mean_xy - np.asarray(gps_xy, dtype=float))) > cfg.gps_gate_sigma * sigma:
+                self.last_gps_gated = True
+                gps_xy = None
+            else:
+                log_lik += gps_log_likelihood(poses, gps_xy, sigma)
+        log_w = self.log_w + log_lik
+        log_w -= log_w.max()
+        self.log_w = log_w
+        w = self.weights
+        self.last_ess = effective_sample_size(w)
+        if self.last_ess >= cfg.ess_fraction * cfg.n_particles:
+            return False
+        idx = low_variance_resample(w, self.rng)
+        self.s, self.d, self.psi = self.s[idx], self.d[idx], self.psi[idx]
+        self.log_w = np.zeros(cfg.n_particles)
+        k = int(round(cfg.inject_fraction * cfg.n_particles))
+        if k > 0 and gps_xy is not None:
+            pick = self.rng.choice(cfg.n_particles, size=k, replace=False)
+            self.s[pick], self.d[pick], self.psi[pick] = self._draw_about_gps(k, gps_xy, float(gps_sigma_m))
+            self._clip()
+        return True
+
+    def estimate(self) -> MatchEstimate:
+        """Weighted mean and covariance of the particle cloud (:class:`MatchEstimate`)."""
+        w = self.weights
+        states = np.stack([self.s, self.d, self.psi], axis=1)
+        mean = w @ states
+        diff = states - mean
+        cov = (w[:, None] * diff).T @ diff
+        x, y, heading, _ = self.map.evaluate(mean[0])
+        pose = np.array([float(x) - mean[1] * np.sin(heading), float(y) + mean[1] * np.cos(heading),
+                         float(np.angle(np.exp(1j * (heading + mean[2]))))])
+        return MatchEstimate(pose=pose, state=mean, cov=0.5 * (cov + cov.T), ess=self.last_ess,
+                             score=self.last_score)
