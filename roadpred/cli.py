@@ -53,9 +53,11 @@ def build_parser() -> argparse.ArgumentParser:
         "preview",
         help="build the world of one or more scenes and write a top-down plot and a summary",
         description="Build the simulated world of a scene and write DIR/world.png (top-down: borders, markings "
-        "by quality, roadside objects by class, traffic, ego path) and DIR/world.json (length, minimum radius, "
+        "by quality, roadside objects by class, traffic, ego path), DIR/world.json (length, minimum radius, "
         "frame count, objects per class, seed, sha256 of the full geometry, and the ground-truth road course "
-        "at the chosen frames). With several scenes, each goes to DIR/<scene name>/.",
+        "at the chosen frames) and, per chosen frame, the rendered NIR image, the colourized label image and "
+        "an overlay. With several scenes, each goes to DIR/<scene name>/ and DIR/contact_sheet.png shows them "
+        "side by side.",
     )
     p.add_argument("--scene", action="append", type=Path, metavar="TOML", default=[],
                    help="scene file (repeatable), e.g. scenes/A_regular.toml")
@@ -67,6 +69,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frame-ids", type=_frame_ids, default=(0, 100, 200), metavar="I,J,...",
                    help="camera frames to mark and report (default: 0,100,200)")
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
+    p.add_argument("--no-camera", action="store_true", help="skip the NIR/label/overlay images (no GL needed)")
     p.set_defaults(func=_cmd_preview)
 
     g = sub.add_parser(
@@ -116,7 +119,8 @@ def _cmd_generate(args: argparse.Namespace) -> int:
 
 
 def _cmd_preview(args: argparse.Namespace) -> int:
-    from roadpred.io import write_atomic, write_json_atomic
+    from roadpred.bench.preview import contact_sheet, png, render_frames
+    from roadpred.io import write_atomic, write_bytes_atomic, write_json_atomic
     from roadpred.scene import load_scene
     from roadpred.world.plot import plot_world
     from roadpred.world.world import build_world
@@ -130,6 +134,7 @@ def _cmd_preview(args: argparse.Namespace) -> int:
     names = [s.name for s in scenes]
     if len(set(names)) != len(names):
         raise RoadpredError(f"preview: scene names must be distinct, got {', '.join(names)}")
+    sheet_rows = []
     for scene in scenes:
         world = build_world(scene, args.seed)
         bad = [f for f in args.frame_ids if f >= world.n_frames]
@@ -149,8 +154,15 @@ def _cmd_preview(args: argparse.Namespace) -> int:
         }
         write_atomic(out / "world.png", lambda p, w=world, s=summary: plot_world(w, p, args.frame_ids, s))
         write_json_atomic(out / "world.json", summary)
+        shown = ""
+        if not args.no_camera:
+            sheet_rows.append((scene.name, render_frames(world, args.frame_ids, out)))
+            shown = ", frame_*_{nir,label,overlay}.png"
         print(f"{scene.name}: {summary['length_m']:.0f} m, min radius {summary['min_radius_m']} m, "
-              f"{summary['n_frames']} frames -> {out}/world.png, world.json")
+              f"{summary['n_frames']} frames -> {out}/world.png, world.json{shown}")
+    if len(sheet_rows) > 1:
+        write_bytes_atomic(args.out / "contact_sheet.png", png(contact_sheet(sheet_rows, args.frame_ids)))
+        print(f"contact sheet -> {args.out}/contact_sheet.png")
     return 0
 
 

@@ -41,9 +41,11 @@ def test_preview_is_byte_identical_in_two_processes_and_seed_changes_it(short_sc
             args += ["--seed", seed]
         r = _run(*args)
         assert r.returncode == 0, r.stderr
-        outs.append(((tmp_path / name / "world.json").read_bytes(), (tmp_path / name / "world.png").read_bytes()))
+        outs.append(((tmp_path / name / "world.json").read_bytes(), (tmp_path / name / "world.png").read_bytes(),
+                     (tmp_path / name / "frame_000050_nir.png").read_bytes(),
+                     (tmp_path / name / "frame_000050_overlay.png").read_bytes()))
     assert outs[0] == outs[1]
-    assert outs[0][0] != outs[2][0] and outs[0][1] != outs[2][1]
+    assert outs[0][0] != outs[2][0] and outs[0][1] != outs[2][1] and outs[0][2] != outs[2][2]
     data = json.loads(outs[0][0])
     for key in ("length_m", "min_radius_m", "n_frames", "counts_per_class", "seed", "sha256"):
         assert key in data
