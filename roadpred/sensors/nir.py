@@ -126,7 +126,8 @@ def sample_look(rng: np.random.Generator) -> NirLook:
 def render_stream(seed: int, *key: int) -> np.random.Generator:
     """A generator on the scene seed's ``"render"`` stream (:mod:`roadpred.rng`), sub-keyed by ``key``.
 
-    Sub-keys: 0 the look, 1 per-frame noise (then the frame index), 2 texture tiles, 3 particles.
+    Sub-keys: 0 the look, 1 per-frame noise (then the frame index), 2 texture tiles, 3 particles,
+    4 windscreen drops (then the wiper cycle).
     Each is a pure function of its arguments, independent of what else was drawn.
     """
     base = component_seeds(seed)["render"]
@@ -464,6 +465,8 @@ class NirRenderer:
                                  np.asarray(LAMP_POSITIONS_EGO), sigma)
         if weather.rain > 0.0:
             radiance = nw.gaussian_blur(radiance, 1.2 * weather.rain * w / 640.0)
+            centres, radii = nw.windscreen_drops(lambda *k: render_stream(self.seed, *k), t_s, weather.rain, (h, w))
+            radiance = nw.apply_windscreen_drops(radiance, centres, radii)
         return radiance
 
     def _add_headlamps(self, radiance: np.ndarray, depth: np.ndarray, label: np.ndarray, frame: int,
@@ -471,11 +474,23 @@ class NirRenderer:
         """Glare of oncoming headlamps and, on a wet road, their mirror images (see :mod:`nir_lights`)."""
         idx, poses = self.agent_poses(frame)
         tr = self.world.traffic
+        h, w = depth.shape
+        cam = (ego_to_world_matrix(pose) @ np.append(camera_position_ego(self.camera), 1.0))[:3]
+        tails = nl.tail_lamps(tr.kind[idx], poses, tr.length_m[idx], tr.width_m[idx], pose.heading_rad)
+        if len(tails):  # preceding vehicles' tail lamps: weak point sources facing the ego
+            dist = np.linalg.norm(tails - cam, axis=1)
+            energy = nl.TAIL_LAMP_CD * np.exp(-self.weather.fog_density_per_m * dist) / dist ** 2
+            proj = self.camera.world_to_pixel(tails, pose)
+            ok = proj.valid
+            if ok.any():
+                u = np.clip(np.rint(np.nan_to_num(proj.pixels[:, 0])), 0, w - 1).astype(int)
+                v = np.clip(np.rint(np.nan_to_num(proj.pixels[:, 1])), 0, h - 1).astype(int)
+                behind = depth[v, u]
+                ok &= (behind == 0) | (proj.depth_m < behind + 0.3)
+                nl.add_psf(radiance, proj.pixels[ok], energy[ok] * self.camera.fx * self.camera.fy, self._glare_psf)
         lamps, yaw = nl.oncoming_lamps(tr.kind[idx], poses, tr.length_m[idx], tr.width_m[idx], pose.heading_rad)
         if not len(lamps):
             return
-        h, w = depth.shape
-        cam = (ego_to_world_matrix(pose) @ np.append(camera_position_ego(self.camera), 1.0))[:3]
         dist = np.linalg.norm(lamps - cam, axis=1)
         illuminance = nl.intensity_towards(lamps, yaw, cam, self.look.beam) * np.exp(
             -self.weather.fog_density_per_m * dist) / dist ** 2

@@ -103,3 +103,27 @@ def add_psf(radiance: np.ndarray, centres_px: np.ndarray, energy: np.ndarray, ps
         if u0 >= u1 or v0 >= v1:
             continue
         radiance[v0:v1, u0:u1] += np.float32(e) * psf[v0 - (v - r): v1 - (v - r), u0 - (u - r): u1 - (u - r)]
+
+
+#: tail-lamp height per agent kind (AGENT_KINDS order) [m]; pedestrians carry none
+TAIL_LAMP_HEIGHT_M = (0.8, 1.1, None, 0.9)
+#: NIR intensity of a tail lamp towards the rear [cd] (red lamps emit little in the NIR band; brake
+#: and incandescent lamps more)
+TAIL_LAMP_CD = 3.0
+
+
+def tail_lamps(kind: np.ndarray, poses: np.ndarray, length_m: np.ndarray, width_m: np.ndarray,
+               ego_heading_rad: float) -> np.ndarray:
+    """World positions (M, 3) [m] of the tail lamps of agents driving away from the ego (same arguments
+    as :func:`oncoming_lamps`)."""
+    out = []
+    for k, (x, y, z, yaw), length, width in zip(kind, poses, length_m, width_m, strict=True):
+        height = TAIL_LAMP_HEIGHT_M[int(k)]
+        if height is None or math.cos(yaw - ego_heading_rad) < 0.3:
+            continue
+        c, s = math.cos(yaw), math.sin(yaw)
+        lateral = (0.0,) if int(k) == 3 else (0.5 * width - 0.15, -(0.5 * width - 0.15))
+        for side in lateral:
+            fx, fy = -(0.5 * length + 0.05), side
+            out.append((x + c * fx - s * fy, y + s * fx + c * fy, z + height))
+    return np.array(out, dtype=float).reshape(-1, 3)

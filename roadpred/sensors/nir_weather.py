@@ -245,3 +245,47 @@ def gaussian_blur(image: np.ndarray, sigma_px: float) -> np.ndarray:
         return image
     k = 2 * int(math.ceil(3.0 * sigma_px)) + 1
     return cv2.GaussianBlur(image, (k, k), sigma_px)
+
+
+#: windscreen drops: count at rain intensity 1, wiper period [s], drop radius range at 640 px width
+WINDSCREEN_DROPS = 80
+WIPER_PERIOD_S = 1.2
+DROP_RADIUS_PX = (3.0, 11.0)
+
+
+def windscreen_drops(seed_stream, t_s: float, rain: float, shape: tuple[int, int]) -> tuple[np.ndarray, ...]:
+    """Drops on the windscreen at time ``t_s``: centres (N, 2) [px] and radii (N,) [px].
+
+    Drops land at random times during a wiper cycle and are wiped at its end: cycle ``c`` draws its
+    drops from ``seed_stream(4, c)`` (a pure function of the seed and the cycle), and a drop is
+    visible once its landing time has passed, so every frame is a pure function of (seed, t).
+    """
+    h, w = shape
+    cycle = int(math.floor(t_s / WIPER_PERIOD_S + 1e-9))
+    rng = seed_stream(4, cycle)
+    n = int(round(WINDSCREEN_DROPS * rain))
+    land = rng.random(n) * WIPER_PERIOD_S
+    centres = rng.random((n, 2)) * np.array([w, h])
+    radii = rng.uniform(*DROP_RADIUS_PX, size=n) * (w / 640.0)
+    seen = land <= t_s - cycle * WIPER_PERIOD_S
+    return centres[seen], radii[seen]
+
+
+def apply_windscreen_drops(radiance: np.ndarray, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """Each drop is an out-of-focus lens: inside its disc the scene appears strongly blurred and a
+    little brighter (it gathers light from a wider cone), with a soft edge."""
+    if len(radii) == 0:
+        return radiance
+    h, w = radiance.shape
+    blurred = gaussian_blur(radiance, 0.012 * w) * np.float32(1.15)
+    yy, xx = np.mgrid[0:h, 0:w]
+    mask = np.zeros((h, w), np.float32)
+    for (u, v), r in zip(centres, radii, strict=True):
+        u0, u1 = max(0, int(u - r - 2)), min(w, int(u + r + 3))
+        v0, v1 = max(0, int(v - r - 2)), min(h, int(v + r + 3))
+        if u0 >= u1 or v0 >= v1:
+            continue
+        d = np.hypot(xx[v0:v1, u0:u1] - u, yy[v0:v1, u0:u1] - v)
+        disc = np.clip(r + 1.0 - d, 0.0, 1.0).astype(np.float32)
+        np.maximum(mask[v0:v1, u0:u1], disc, out=mask[v0:v1, u0:u1])
+    return radiance * (np.float32(1.0) - mask) + blurred * mask

@@ -1,0 +1,47 @@
+"""Windscreen drops and tail lamps (pure numpy parts of the renderer)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from roadpred.sensors import nir_lights as nl
+from roadpred.sensors import nir_weather as nw
+from roadpred.sensors.nir import render_stream
+
+
+def _stream(*key):
+    return render_stream(42, *key)
+
+
+def test_drops_accumulate_within_a_wiper_cycle_and_are_wiped():
+    period = nw.WIPER_PERIOD_S
+    counts = [len(nw.windscreen_drops(_stream, t, 1.0, (480, 640))[1]) for t in np.linspace(0.0, period - 1e-3, 12)]
+    assert counts == sorted(counts) and counts[-1] > 0.8 * nw.WINDSCREEN_DROPS
+    after = len(nw.windscreen_drops(_stream, period + 1e-3, 1.0, (480, 640))[1])
+    assert after < counts[-1] // 4
+    a = nw.windscreen_drops(_stream, 0.7, 0.6, (480, 640))
+    b = nw.windscreen_drops(_stream, 0.7, 0.6, (480, 640))
+    assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+    assert len(nw.windscreen_drops(_stream, 0.7, 0.0, (480, 640))[1]) == 0
+
+
+def test_drops_blur_only_inside_their_discs():
+    rng = np.random.default_rng(0)
+    image = rng.random((120, 160)).astype(np.float32)
+    centres = np.array([[40.0, 60.0]])
+    out = nw.apply_windscreen_drops(image, centres, np.array([8.0]))
+    yy, xx = np.mgrid[0:120, 0:160]
+    d = np.hypot(xx - 40.0, yy - 60.0)
+    assert np.array_equal(out[d > 10.0], image[d > 10.0])
+    inside = d < 6.0
+    assert out[inside].std() < 0.5 * image[inside].std()
+
+
+def test_tail_lamps_only_on_vehicles_driving_away():
+    kind = np.array([0, 0, 2, 3])  # car away, car oncoming, pedestrian, cyclist away
+    poses = np.array([[20.0, 0.0, 0.0, 0.0], [40.0, 3.0, 0.0, np.pi], [10.0, -5.0, 0.0, 0.0], [30.0, -4.0, 0.0, 0.0]])
+    lamps = nl.tail_lamps(kind, poses, np.array([4.5, 4.5, 0.5, 1.8]), np.array([1.8, 1.8, 0.5, 0.6]), 0.0)
+    assert lamps.shape == (3, 3)
+    car = lamps[:2]
+    assert np.allclose(car[:, 0], 20.0 - 2.3) and np.allclose(sorted(car[:, 1]), [-0.75, 0.75])
+    assert np.allclose(lamps[2], [30.0 - 0.95, -4.0, 0.9])
