@@ -1,0 +1,115 @@
+"""Road-course error as in the paper (after Schuele 2013), per look-ahead distance bin.
+
+For frame ``k`` and look-ahead distance ``d``, the error is
+``|y_est(k, d) - y_truth(k, d)|``, the lateral offsets in the ego frame of the estimated road course
+(the ego-lane centre) and of the ground-truth trajectory (or, for the second figure, the true lane
+centre). Where a method's estimate is invalid at ``d`` its fallback (the digital map's course) counts
+instead — never dropped, otherwise declaring hard distances invalid would pay. Distances where the
+truth itself does not exist (the road ends or bends back) are left out for every method alike.
+
+Per bin (default 0-30, 30-60, 60-100 m) the bench reports the mean over all (frame, distance) pairs,
+and the median and 95th percentile of the per-frame bin means. For a method that can *fail* a frame
+(``lane_based``: no markings found), it reports the failure rate, the error over the frames where it
+succeeded (as the paper does) and the error including the fallback frames.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+DEFAULT_BINS_M: tuple[tuple[float, float], ...] = ((0.0, 30.0), (30.0, 60.0), (60.0, 100.0))
+
+
+def bin_key(lo: float, hi: float) -> str:
+    return f"{lo:g}-{hi:g}"
+
+
+def frame_errors(estimate_m: np.ndarray, estimate_valid: np.ndarray, fallback_m: np.ndarray,
+                 fallback_valid: np.ndarray, truth_m: np.ndarray, truth_valid: np.ndarray) -> np.ndarray:
+    """Absolute lateral errors (F, M) [m]; NaN where the truth does not exist.
+
+    Parameters
+    ----------
+    estimate_m, fallback_m, truth_m : (F, M) float [m]   lateral offsets at the look-ahead distances
+    estimate_valid, fallback_valid, truth_valid : (F, M) bool
+
+    Where neither the estimate nor its fallback is valid (but the truth is), the error is the truth's
+    distance from the ego's own axis (``|truth|``: predicting "straight ahead") - a method is never
+    rewarded for having nothing to say.
+    """
+    est = np.asarray(estimate_m, dtype=float)
+    use = np.where(estimate_valid, est, np.where(fallback_valid, fallback_m, 0.0))
+    err = np.abs(use - np.asarray(truth_m, dtype=float))
+    return np.where(truth_valid, err, np.nan)
+
+
+@dataclass(frozen=True)
+class BinStats:
+    mean_m: float
+    median_m: float
+    p95_m: float
+    n_frames: int
+
+    def to_dict(self) -> dict:
+        return {"mean": _r(self.mean_m), "median": _r(self.median_m), "p95": _r(self.p95_m), "frames": self.n_frames}
+
+
+def _r(v: float) -> float | None:
+    return None if not np.isfinite(v) else round(float(v), 6)
+
+
+def bin_stats(errors_m: np.ndarray, lookahead_m: np.ndarray, bins_m=DEFAULT_BINS_M,
+              frames: np.ndarray | None = None) -> dict[str, BinStats]:
+    """Per-bin statistics of ``errors_m`` (F, M) over the frames selected by ``frames`` (F,) bool.
+
+    Bins are half-open ``[lo, hi)`` except the last, which includes its upper end.
+    """
+    e = np.asarray(errors_m, dtype=float)
+    if frames is not None:
+        e = e[np.asarray(frames, bool)]
+    x = np.asarray(lookahead_m, dtype=float)
+    out = {}
+    for i, (lo, hi) in enumerate(bins_m):
+        last = i == len(bins_m) - 1
+        cols = (x >= lo) & ((x <= hi) if last else (x < hi))
+        block = e[:, cols]
+        counts = np.isfinite(block).sum(axis=1)
+        per_frame = np.where(counts > 0, np.nansum(block, axis=1) / np.maximum(counts, 1), np.nan)
+        ok = np.isfinite(per_frame)
+        total = counts.sum()
+        mean = float(np.nansum(block) / total) if total else float("nan")
+        out[bin_key(lo, hi)] = BinStats(
+            mean_m=mean,
+            median_m=float(np.median(per_frame[ok])) if ok.any() else float("nan"),
+            p95_m=float(np.percentile(per_frame[ok], 95)) if ok.any() else float("nan"),
+            n_frames=int(ok.sum()),
+        )
+    return out
+
+
+def method_summary(errors_traj_m: np.ndarray, errors_lane_m: np.ndarray, lookahead_m: np.ndarray,
+                   failed: np.ndarray | None = None, bins_m=DEFAULT_BINS_M) -> dict:
+    """The ``results.json`` entry of one method on one sequence.
+
+    ``error_m`` (mean per bin, against the true trajectory) is the headline; ``error_lane_centre_m``
+    is against the true lane centre; ``stats`` holds median/p95. With ``failed`` (F,) bool, ``error_m``
+    is over the successful frames (the paper's convention), ``error_with_fallback_m`` over all frames,
+    and ``failure_rate`` the share of failed frames.
+    """
+    n = len(errors_traj_m)
+    failed = np.zeros(n, bool) if failed is None else np.asarray(failed, bool)
+    ok = ~failed
+    traj_ok = bin_stats(errors_traj_m, lookahead_m, bins_m, ok)
+    traj_all = bin_stats(errors_traj_m, lookahead_m, bins_m)
+    lane_ok = bin_stats(errors_lane_m, lookahead_m, bins_m, ok)
+    out = {
+        "frames": n,
+        "failure_rate": round(float(failed.mean()), 6) if n else None,
+        "error_m": {k: _r(v.mean_m) for k, v in traj_ok.items()},
+        "error_with_fallback_m": {k: _r(v.mean_m) for k, v in traj_all.items()},
+        "error_lane_centre_m": {k: _r(v.mean_m) for k, v in lane_ok.items()},
+        "stats": {k: v.to_dict() for k, v in traj_ok.items()},
+    }
+    return out
