@@ -1,0 +1,140 @@
+"""Per-stage ms per frame of the road-course pipeline without the CNN, and its road-course error at 0-30 m.
+
+Usage::
+
+    .venv/bin/python bench/perf_pipeline.py [--dataset DIR | --frames 300] [--json OUT.json]
+
+Runs :class:`roadpred.pipeline.RoadCoursePipeline` over a data set of scene A (``--dataset``, or one
+generated into a temporary folder with ``roadpred generate --scene scenes/A_regular.toml --frames
+N``) in these configurations:
+
+* ``none``: no optical map (the digital map seen from the matched pose);
+* ``labels``: exact label images as the class map, matched pose;
+* ``labels+reference``: exact labels and the *true* pose (perfect localization; the geometry chain);
+* ``labels+map-tracking``: exact labels, borders tracked in the map frame with the matched pose;
+* ``lane_based``: the lane-marking detector (when ``roadpred.perception.lanes`` exists).
+
+For each: the median and mean ms per frame of each stage (:data:`roadpred.pipeline.STAGES`; the
+CNN is the one thing not run here: its class map is the label image; the issue's target is
+<= 10 ms for all stages together), and the mean absolute error at 0-30 m (per frame, then over the
+frames) of the fused ego-lane centre against the true trajectory and the true lane centre, and of
+the optical map's ego-lane centre against the true lane centre; the failure rate. Image loading is
+not timed. The first 5 frames are left out of the timings (warm-up).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from roadpred.bench.sources import truth_from_dataset, with_reference_poses  # noqa: E402
+from roadpred.pipeline import STAGES, PipelineConfig, RoadCoursePipeline  # noqa: E402
+from roadpred.recording import frames_from_dataset, sequence_info_from_dataset  # noqa: E402
+
+WARMUP = 5
+
+
+def _has_lanes() -> bool:
+    try:
+        import roadpred.perception.lanes  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def configurations() -> dict[str, tuple[dict, bool]]:
+    """name -> (PipelineConfig keywords, feed the true pose)."""
+    out = {
+        "none": ({"variant": "none"}, False),
+        "labels": ({"variant": "labels"}, False),
+        "labels+reference": ({"variant": "labels", "pose_source": "reference"}, True),
+        "labels+map-tracking": ({"variant": "labels", "tracking_frame": "map"}, False),
+    }
+    if _has_lanes():
+        out["lane_based"] = ({"variant": "lane_based"}, False)
+    return out
+
+
+def _near_mean(est_y: np.ndarray, truth_y: np.ndarray, near: np.ndarray) -> float:
+    err = np.abs(est_y - truth_y)[:, near]
+    rows = np.isfinite(err).any(axis=1)  # frames with an estimate somewhere in the bin
+    return float(np.mean(np.nanmean(err[rows], axis=1))) if rows.any() else float("nan")
+
+
+def run(dataset: Path) -> dict:
+    info = sequence_info_from_dataset(dataset)
+    truth = truth_from_dataset(dataset)
+    near = truth.x_m <= 30.0
+    results = {}
+    for name, (kw, reference) in configurations().items():
+        cfg = PipelineConfig(**kw)
+        frames = list(frames_from_dataset(dataset, images=cfg.variant == "lane_based", labels=cfg.variant == "labels"))
+        if reference:
+            frames = list(with_reference_poses(frames, truth.pose))
+        t0 = time.perf_counter()
+        est = list(RoadCoursePipeline(cfg).run(info, frames))
+        wall = time.perf_counter() - t0
+        ms = {s: np.array([e.diagnostics.timings_ms[s] for e in est[WARMUP:]]) for s in STAGES}
+        total = np.sum([ms[s] for s in STAGES], axis=0)
+        fused = np.array([e.centre.lateral_m for e in est])
+        nan = np.full(len(truth.x_m), np.nan)
+        optical = np.array([nan if e.optical is None else e.optical.centre.y_m for e in est])
+        n = len(est)
+        results[name] = {
+            "frames": n,
+            "wall_s": round(wall, 2),
+            "stage_ms": {s: {"median": round(float(np.median(v)), 3), "mean": round(float(np.mean(v)), 3)}
+                         for s, v in ms.items()},
+            "total_ms": {"median": round(float(np.median(total)), 3), "mean": round(float(np.mean(total)), 3),
+                         "p95": round(float(np.percentile(total, 95)), 3)},
+            "error_0_30_m": {
+                "fused_vs_trajectory": round(_near_mean(fused, truth.lateral_m["trajectory"][:n], near), 4),
+                "fused_vs_lane_centre": round(_near_mean(fused, truth.lateral_m["ego_lane_centre"][:n], near), 4),
+                "optical_vs_lane_centre": (round(_near_mean(optical, truth.lateral_m["ego_lane_centre"][:n], near), 4)
+                                           if np.isfinite(optical).any() else None),
+            },
+            "failure_rate": round(float(np.mean([e.diagnostics.failed for e in est])), 4),
+        }
+    return results
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--dataset", type=Path, default=None, help="a data set of one sequence (default: generate one)")
+    p.add_argument("--frames", type=int, default=300, help="frames to generate without --dataset (default 300)")
+    p.add_argument("--json", type=Path, default=None)
+    args = p.parse_args(argv)
+    with tempfile.TemporaryDirectory() as tmp:
+        dataset = args.dataset
+        if dataset is None:
+            dataset = Path(tmp) / "A"
+            subprocess.run([sys.executable, "-m", "roadpred.cli", "generate", "--scene",
+                            str(ROOT / "scenes/A_regular.toml"), "--frames", str(args.frames), "--out", str(dataset)],
+                           cwd=ROOT, check=True)
+        results = run(dataset)
+    for name, r in results.items():
+        stages = "  ".join(f"{s} {v['median']:.2f}" for s, v in r["stage_ms"].items())
+        e = r["error_0_30_m"]
+        opt = "-" if e["optical_vs_lane_centre"] is None else f"{e['optical_vs_lane_centre']:.3f}"
+        print(f"{name:20s} {r['frames']} frames  total median {r['total_ms']['median']:.2f} ms "
+              f"(mean {r['total_ms']['mean']:.2f}, p95 {r['total_ms']['p95']:.2f})  [{stages}]")
+        print(f"{'':20s} error 0-30 m: fused vs trajectory {e['fused_vs_trajectory']:.3f} m, vs lane centre "
+              f"{e['fused_vs_lane_centre']:.3f} m, optical vs lane centre {opt} m; failure rate {r['failure_rate']:.2f}")
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(results, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,121 @@
+"""Bench-side sources of recorded sequences for :mod:`roadpred.pipeline` (the bench may hold truth).
+
+* :func:`frames_from_suite` / :func:`sequence_info_from_suite`: a simulated :class:`SensorSuite`
+  read as a recording (the same records ``roadpred generate`` writes), optionally with rendered
+  images and labels, without going through files;
+* :func:`truth_from_dataset`: the truth columns of a data set (pose, road course per frame), which
+  the estimators never read;
+* :func:`with_reference_poses`: attach poses as ``FrameInput.reference_pose`` - the only way a
+  "perfect localization" run gets the truth pose (``PipelineConfig(pose_source="reference")``).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from roadpred.recording import FrameInput, GpsFix, RecordingError, SequenceInfo, dataset_sequences
+from roadpred.sensors.suite import SensorSuite
+from roadpred.world.world import World
+
+
+def sequence_info_from_suite(suite: SensorSuite, world: World) -> SequenceInfo:
+    """The once-per-sequence part of a simulated recording."""
+    m = world.scene.map
+    return SequenceInfo(camera=suite.camera, map_db=suite.map_db, radar_mount=suite.radar.mount,
+                        utm_origin_easting_m=m.utm_origin_easting_m, utm_origin_northing_m=m.utm_origin_northing_m,
+                        track_width_m=suite.odometry.track_width_m, wheelbase_m=suite.odometry.wheelbase_m,
+                        name=world.scene.name)
+
+
+def frames_from_suite(suite: SensorSuite, world: World, *,
+                      render: Callable[[int], tuple[np.ndarray, np.ndarray]] | None = None,
+                      labels: bool = False, images: bool = True, reference_pose: bool = False,
+                      limit: int | None = None) -> Iterator[FrameInput]:
+    """Yield the camera frames of a simulated sequence as :class:`FrameInput` records.
+
+    Parameters
+    ----------
+    suite, world : SensorSuite, World
+    render : callable ``frame -> (nir (H, W) uint8, label (H, W) uint8)``, optional
+        E.g. ``lambda f: NirRenderer(...).render(f)[:2]``; without it frames have no image.
+    labels, images : bool
+        Attach the rendered label image as ``class_map`` / the NIR image as ``image``.
+    reference_pose : bool
+        Attach the *true* pose as ``reference_pose`` (perfect-localization runs only).
+    limit : int, optional
+        Stop after this many frames.
+
+    Odometry and radar cover ``(t_prev, t]`` (frame 0: from ``t = -1 s``, as the data-set records);
+    GPS the fixes with ``t_prev < t <= t_s``.
+    """
+    g = suite.gnss
+    times = np.asarray(world.frame_times_s, dtype=float)
+    n = len(times) if limit is None else min(limit, len(times))
+    for f in range(n):
+        t = float(times[f])
+        t_prev = float(times[f - 1]) if f > 0 else -1.0
+        sel = np.flatnonzero((g.t_s > t_prev + 1e-9) & (g.t_s <= t + 1e-9))
+        fixes = tuple(GpsFix(float(g.t_s[i]), float(g.easting_m[i]), float(g.northing_m[i]), bool(g.valid[i]),
+                             float(g.sigma_m)) for i in sel)
+        nir = label = None
+        if render is not None and (images or labels):
+            nir, label = render(f)
+        yield FrameInput(index=f, t_s=t, odometry=suite.odometry.window(t_prev, t), gps=fixes,
+                         radar=tuple(suite.radar_scans(t_prev, t)), image=nir if images else None,
+                         class_map=label if labels else None,
+                         reference_pose=np.asarray(world.ego_pose(f), dtype=float) if reference_pose else None)
+
+
+@dataclass(frozen=True, eq=False)
+class DatasetTruth:
+    """Truth columns of one data-set sequence (F frames, M look-ahead distances).
+
+    Attributes
+    ----------
+    pose : (F, 3) float
+        True ``(x_m, y_m, heading_rad)`` in the local frame.
+    x_m : (M,) float [m]
+    lateral_m : dict of str -> (F, M) float [m]
+        ``left_border``, ``right_border``, ``ego_lane_centre``, ``trajectory`` (NaN where the truth
+        has no value).
+    """
+
+    pose: np.ndarray
+    x_m: np.ndarray
+    lateral_m: dict
+
+
+def truth_from_dataset(root: Path | str, sequence: int | None = None) -> DatasetTruth:
+    """Read the truth columns of one sequence of a data set (``None``: the only one)."""
+    root = Path(root)
+    seqs = dataset_sequences(root)
+    if sequence is None:
+        if len(seqs) != 1:
+            raise RecordingError(f"{root}: holds {len(seqs)} sequences; name one")
+        sequence = seqs[0]
+    poses, courses, x = [], {}, None
+    for line in (root / "frames.jsonl").read_text(encoding="utf-8").splitlines():
+        rec = json.loads(line)
+        if int(rec["sequence"]) != sequence:
+            continue
+        p = rec["truth"]["pose"]
+        poses.append((p["x_m"], p["y_m"], p["heading_rad"]))
+        rc = rec["truth"]["road_course"]
+        x = np.asarray(rc["x_m"], dtype=float)
+        for name, values in rc.items():
+            if name != "x_m":
+                courses.setdefault(name, []).append([np.nan if v is None else v for v in values])
+    return DatasetTruth(np.asarray(poses, dtype=float).reshape(-1, 3), np.zeros(0) if x is None else x,
+                        {k: np.asarray(v, dtype=float) for k, v in courses.items()})
+
+
+def with_reference_poses(frames: Iterable[FrameInput], poses: np.ndarray) -> Iterator[FrameInput]:
+    """The frames with ``reference_pose = poses[frame.index]`` (poses (F, 3), e.g. the truth)."""
+    p = np.asarray(poses, dtype=float)
+    for frame in frames:
+        yield replace(frame, reference_pose=p[frame.index].copy())
