@@ -31,9 +31,12 @@ test: lint
 test-slow: setup
 	$(BIN)/python -m pytest -q -m slow
 
-# The main job. For now: previews of the five evaluation sequences A-E.
+# The main job: previews of A-E, then the quick bench suite (until a default CNN model ships: without
+# the cnn variant) into reports/quick.
+SUITE ?= bench/quick_nocnn.toml
 bench: setup
 	$(BIN)/roadpred preview --all-sequences --out reports/preview
+	$(BIN)/roadpred bench --suite $(SUITE) --out reports/quick
 
 lock:
 	{ echo "# Exact versions CI tested (pip freeze of .venv, roadpred itself excluded). Regenerate with 'make lock'."; \

@@ -1,0 +1,143 @@
+"""Regression gate: compare a run's ``results.json`` with committed baseline figures and tolerances.
+
+A baseline file (JSON) holds the figures it guards and how far each may get *worse*::
+
+    {"suite": "tiny",
+     "tolerances": {"error_m": {"abs_m": 0.03, "rel": 0.15}, "error_lane_centre_m": {...},
+                    "error_with_fallback_m": {...}, "failure_rate": {"abs": 0.05}},
+     "road_course": {"A": {"labels": {"error_m": {"0-30": 0.05, ...}, "failure_rate": 0.0, ...}, ...}}}
+
+A figure regresses when ``new > base + max(abs, rel * base)`` (errors [m]; failure rate as a share),
+or when it is missing from the run (a sequence, a variant, a bin, or a null where the baseline has a
+number). Improvements never fail the gate; refresh the baseline with :func:`make_baseline` to lock
+them in. ``python -m roadpred.bench.gate RESULTS BASELINE`` exits 1 listing every regression.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from roadpred.errors import RoadpredError
+
+#: metrics the gate knows and the default tolerances of :func:`make_baseline`
+DEFAULT_TOLERANCES = {
+    "error_m": {"abs": 0.03, "rel": 0.15},
+    "error_with_fallback_m": {"abs": 0.03, "rel": 0.15},
+    "error_lane_centre_m": {"abs": 0.03, "rel": 0.15},
+    "failure_rate": {"abs": 0.05, "rel": 0.0},
+}
+
+
+def _limit(base: float, tol: dict) -> float:
+    return base + max(float(tol.get("abs", 0.0)), float(tol.get("rel", 0.0)) * abs(base))
+
+
+def _compare(name: str, new, base, tol: dict) -> str | None:
+    if base is None:
+        return None
+    if new is None:
+        return f"{name}: missing (baseline {base:g})"
+    limit = _limit(float(base), tol)
+    if float(new) > limit:
+        return f"{name}: {float(new):.4g} > {limit:.4g} (baseline {float(base):.4g})"
+    return None
+
+
+def check(results: dict, baseline: dict) -> list[str]:
+    """Every regression of ``results`` against ``baseline`` as one line (empty: none).
+
+    Each line names the sequence, variant, metric and bin, the new value, the limit and the baseline.
+    """
+    tolerances = baseline.get("tolerances", DEFAULT_TOLERANCES)
+    out = []
+    got_rc = results.get("road_course", {})
+    for key, variants in baseline.get("road_course", {}).items():
+        if key not in got_rc:
+            out.append(f"{key}: sequence missing from the run")
+            continue
+        for variant, figures in variants.items():
+            got = got_rc[key].get(variant)
+            if got is None:
+                out.append(f"{key}/{variant}: variant missing from the run")
+                continue
+            for metric, tol in tolerances.items():
+                if metric not in figures:
+                    continue
+                base = figures[metric]
+                if isinstance(base, dict):
+                    new = got.get(metric) or {}
+                    for b, bv in base.items():
+                        line = _compare(f"{key}/{variant} {metric}[{b}]", new.get(b), bv, tol)
+                        if line:
+                            out.append(line)
+                else:
+                    line = _compare(f"{key}/{variant} {metric}", got.get(metric), base, tol)
+                    if line:
+                        out.append(line)
+    return out
+
+
+def make_baseline(results: dict, tolerances: dict | None = None) -> dict:
+    """A baseline document from a run: its figures of the gated metrics plus the tolerances."""
+    tol = DEFAULT_TOLERANCES if tolerances is None else tolerances
+    return {"suite": results.get("suite"), "roadpred_version": results.get("roadpred_version"),
+            "seed": results.get("seed"), "tolerances": tol,
+            "road_course": {k: {v: {m: s[m] for m in tol if m in s} for v, s in vs.items()}
+                            for k, vs in results.get("road_course", {}).items()}}
+
+
+def _load(path: Path, what: str) -> dict:
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise RoadpredError(f"{path}: no such {what} file") from None
+    except (OSError, ValueError) as exc:
+        raise RoadpredError(f"{path}: not a readable JSON {what} file ({exc})") from None
+    if not isinstance(data, dict) or "road_course" not in data:
+        raise RoadpredError(f"{path}: not a {what} file (no 'road_course')")
+    return data
+
+
+def load_baseline(path: Path | str) -> dict:
+    """Read a baseline file; a missing or malformed one raises one line."""
+    data = _load(Path(path), "baseline")
+    for metric, tol in data.get("tolerances", {}).items():
+        if metric not in DEFAULT_TOLERANCES or not isinstance(tol, dict) or set(tol) - {"abs", "rel"}:
+            raise RoadpredError(f"{path}: tolerances.{metric}: expected one of {', '.join(DEFAULT_TOLERANCES)} "
+                                "with keys 'abs' and/or 'rel'")
+    return data
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="roadpred gate", description="Compare results.json with a baseline; "
+                                "exit 1 naming every regression.")
+    p.add_argument("results", type=Path, help="DIR/results.json of a bench run")
+    p.add_argument("baseline", type=Path, help="baseline JSON (figures and tolerances)")
+    p.add_argument("--write-baseline", action="store_true",
+                   help="instead of checking, write BASELINE from RESULTS with the default tolerances")
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        results = _load(args.results, "results")
+        if args.write_baseline:
+            from roadpred.io import write_json_atomic
+
+            write_json_atomic(args.baseline, make_baseline(results))
+            return 0
+        regressions = check(results, load_baseline(args.baseline))
+    except RoadpredError as exc:
+        sys.stderr.write(f"roadpred: error: {exc}" + "\n")
+        return 2
+    for line in regressions:
+        sys.stderr.write(f"REGRESSION: {line}" + "\n")
+    return 1 if regressions else 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

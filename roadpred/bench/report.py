@@ -1,0 +1,336 @@
+"""``DIR/report.md`` of a bench run, with its figures, from the files :mod:`roadpred.bench.runner` wrote.
+
+Reads ``results.json``, ``curves.json``, ``overlays/*``, ``config.json`` and ``timings.json`` in
+``DIR`` (so a report can be redrawn without rerunning) and writes
+
+* ``report.md``: the Table II analog (mean lateral error at 0-30 m against the true trajectory, ours
+  beside the paper's, failure rates), a table of every bin with median and p95, the figures, the
+  run's config and timings;
+* ``figures/error_vs_distance.png``: mean error [m] against look-ahead distance [m], one panel per
+  sequence, one line per method;
+* ``figures/ar_<key>.png``: the AR overlay of a sequence (like the paper's Fig. 1 / Fig. 7): the
+  estimated ego-lane centre of the best camera method drawn as a translucent band on the road surface
+  (projected with the true camera model from the ego-frame ground plane), chevron arrows pinned to the
+  road near the car, and the other methods' centre lines.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from roadpred.io import write_bytes_atomic
+
+#: the paper's Table II (real data): mean lateral error at 0-30 m [m], and lane-based failure rates
+PAPER_ERROR_0_30_M = {
+    "no_optical_map": {"A": 1.94, "B": 2.74, "C": 3.39, "D": 2.19, "E": 2.40},
+    "lane_based": {"A": 0.19, "B": 0.25, "C": 0.50, "D": 0.89, "E": 0.33},
+}
+PAPER_FAILURE = {"lane_based": {"A": 0.06, "B": 0.08, "C": 0.65, "D": 0.93, "E": 0.23}}
+PAPER_CNN_RANGE_M = (0.23, 0.77)
+#: the paper's Table I, best topology topo-4-3-32 (real data)
+PAPER_TABLE_I = {"mcc": 0.77, "acc": 0.83, "iu_global": 0.59, "iu_road": 0.88, "iu_vehicle": 0.58}
+#: which method draws the AR band, first present wins
+OVERLAY_PREFERENCE = ("cnn", "labels", "lane_based", "no_optical_map")
+COLOURS = {"no_optical_map": (60, 60, 230), "labels": (80, 200, 80), "lane_based": (230, 160, 40)}
+#: row order of the tables and legends (the paper's Table II order, then the upper bound)
+ORDER = ("no_optical_map", "none", "lane_based", "cnn", "labels")
+
+
+def ordered(variants) -> list[str]:
+    """Variants in :data:`ORDER` (by prefix), unknown ones last, each group alphabetically."""
+    def rank(v: str) -> tuple[int, str]:
+        return next((i for i, p in enumerate(ORDER) if v == p or v.startswith(p + ":")), len(ORDER)), v
+    return sorted(dict.fromkeys(variants), key=rank)
+
+
+def _read(out: Path, name: str, default=None):
+    path = out / name
+    return json.loads(path.read_text(encoding="utf-8")) if path.is_file() else default
+
+
+def _fmt(v, pct: bool = False) -> str:
+    if v is None:
+        return "-"
+    return f"{100 * v:.0f} %" if pct else f"{v:.2f}"
+
+
+def _paper(variant: str, key: str) -> str:
+    if variant.startswith("cnn"):
+        return f"{PAPER_CNN_RANGE_M[0]}-{PAPER_CNN_RANGE_M[1]} (topologies)"
+    err = PAPER_ERROR_0_30_M.get(variant, {}).get(key)
+    fail = PAPER_FAILURE.get(variant, {}).get(key)
+    if err is None:
+        return "-"
+    return f"{err:.2f}" + ("" if fail is None else f" ({100 * fail:.0f} %)")
+
+
+def table_ii(results: dict) -> str:
+    """Markdown: one row per (method, sequence): ours at 0-30 m (failure), with fallback, the paper's."""
+    first = "-".join(f"{v:g}" for v in results["distance_bins_m"][0])
+    lines = [f"| method | seq | ours {first} m (failure) | ours incl. fallback | vs lane centre | paper {first} m "
+             "(failure) |", "| --- | --- | --- | --- | --- | --- |"]
+    variants = ordered(v for s in results["road_course"].values() for v in s)
+    for v in variants:
+        for key, seq in results["road_course"].items():
+            s = seq.get(v)
+            if s is None:
+                continue
+            fr = f" ({_fmt(s['failure_rate'], pct=True)})" if s.get("failure_rate") else ""
+            lines.append(f"| {v} | {key} | {_fmt(s['error_m'].get(first))}{fr} | "
+                         f"{_fmt(s['error_with_fallback_m'].get(first))} | {_fmt(s['error_lane_centre_m'].get(first))}"
+                         f" | {_paper(v, key)} |")
+    return "\n".join(lines)
+
+
+def table_i(results: dict) -> str:
+    """Markdown: the segmentation measures of each cnn variant, the paper's best topology below."""
+    cols = list(PAPER_TABLE_I)
+    lines = ["| model | " + " | ".join(cols) + " | pixels |", "| --- | " + " | ".join("---" for _ in cols) + " | --- |"]
+    for v, m in results.get("segmentation", {}).items():
+        lines.append(f"| {v} | " + " | ".join(_fmt(m.get(c)) for c in cols) + f" | {m.get('n_pixels', '-')} |")
+    lines.append("| paper topo-4-3-32 | " + " | ".join(f"{PAPER_TABLE_I[c]:.2f}" for c in cols) + " | |")
+    return "\n".join(lines)
+
+
+def bins_table(results: dict) -> str:
+    """Markdown: every bin, mean / median / p95 of the per-frame bin means [m] (successful frames)."""
+    bins = ["-".join(f"{v:g}" for v in b) for b in results["distance_bins_m"]]
+    lines = ["| seq | method | frames (not failed) | " + " | ".join(f"{b} m mean / median / p95" for b in bins) + " |",
+             "| --- | --- | --- | " + " | ".join("---" for _ in bins) + " |"]
+    for key, seq in results["road_course"].items():
+        for v in ordered(seq):
+            s = seq[v]
+            cells = [f"{_fmt(s['stats'][b]['mean'])} / {_fmt(s['stats'][b]['median'])} / {_fmt(s['stats'][b]['p95'])}"
+                     for b in bins]
+            ok = s["stats"][bins[0]]["frames"]
+            lines.append(f"| {key} | {v} | {s['frames']} ({ok}) | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def pattern_checks(results: dict) -> list[tuple[str, str, str]]:
+    """The issue's acceptance pattern at the first bin: ``[(criterion, "pass" | "MISS" | "n/a", detail)]``.
+
+    With several ``cnn:`` variants the first (in :func:`ordered`) is checked. Nothing here is keyed on
+    scene names beyond the sequence letters A..E the criteria name.
+    """
+    rc = results["road_course"]
+    b = "-".join(f"{v:g}" for v in results["distance_bins_m"][0])
+
+    def err(key, prefix):
+        v = next((v for v in ordered(rc.get(key, {})) if v == prefix or v.startswith(prefix + ":")), None)
+        return None if v is None else rc[key][v]["error_m"].get(b)
+
+    def fail(key):
+        s = rc.get(key, {}).get("lane_based")
+        return None if s is None else s["failure_rate"]
+
+    out = []
+
+    def add(name, pairs, ok, detail):
+        pairs = [p for p in pairs if None not in p[1:]]
+        if not pairs:
+            out.append((name, "n/a", "needs the variants and sequences it names"))
+            return
+        bad = [detail(*p) for p in pairs if not ok(*p[1:])]
+        out.append((name, "MISS" if bad else "pass", "; ".join(bad) if bad else f"{len(pairs)} sequences"))
+
+    keys = list(rc)
+    add("no_optical_map >= 3x cnn", [(k, err(k, "no_optical_map"), err(k, "cnn")) for k in keys],
+        lambda n, c: n >= 3 * c, lambda k, n, c: f"{k}: {n:.2f} vs 3 x {c:.2f} = {3 * c:.2f} m")
+    add("cnn <= 0.35 m (A, B, C, E), <= 0.7 m (D)",
+        [(k, err(k, "cnn"), 0.7 if k == "D" else 0.35) for k in keys if k in "ABCDE"],
+        lambda c, lim: c <= lim, lambda k, c, lim: f"{k}: {c:.2f} > {lim} m by {c - lim:.2f}")
+    add("lane_based <= cnn on A, B", [(k, err(k, "lane_based"), err(k, "cnn")) for k in ("A", "B")],
+        lambda lb, c: lb <= c, lambda k, lb, c: f"{k}: {lb:.2f} > {c:.2f} m")
+    add("lane_based failure <= 15 % on A, B", [(k, fail(k), 0.15) for k in ("A", "B")],
+        lambda f, lim: f <= lim, lambda k, f, lim: f"{k}: {100 * f:.0f} % (over by {100 * (f - lim):.0f} points)")
+    add("lane_based failure >= 50 % on C, D", [(k, fail(k), 0.5) for k in ("C", "D")],
+        lambda f, lim: f >= lim, lambda k, f, lim: f"{k}: {100 * f:.0f} % (short by {100 * (lim - f):.0f} points)")
+    add("labels < cnn", [(k, err(k, "labels"), err(k, "cnn")) for k in keys],
+        lambda lab, c: lab < c, lambda k, lab, c: f"{k}: {lab:.2f} >= {c:.2f} m")
+    return out
+
+
+# ----------------------------------------------------------------------------------------- figures
+def plot_error_vs_distance(curves: dict, path: Path) -> Path:
+    """One panel per sequence: mean error [m] (vs the true trajectory) over look-ahead [m], per method."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    x = np.asarray(curves["lookahead_m"], float)
+    keys = list(curves["error_m"])
+    fig, axes = plt.subplots(1, max(1, len(keys)), figsize=(4.0 * max(1, len(keys)), 3.2), squeeze=False,
+                             sharey=True)
+    for ax, key in zip(axes[0], keys, strict=False):
+        for v in ordered(curves["error_m"][key]):
+            ys = curves["error_m"][key][v]
+            bgr = COLOURS.get(v, (0, 220, 255))
+            ax.plot(x, np.array([np.nan if y is None else y for y in ys], float), label=v,
+                    color=(bgr[2] / 255, bgr[1] / 255, bgr[0] / 255), linestyle="--" if v == "no_optical_map" else "-")
+        ax.set_title(f"sequence {key}")
+        ax.set_xlabel("look-ahead distance [m]")
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("mean lateral error [m]")
+    axes[0][-1].legend(fontsize=8)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path.with_suffix(".tmp.png"), dpi=100)
+    plt.close(fig)
+    path.with_suffix(".tmp.png").replace(path)
+    return path
+
+
+def _ground_px(camera, x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
+    """Pixels (N, 2) of ego-frame ground points (x_m, y_m, 0); NaN behind the camera."""
+    from roadpred.sensors.camera import ego_to_pixel
+
+    pts = np.stack([x_m, y_m, np.zeros_like(x_m)], axis=1)
+    return ego_to_pixel(camera, pts).pixels
+
+
+def ar_overlay(image: np.ndarray, overlay: dict, band_half_width_m: float = 0.9, near_m: float = 4.0) -> np.ndarray:
+    """AR overlay (H, W, 3) uint8 BGR of an NIR image (H, W) uint8 (module docstring).
+
+    ``overlay`` is a runner's ``overlays/<key>.json``: ``camera`` (CameraModel fields), ``lookahead_m``
+    (M,) [m] and per variant ``lateral_m`` (M,) [m] (None where invalid).
+    """
+    import cv2
+
+    from roadpred.sensors.camera import CameraModel
+
+    cam = CameraModel(**overlay["camera"])
+    x = np.asarray(overlay["lookahead_m"], float)
+    canvas = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
+    variants = overlay["variants"]
+    best = next((v for p in OVERLAY_PREFERENCE for v in variants if v.startswith(p)), None)
+    for v, rec in variants.items():
+        y = np.array([np.nan if a is None else a for a in rec["lateral_m"]], float)
+        ok = np.isfinite(y) & (x >= near_m)
+        if ok.sum() < 2:
+            continue
+        if v == best:
+            heading = np.gradient(np.where(np.isfinite(y), y, 0.0), x)
+            nx, ny = -np.sin(np.arctan(heading)), np.cos(np.arctan(heading))
+            left = _ground_px(cam, x[ok] + band_half_width_m * nx[ok], y[ok] + band_half_width_m * ny[ok])
+            right = _ground_px(cam, x[ok] - band_half_width_m * nx[ok], y[ok] - band_half_width_m * ny[ok])
+            poly = np.concatenate([left, right[::-1]])
+            poly = poly[np.isfinite(poly).all(axis=1)]
+            layer = canvas.copy()
+            cv2.fillPoly(layer, [np.round(poly).astype(np.int32)], (255, 200, 0), lineType=cv2.LINE_AA)
+            for x0 in (6.0, 10.0, 14.0, 18.0):  # chevrons on the road surface, pointing along the course
+                i = int(np.argmin(np.abs(x - x0)))
+                if not np.isfinite(y[i]):
+                    continue
+                tip = (x[i] + 1.2 * ny[i], y[i] - 1.2 * nx[i])
+                wing = [(x[i] + s * 0.7 * nx[i], y[i] + s * 0.7 * ny[i]) for s in (1.0, -1.0)]
+                pts = _ground_px(cam, np.array([wing[0][0], tip[0], wing[1][0]]),
+                                 np.array([wing[0][1], tip[1], wing[1][1]]))
+                if np.isfinite(pts).all():
+                    cv2.polylines(layer, [np.round(pts).astype(np.int32)], False, (255, 255, 255), 3, cv2.LINE_AA)
+            canvas = cv2.addWeighted(layer, 0.45, canvas, 0.55, 0.0)
+        line = _ground_px(cam, x[ok], y[ok])
+        line = line[np.isfinite(line).all(axis=1)]
+        cv2.polylines(canvas, [np.round(line).astype(np.int32)], False, COLOURS.get(v, (0, 220, 255)), 1, cv2.LINE_AA)
+    for i, v in enumerate(variants):
+        cv2.putText(canvas, v + (" (band)" if v == best else ""), (8, 18 + 16 * i), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
+                    COLOURS.get(v, (0, 220, 255)), 1, cv2.LINE_AA)
+    return canvas
+
+
+def overlay_sheet(tiles: list[tuple[str, np.ndarray]], width_px: int = 320, per_row: int = 5) -> np.ndarray:
+    """Contact sheet (H, W, 3) uint8 of BGR images (each resized to ``width_px`` wide), titled by key."""
+    import cv2
+
+    cells = []
+    for key, img in tiles:
+        h = int(round(img.shape[0] * width_px / img.shape[1]))
+        cell = cv2.resize(img, (width_px, h), interpolation=cv2.INTER_AREA)
+        head = np.full((22, width_px, 3), 255, np.uint8)
+        cv2.putText(head, f"sequence {key}", (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
+        cells.append(np.concatenate([head, cell]))
+    height = max(c.shape[0] for c in cells)
+    cells = [np.pad(c, ((0, height - c.shape[0]), (0, 0), (0, 0)), constant_values=255) for c in cells]
+    rows = []
+    for i in range(0, len(cells), per_row):
+        row = cells[i:i + per_row]
+        row += [np.full_like(cells[0], 255)] * (per_row - len(row) if len(cells) > per_row else 0)
+        rows.append(np.concatenate(row, axis=1))
+    return np.concatenate(rows)
+
+
+def _write_png(path: Path, image: np.ndarray) -> None:
+    import cv2
+
+    ok, buf = cv2.imencode(".png", image)
+    if not ok:
+        raise RuntimeError("PNG encoding failed")
+    write_bytes_atomic(path, buf.tobytes())
+
+
+# ------------------------------------------------------------------------------------------ report
+def write_report(out: Path | str) -> Path:
+    """Write ``out/report.md`` and ``out/figures/*`` from a run's files (module docstring)."""
+    import cv2
+
+    out = Path(out)
+    results = _read(out, "results.json")
+    if results is None:
+        from roadpred.errors import RoadpredError
+
+        raise RoadpredError(f"{out}: no results.json (run the bench first)")
+    curves, config = _read(out, "curves.json"), _read(out, "config.json", {})
+    timings = _read(out, "timings.json", {})
+    md = [f"# Bench report: suite `{results['suite']}`", "",
+          f"roadpred {results['roadpred_version']}, pipeline seed {results['seed']}; "
+          + ", ".join(f"{k}: {v['scene']} ({v['frames']} frames, world seed {v['world_seed']})"
+                      for k, v in results.get("sequences", {}).items()) + ".", "",
+          "## Road course (Table II analog)", "",
+          "Mean absolute lateral error [m] of the estimated ego-lane centre against the true trajectory at "
+          "the first distance bin, over the frames where the method did not fail (failure rate in brackets), "
+          "then including the failed frames (digital-map fallback), then against the true lane centre. "
+          "The paper's figures are from its real recordings; ours from the simulation.", "",
+          table_ii(results), "", "### The paper's pattern", "",
+          "The acceptance pattern of the bench issue, from the simulation alone (first bin, successful frames):",
+          "", "| criterion | result | detail |", "| --- | --- | --- |",
+          *[f"| {c} | {r} | {d} |" for c, r, d in pattern_checks(results)],
+          "", "### Every bin", "", bins_table(results), ""]
+    if results.get("segmentation"):
+        md += ["## Segmentation (Table I analog)", "",
+               "Class map of each CNN against the exact label image (resized to the model's input, nearest) on "
+               "every 10th frame of every sequence; MCC, accuracy, IU as in the paper.", "", table_i(results), ""]
+    if curves is not None and curves.get("error_m"):
+        plot_error_vs_distance(curves, out / "figures" / "error_vs_distance.png")
+        md += ["## Error against look-ahead distance", "",
+               "Mean lateral error [m] (all frames, fallback included) per look-ahead distance, per sequence and "
+               "method.", "", "![error vs distance](figures/error_vs_distance.png)", ""]
+    overlays = sorted((out / "overlays").glob("*.json")) if (out / "overlays").is_dir() else []
+    shown = []
+    for path in overlays:
+        image_path = path.with_suffix(".png")
+        if not image_path.is_file():
+            continue
+        image = cv2.imread(str(image_path), cv2.IMREAD_GRAYSCALE)
+        overlay = json.loads(path.read_text(encoding="utf-8"))
+        ar = ar_overlay(image, overlay)
+        _write_png(out / "figures" / f"ar_{path.stem}.png", ar)
+        shown.append((path.stem, overlay["frame"], ar))
+    if shown:
+        md += ["## AR overlays", "",
+               "The estimated road course drawn into the NIR image: the band is the ego-lane centre of the first "
+               f"of {', '.join(OVERLAY_PREFERENCE)} in the run ({0.9 * 2:.1f} m wide, on the ground plane, "
+               "projected with the camera model), chevrons pinned to the road 6-18 m ahead; thin lines are "
+               "the other methods' centres.", ""]
+        _write_png(out / "figures" / "contact_sheet.png", overlay_sheet([(k, ar) for k, _, ar in shown]))
+        md += ["All sequences side by side: ![contact sheet](figures/contact_sheet.png)", ""]
+        md += [f"**{key}** (frame {frame})\n\n![AR {key}](figures/ar_{key}.png)\n" for key, frame, _ in shown]
+    md += ["## Run", "", "Config:", "", "```json", json.dumps(config, indent=2, sort_keys=True), "```", "",
+           "Timings (not part of results.json):", "", "```json", json.dumps(timings, indent=2, sort_keys=True),
+           "```", ""]
+    path = out / "report.md"
+    write_bytes_atomic(path, "\n".join(md).encode("utf-8"))
+    return path

@@ -1,0 +1,465 @@
+"""Run a benchmark suite: each scene once, every variant over it, each frame scored against the truth.
+
+Per sequence of a :class:`~roadpred.bench.suite.Suite`: build the world (scene seed, or the suite's
+override), simulate the sensors, open **one** renderer (only if a variant needs images or labels),
+and step one :class:`~roadpred.pipeline.RoadCoursePipeline` per variant in lockstep over the first
+``frames`` camera frames, each frame rendered once. Every estimate's ego-lane centre is scored with
+:mod:`roadpred.bench.metrics` against the true trajectory and the true lane centre (the digital map's
+course is the fallback where the estimate is invalid).
+
+The pipeline reads only sensor records; ``camera_transform`` changes the camera model *handed to the
+pipeline* (not the one the renderer used), which is how a calibration error is injected (the gate's
+regression test: a 0.5 deg pitch error).
+
+Outputs in ``DIR`` (all deterministic except ``timings.json``):
+
+* ``results.json`` - :func:`results_document` (schema in ``docs/bench.md``); ``segmentation`` holds
+  the Table I measures of each ``cnn`` variant's class map against the label image on every
+  :data:`SEGMENTATION_EVERY`-th frame (label resized to the model's input size, nearest);
+* ``curves.json`` - mean error [m] per look-ahead distance, per sequence and variant (vs trajectory);
+* ``overlays/<key>.png`` + ``overlays/<key>.json`` - the NIR image of one frame (the middle one) and
+  each variant's estimated lane centre there plus the true camera (the report draws the AR overlay);
+* ``config.json`` - the suite as run; ``timings.json`` - ms per frame per stage, render, wall time;
+* ``sequences/<key>.json`` - each finished sequence with a fingerprint, for ``--resume``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from roadpred import __version__
+from roadpred.bench.metrics import bin_key, frame_errors, method_summary
+from roadpred.bench.plugins import as_course, needs_images
+from roadpred.bench.sources import frames_from_suite, sequence_info_from_suite
+from roadpred.bench.suite import Suite, load_methods, load_suite, preflight, variant_base
+from roadpred.errors import RoadpredError
+from roadpred.io import write_bytes_atomic, write_json_atomic
+from roadpred.perception.metrics import N_CLASSES
+from roadpred.pipeline import STAGES, PipelineConfig, RoadCoursePipeline, parse_variant
+from roadpred.sensors.camera import CameraModel
+
+CameraTransform = Callable[[CameraModel], CameraModel]
+#: the hidden no-camera pipeline that gives python: methods their fallback when no_optical_map is not run
+FALLBACK = "__fallback__"
+#: cnn variants: the class map is scored against the label image (Table I) on every n-th frame
+SEGMENTATION_EVERY = 10
+
+
+
+@dataclass(frozen=True, eq=False)
+class SequenceRun:
+    """What one sequence gave.
+
+    Attributes
+    ----------
+    key, scene : str
+    frames : int
+    summaries : dict variant -> method_summary dict
+    curves_m : dict variant -> (M,) float [m]   mean error per look-ahead distance (vs trajectory)
+    lookahead_m : (M,) float [m]
+    overlay : dict   frame index, camera (calib dict), per variant the estimated centre (lateral, valid)
+    overlay_image : (H, W) uint8 or None
+    timings : dict
+    confusion : dict variant -> (K, K) nested int lists   cnn class maps vs labels (every n-th frame)
+    """
+
+    key: str
+    scene: str
+    frames: int
+    world_seed: int
+    summaries: dict
+    curves_m: dict
+    lookahead_m: np.ndarray
+    overlay: dict
+    overlay_image: np.ndarray | None
+    timings: dict
+    confusion: dict = field(default_factory=dict)
+
+
+def pitch_error(delta_deg: float) -> CameraTransform:
+    """A calibration error: the pipeline's camera pitched by ``delta_deg`` [deg] more than the real one."""
+    return lambda cam: replace(cam, pitch_deg=cam.pitch_deg + float(delta_deg))
+
+
+def _config(variant: str, suite: Suite) -> PipelineConfig:
+    base, _ = parse_variant(variant)
+    return PipelineConfig(variant=base, seed=suite.seed, detect_every=suite.detect_every)
+
+
+def _camera_dict(cam: CameraModel) -> dict:
+    return {k: (float(v) if isinstance(v, float) else v) for k, v in asdict(cam).items()}
+
+
+def run_sequence(entry, suite: Suite, models: dict, *, methods: dict | None = None,
+                 camera_transform: CameraTransform | None = None, progress=None, backend: str = "egl") -> SequenceRun:
+    """Run every variant of ``suite`` over one :class:`~roadpred.bench.suite.SceneEntry` (module docstring).
+
+    ``models``: ``{cnn variant: RoadModel}``; ``methods``: ``{python: variant: RoadCourseMethod}``
+    (:mod:`roadpred.bench.plugins`), scored with the ``no_optical_map`` course as their fallback.
+    """
+    from roadpred.scene import load_scene
+    from roadpred.sensors.suite import simulate_sensors
+    from roadpred.world.world import build_world
+
+    t_start = time.perf_counter()
+    scene = load_scene(entry.path)
+    world = build_world(scene, entry.seed)
+    sensors = simulate_sensors(world)
+    info = sequence_info_from_suite(sensors, world)
+    if camera_transform is not None:
+        info = replace(info, camera=camera_transform(info.camera))
+    n = world.n_frames if suite.frames is None else min(suite.frames, world.n_frames)
+    methods = methods or {}
+    pipelines = {v: RoadCoursePipeline(_config(v, suite), model=models.get(v)) for v in suite.variants
+                 if v not in methods}
+    fallback = next((v for v in pipelines if variant_base(v) == "none"), None)
+    if methods and fallback is None:
+        fallback = FALLBACK
+        pipelines[FALLBACK] = RoadCoursePipeline(PipelineConfig(variant="none", seed=suite.seed))
+    for p in pipelines.values():
+        p.reset(info)
+    x = next(iter(pipelines.values())).config.lookahead_m
+    for m in methods.values():
+        m.reset(info, x.copy())
+    plugin_images = any(needs_images(m) for m in methods.values())
+    setup_s = time.perf_counter() - t_start
+
+    gl = renderer = None
+    render = None
+    last_label: list = [None]
+    cnn = {v: pipelines[v] for v in suite.variants if v in pipelines and variant_base(v) == "cnn"}
+    confusion = {v: np.zeros((N_CLASSES, N_CLASSES), np.int64) for v in cnn}
+    if suite.needs_images or suite.needs_labels or plugin_images:
+        from roadpred.sensors.gl import make_offscreen_renderer
+        from roadpred.sensors.nir import NirRenderer
+
+        gl = make_offscreen_renderer(sensors.camera.width_px, sensors.camera.height_px, backend=backend)
+        renderer = NirRenderer(world, sensors.camera, gl)
+
+        def render(f: int):
+            nir, label, _ = renderer.render(f)
+            last_label[0] = label
+            return nir, label
+
+    mid = n // 2
+    keys = ("est", "est_ok", "fb", "fb_ok")
+    rows = {v: {k: [] for k in keys} | {"failed": []} for v in suite.variants}
+    truth = {"trajectory": ([], []), "ego_lane_centre": ([], [])}
+    stage_ms = {v: dict.fromkeys(STAGES if v in pipelines else ("method",), 0.0) for v in suite.variants}
+    render_s = 0.0
+    overlay = {"frame": mid, "camera": _camera_dict(sensors.camera), "lookahead_m": x.tolist(), "variants": {}}
+    overlay_image = None
+    try:
+        frames = frames_from_suite(sensors, world, render=render, labels=suite.needs_labels,
+                                   images=render is not None, limit=n)
+        while True:
+            t0 = time.perf_counter()
+            frame = next(frames, None)
+            render_s += time.perf_counter() - t0
+            if frame is None:
+                break
+            course = world.road_course(frame.index, x)
+            for name, (ys, oks) in truth.items():
+                ys.append(course.lateral_m[name])
+                oks.append(course.valid[name])
+            if frame.index == mid:
+                overlay_image = frame.image
+            outputs = {}
+            for v, pipe in pipelines.items():
+                est = pipe.step(replace(frame, image=frame.image if pipe.config.variant in ("lane_based", "cnn")
+                                        else None))
+                outputs[v] = (est.centre.lateral_m, est.centre.valid, *est.digital["centre"], est.diagnostics.failed)
+                if v in stage_ms:  # not the hidden fallback
+                    for s in STAGES:
+                        stage_ms[v][s] += est.diagnostics.timings_ms[s]
+            for v, method in methods.items():
+                t0 = time.perf_counter()
+                mc = as_course(method.step(replace(frame, image=frame.image if needs_images(method) else None,
+                                                   class_map=None, reference_pose=None)), len(x))
+                stage_ms[v]["method"] += 1e3 * (time.perf_counter() - t0)
+                outputs[v] = (mc.lateral_m, mc.valid, *outputs[fallback][2:4], mc.failed)
+            for v in suite.variants:
+                y, ok, fb, fb_ok, failed = outputs[v]
+                r = rows[v]
+                r["est"].append(y)
+                r["est_ok"].append(ok)
+                r["fb"].append(fb)
+                r["fb_ok"].append(fb_ok)
+                r["failed"].append(failed)
+                if frame.index == mid:
+                    overlay["variants"][v] = {
+                        "lateral_m": [None if not k else round(float(a), 6) for a, k in zip(y, ok, strict=True)],
+                        "failed": bool(failed)}
+            if cnn and frame.index % SEGMENTATION_EVERY == 0 and frame.image is not None:
+                for v, pipe in cnn.items():
+                    confusion[v] += segmentation_confusion(pipe.model, frame.image, last_label[0],
+                                                           pipe.config.cnn_inference)
+            if progress is not None:
+                progress.update(1)
+    finally:
+        if gl is not None:
+            gl.delete()
+
+    t_truth = {k: (np.array(ys, float).reshape(-1, len(x)), np.array(oks, bool).reshape(-1, len(x)))
+               for k, (ys, oks) in truth.items()}
+    summaries, curves = {}, {}
+    for v, r in rows.items():
+        a = {k: np.array(r[k], dtype=bool if k.endswith("_ok") else float).reshape(-1, len(x)) for k in keys}
+        errs = {k: frame_errors(a["est"], a["est_ok"], a["fb"], a["fb_ok"], *t_truth[k]) for k in t_truth}
+        summaries[v] = method_summary(errs["trajectory"], errs["ego_lane_centre"], x,
+                                      failed=np.array(r["failed"], bool), bins_m=suite.distance_bins_m)
+        e = errs["trajectory"]
+        cnt = np.isfinite(e).sum(axis=0)
+        curves[v] = np.where(cnt > 0, np.nansum(e, axis=0) / np.maximum(cnt, 1), np.nan)
+    timings = {"setup_s": round(setup_s, 3), "render_ms_per_frame": round(1e3 * render_s / max(n, 1), 3),
+               "wall_s": round(time.perf_counter() - t_start, 3),
+               "stage_ms_per_frame": {v: {s: round(t / max(n, 1), 3) for s, t in st.items()}
+                                      for v, st in stage_ms.items()}}
+    return SequenceRun(key=entry.key, scene=scene.name, frames=n, world_seed=int(world.seed), summaries=summaries,
+                       curves_m=curves, lookahead_m=x, overlay=overlay, overlay_image=overlay_image, timings=timings,
+                       confusion={v: c.tolist() for v, c in confusion.items()})
+
+
+def segmentation_confusion(model, image: np.ndarray, label: np.ndarray, inference: str = "dense") -> np.ndarray:
+    """Confusion (K, K) int64 of the model's class map against the label image (H, W) uint8 resized to the
+    model's input size (nearest neighbour; 255 = ignore stays ignored)."""
+    import cv2
+
+    from roadpred.perception.metrics import confusion_matrix
+    from roadpred.pipeline import cnn_class_map
+
+    pred = cnn_class_map(model, image, inference)
+    truth = cv2.resize(label, (pred.shape[1], pred.shape[0]), interpolation=cv2.INTER_NEAREST)
+    return confusion_matrix(truth, pred)
+
+
+def segmentation_results(runs: list[SequenceRun]) -> dict:
+    """``{cnn variant: mcc, acc, iu_global, iu_road, iu_vehicle, frames, n_pixels}`` over every sequence
+    (confusions summed; frames = the scored ones, every :data:`SEGMENTATION_EVERY`-th)."""
+    from roadpred.perception.metrics import segmentation_metrics
+
+    total: dict = {}
+    for r in runs:
+        for v, c in r.confusion.items():
+            total[v] = total.get(v, 0) + np.asarray(c, np.int64)
+    out = {}
+    for v, c in total.items():
+        m = segmentation_metrics(c)
+        out[v] = {k: (None if m[k] is None else round(float(m[k]), 6))
+                  for k in ("mcc", "acc", "iu_global", "iu_road", "iu_vehicle")} | {"n_pixels": m["n_pixels"]}
+    return out
+
+
+def results_document(suite: Suite, runs: list[SequenceRun]) -> dict:
+    """The deterministic ``results.json`` content (no timings)."""
+    return {"suite": suite.name, "roadpred_version": __version__, "seed": suite.seed,
+            "distance_bins_m": [list(b) for b in suite.distance_bins_m],
+            "sequences": {r.key: {"scene": r.scene, "frames": r.frames, "world_seed": r.world_seed} for r in runs},
+            "road_course": {r.key: r.summaries for r in runs},
+            "segmentation": segmentation_results(runs)}
+
+
+def summary_table(results: dict) -> str:
+    """Plain-text table: sequence, variant, mean error per bin [m] (successful frames), failure rate."""
+    bins = [bin_key(*b) for b in results["distance_bins_m"]]
+    width = max([7] + [len(v) for seq in results["road_course"].values() for v in seq])
+    head = f"{'seq':6s} {'variant':{width}s} " + " ".join(f"{b + ' m':>9s}" for b in bins) + f" {'failure':>8s}"
+    lines = [head, "-" * len(head)]
+    for key, variants in results["road_course"].items():
+        for v, s in variants.items():
+            errs = " ".join("        -" if s["error_m"][b] is None else f"{s['error_m'][b]:9.3f}" for b in bins)
+            fr = "-" if s["failure_rate"] is None else f"{100 * s['failure_rate']:.0f} %"
+            lines.append(f"{key:6s} {v:{width}s} {errs} {fr:>8s}")
+    return "\n".join(lines)
+
+
+def _png(image: np.ndarray) -> bytes:
+    import cv2
+
+    ok, buf = cv2.imencode(".png", image)
+    if not ok:
+        raise RuntimeError("PNG encoding failed")
+    return buf.tobytes()
+
+
+def _curve_list(c: np.ndarray) -> list:
+    return [None if not np.isfinite(e) else round(float(e), 6) for e in c]
+
+
+def model_ids(models: dict, suite: Suite, model_override: Path | None, from_files: bool) -> dict:
+    """``{variant: id}`` of the cnn models: the model file's sha256, or (models handed in) their card's."""
+    from roadpred.bench.suite import model_path
+
+    if from_files:
+        return {v: hashlib.sha256(model_path(v, model_override).read_bytes()).hexdigest() for v in models}
+    return {v: hashlib.sha256(json.dumps(getattr(m, "card", repr(m)), sort_keys=True, default=str).encode())
+            .hexdigest() for v, m in models.items()}
+
+
+def _source_sha(method: object) -> str:
+    """sha256 of the file defining a plugin method's class ("" if it has none)."""
+    import inspect
+
+    try:
+        return hashlib.sha256(Path(inspect.getfile(type(method))).read_bytes()).hexdigest()
+    except (TypeError, OSError):
+        return ""
+
+
+def sequence_fingerprint(suite: Suite, entry, models: dict) -> str:
+    """sha256 over what decides a sequence's results: code version, suite settings, the scene file's
+    bytes, the entry, and the cnn models' ids (:func:`model_ids`), for ``--resume``."""
+    head = {k: v for k, v in suite.to_dict().items() if k not in ("scenes", "source", "name", "resolution")}
+    doc = {"version": __version__, "suite": head, "key": entry.key, "seed": entry.seed,
+           "scene_sha256": hashlib.sha256(Path(entry.path).read_bytes()).hexdigest(),
+           "models": models}
+    return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
+
+
+def save_sequence(out: Path, run: SequenceRun, fingerprint: str) -> None:
+    """``out/sequences/<key>.json`` (+ the overlay image): what ``--resume`` reloads instead of rerunning."""
+    doc = {"fingerprint": fingerprint, "key": run.key, "scene": run.scene, "frames": run.frames,
+           "world_seed": run.world_seed, "summaries": run.summaries, "lookahead_m": run.lookahead_m.tolist(),
+           "curves_m": {v: _curve_list(c) for v, c in run.curves_m.items()}, "overlay": run.overlay,
+           "timings": run.timings, "confusion": run.confusion}
+    if run.overlay_image is not None:
+        write_bytes_atomic(out / "overlays" / f"{run.key}.png", _png(run.overlay_image))
+    write_json_atomic(out / "sequences" / f"{run.key}.json", doc)
+
+
+def load_sequence(out: Path, key: str, fingerprint: str) -> SequenceRun | None:
+    """The saved run of ``key`` if its fingerprint matches (else None: it reruns)."""
+    import cv2
+
+    path = out / "sequences" / f"{key}.json"
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if not isinstance(doc, dict) or doc.get("fingerprint") != fingerprint:
+        return None
+    image = None
+    if (out / "overlays" / f"{key}.png").is_file():
+        image = cv2.imread(str(out / "overlays" / f"{key}.png"), cv2.IMREAD_GRAYSCALE)
+        if image is None:
+            return None
+    return SequenceRun(key=doc["key"], scene=doc["scene"], frames=doc["frames"], world_seed=doc["world_seed"],
+                       summaries=doc["summaries"],
+                       curves_m={v: np.array([np.nan if e is None else e for e in c], float)
+                                 for v, c in doc["curves_m"].items()},
+                       lookahead_m=np.asarray(doc["lookahead_m"], float), overlay=doc["overlay"],
+                       overlay_image=image, timings=doc["timings"] | {"resumed": True},
+                       confusion=doc.get("confusion", {}))
+
+
+def run_suite(suite: Suite, out: Path, *, models: dict | None = None, model_override: Path | None = None,
+              camera_transform: CameraTransform | None = None, show_progress: bool | None = None,
+              backend: str = "egl", resume: bool = False) -> dict:
+    """Run ``suite`` into ``out`` (module docstring); returns the results document.
+
+    ``models`` (``{variant: RoadModel}``) skips :func:`~roadpred.bench.suite.preflight`'s loading;
+    ``show_progress`` defaults to "stderr is a terminal". Each finished sequence is saved under
+    ``out/sequences/``; with ``resume`` a saved sequence whose :func:`sequence_fingerprint` matches is
+    reloaded instead of rerun (the results are identical either way). A ``camera_transform`` run
+    never saves or resumes.
+    """
+    from tqdm import tqdm
+
+    out = Path(out)
+    loaded = preflight(suite, out, model_override) if models is None else models
+    methods = load_methods(suite)
+    t0 = time.perf_counter()
+    runs = []
+    disable = not sys.stderr.isatty() if show_progress is None else not show_progress
+    cache = camera_transform is None
+    ids = model_ids(loaded, suite, model_override, from_files=models is None) if cache else {}
+    ids |= {v: _source_sha(m) for v, m in methods.items()}
+    with tqdm(desc=f"bench {suite.name}", unit="frame", disable=disable) as bar:
+        for entry in suite.scenes:
+            bar.set_postfix_str(entry.key)
+            fp = sequence_fingerprint(suite, entry, ids) if cache else ""
+            run = load_sequence(out, entry.key, fp) if (cache and resume) else None
+            if run is None:
+                run = run_sequence(entry, suite, loaded, methods=methods, camera_transform=camera_transform,
+                                   progress=bar, backend=backend)
+                if cache:
+                    save_sequence(out, run, fp)
+            runs.append(run)
+    results = results_document(suite, runs)
+    write_json_atomic(out / "config.json", suite.to_dict() | {"camera_transform": camera_transform is not None})
+    write_json_atomic(out / "curves.json", {
+        "lookahead_m": runs[0].lookahead_m.tolist() if runs else [],
+        "error_m": {r.key: {v: _curve_list(c) for v, c in r.curves_m.items()} for r in runs}})
+    for r in runs:
+        write_json_atomic(out / "overlays" / f"{r.key}.json", r.overlay)
+        if r.overlay_image is not None and not cache:
+            write_bytes_atomic(out / "overlays" / f"{r.key}.png", _png(r.overlay_image))
+    write_json_atomic(out / "timings.json", {"total_s": round(time.perf_counter() - t0, 3),
+                                             "sequences": {r.key: r.timings for r in runs}})
+    write_json_atomic(out / "results.json", results)
+    return results
+
+
+# --------------------------------------------------------------------------------------------- CLI
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="roadpred bench",
+        description="Run a benchmark suite (scenes x road-course variants) against the simulation's exact truth; "
+        "write DIR/results.json, DIR/timings.json, DIR/report.md with figures; --check compares with a baseline.")
+    p.add_argument("--suite", type=Path, default=Path("bench/quick.toml"), metavar="TOML",
+                   help="suite file (default: bench/quick.toml)")
+    p.add_argument("--model", type=Path, default=None, metavar="PATH", help="model file for every cnn: variant")
+    p.add_argument("--out", type=Path, default=None, metavar="DIR", help="output folder (default: reports/<suite>)")
+    p.add_argument("--check", type=Path, default=None, metavar="BASELINE",
+                   help="compare with a baseline JSON (figures + tolerances); exit 1 naming what regressed")
+    p.add_argument("--resume", action="store_true",
+                   help="reuse the sequences DIR already holds from an identical run (same suite, scenes, code)")
+    p.add_argument("--no-report", action="store_true", help="skip report.md and its figures")
+    p.add_argument("--backend", choices=("egl", "osmesa"), default="egl", help="GL backend of the renderer")
+    return p
+
+
+def main(argv=None) -> int:
+    """``roadpred bench``: 0 ok, 1 regression (with --check), 2 user error (one line)."""
+    args = build_parser().parse_args(argv)
+    try:
+        from roadpred.bench import gate
+
+        suite = load_suite(args.suite)
+        out = args.out if args.out is not None else Path("reports") / suite.name
+        baseline = gate.load_baseline(args.check) if args.check is not None else None
+        results = run_suite(suite, out, model_override=args.model, backend=args.backend, resume=args.resume)
+        if not args.no_report:
+            from roadpred.bench.report import write_report
+
+            write_report(out)
+    except RoadpredError as exc:
+        sys.stderr.write(f"roadpred: error: {exc}" + "\n")
+        return 2
+    sys.stdout.write(summary_table(results) + "\n")
+    sys.stdout.write(f"{out}: results.json, timings.json" + ("" if args.no_report else ", report.md") + "\n")
+    if baseline is not None:
+        regressions = gate.check(results, baseline)
+        for line in regressions:
+            sys.stderr.write(f"REGRESSION: {line}" + "\n")
+        if regressions:
+            return 1
+        sys.stdout.write(f"check against {args.check}: no regressions" + "\n")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
+
+
+__all__ = ["SequenceRun", "build_parser", "load_sequence", "main", "pitch_error", "results_document", "run_sequence",
+           "run_suite", "save_sequence", "sequence_fingerprint", "summary_table"]

@@ -1,0 +1,90 @@
+"""report.md and its figures from a run's files (synthetic run files: no simulation needed)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from roadpred.bench.report import ar_overlay, ordered, table_ii, write_report
+from roadpred.bench.runner import _camera_dict
+from roadpred.errors import RoadpredError
+from roadpred.sensors.camera import CameraModel
+
+
+def _summary(err: float, fail: float = 0.0) -> dict:
+    bins = {"0-30": err, "30-60": 2 * err, "60-100": 3 * err}
+    stats = {b: {"mean": v, "median": v, "p95": v, "frames": 10} for b, v in bins.items()}
+    return {"frames": 10, "failure_rate": fail, "error_m": bins, "error_with_fallback_m": bins,
+            "error_lane_centre_m": bins, "stats": stats}
+
+
+@pytest.fixture
+def run_dir(tmp_path):
+    x = np.arange(0.0, 101.0)
+    results = {"suite": "t", "roadpred_version": "0", "seed": 0, "distance_bins_m": [[0, 30], [30, 60], [60, 100]],
+               "sequences": {"A": {"scene": "s", "frames": 10, "world_seed": 1}},
+               "road_course": {"A": {"labels": _summary(0.1), "lane_based": _summary(0.2, 0.5),
+                                     "no_optical_map": _summary(1.0)}}, "segmentation": {}}
+    (tmp_path / "results.json").write_text(json.dumps(results))
+    (tmp_path / "curves.json").write_text(json.dumps(
+        {"lookahead_m": x.tolist(), "error_m": {"A": {"labels": (0.01 * x).tolist()}}}))
+    cam = CameraModel.from_hfov(48.0, 160, 120)
+    overlay = {"frame": 5, "camera": _camera_dict(cam), "lookahead_m": x.tolist(),
+               "variants": {"labels": {"lateral_m": (0.001 * x**2).tolist(), "failed": False},
+                            "lane_based": {"lateral_m": [None] * len(x), "failed": True}}}
+    (tmp_path / "overlays").mkdir()
+    (tmp_path / "overlays" / "A.json").write_text(json.dumps(overlay))
+    import cv2
+
+    cv2.imwrite(str(tmp_path / "overlays" / "A.png"), np.full((120, 160), 40, np.uint8))
+    return tmp_path
+
+
+def test_report_has_tables_figures_and_paper_numbers(run_dir) -> None:
+    text = write_report(run_dir).read_text()
+    assert "| no_optical_map | A | 1.00 | 1.00 | 1.00 | 1.94 |" in text
+    assert "| lane_based | A | 0.20 (50 %) |" in text and "0.19 (6 %)" in text
+    for fig in ("figures/error_vs_distance.png", "figures/ar_A.png", "figures/contact_sheet.png"):
+        assert f"]({fig})" in text and (run_dir / fig).stat().st_size > 1000
+
+
+def test_ar_overlay_draws_on_the_road_below_the_horizon(run_dir) -> None:
+    overlay = json.loads((run_dir / "overlays" / "A.json").read_text())
+    image = np.full((120, 160), 40, np.uint8)
+    out = ar_overlay(image, overlay)
+    assert out.shape == (120, 160, 3) and out.dtype == np.uint8
+    changed = np.abs(out.astype(int) - 40).sum(axis=2) > 30
+    assert changed[70:].sum() > 200  # the band on the road surface
+    assert changed[40:52].sum() == 0  # nothing drawn in the sky (below the legend, above the horizon)
+
+
+def test_variant_order_and_table_rows() -> None:
+    assert ordered(["labels", "cnn:b", "lane_based", "x", "no_optical_map"]) == [
+        "no_optical_map", "lane_based", "cnn:b", "labels", "x"]
+    table = table_ii({"distance_bins_m": [[0, 30]], "road_course": {"B": {"cnn:m": _summary(0.3)}}})
+    assert "| cnn:m | B | 0.30 |" in table and "0.23-0.77" in table
+
+
+def test_report_without_results_is_one_line(tmp_path) -> None:
+    with pytest.raises(RoadpredError, match="no results.json"):
+        write_report(tmp_path)
+
+
+def test_pattern_checks_pass_miss_and_not_applicable() -> None:
+    from roadpred.bench.report import pattern_checks
+
+    rc = {"A": {"no_optical_map": _summary(1.0), "cnn:m": _summary(0.2), "lane_based": _summary(0.1, 0.05),
+                "labels": _summary(0.1)},
+          "C": {"no_optical_map": _summary(1.0), "cnn:m": _summary(0.5), "lane_based": _summary(0.1, 0.2),
+                "labels": _summary(0.6)}}
+    checks = {c: (r, d) for c, r, d in pattern_checks({"distance_bins_m": [[0, 30]], "road_course": rc})}
+    assert checks["no_optical_map >= 3x cnn"] == ("MISS", "C: 1.00 vs 3 x 0.50 = 1.50 m")
+    assert checks["cnn <= 0.35 m (A, B, C, E), <= 0.7 m (D)"][0] == "MISS"
+    assert checks["lane_based <= cnn on A, B"][0] == "pass"
+    assert checks["lane_based failure >= 50 % on C, D"] == ("MISS", "C: 20 % (short by 30 points)")
+    assert checks["labels < cnn"] == ("MISS", "C: 0.60 >= 0.50 m")
+    nocnn = {"A": {k: v for k, v in rc["A"].items() if k != "cnn:m"}}
+    checks = {c: r for c, r, _ in pattern_checks({"distance_bins_m": [[0, 30]], "road_course": nocnn})}
+    assert checks["no_optical_map >= 3x cnn"] == "n/a" and checks["lane_based failure <= 15 % on A, B"] == "pass"

@@ -1,0 +1,176 @@
+"""The bench end to end: the tiny suite (bench/tiny.toml) against its committed baseline, determinism,
+an injected calibration regression caught by the gate, and one-line errors for bad suite inputs.
+
+Three runs of the tiny suite (~20 s each on 2 cores) are the cost of this module.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from roadpred.bench import gate
+from roadpred.bench.runner import main as bench_main
+from roadpred.bench.runner import pitch_error, run_suite, summary_table
+from roadpred.bench.suite import check_out_dir, load_suite, preflight
+from roadpred.errors import ConfigError, RoadpredError
+
+ROOT = Path(__file__).resolve().parents[2]
+TINY = ROOT / "bench" / "tiny.toml"
+BASELINE = ROOT / "bench" / "baseline_tiny.json"
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory) -> tuple[Path, dict]:
+    out = tmp_path_factory.mktemp("tiny")
+    results = run_suite(load_suite(TINY), out, show_progress=False)
+    return out, results
+
+
+# ------------------------------------------------------------------------------------ end to end
+def test_tiny_suite_matches_its_baseline(tiny_run) -> None:
+    out, results = tiny_run
+    assert gate.check(results, gate.load_baseline(BASELINE)) == []
+    assert set(results["road_course"]) == {"A", "D"}
+    assert set(results["road_course"]["A"]) == {"no_optical_map", "labels", "lane_based"}
+    assert results["distance_bins_m"] == [[0, 30], [30, 60], [60, 100]]
+    assert results["segmentation"] == {}
+    for name in ("results.json", "timings.json", "curves.json", "config.json", "overlays/A.png", "overlays/D.json"):
+        assert (out / name).is_file(), name
+    assert json.loads((out / "results.json").read_text()) == results
+    assert "timings" not in json.dumps(results)
+
+
+def test_tiny_suite_is_deterministic(tiny_run, tmp_path) -> None:
+    out, _ = tiny_run
+    run_suite(load_suite(TINY), tmp_path, show_progress=False)
+    assert (tmp_path / "results.json").read_bytes() == (out / "results.json").read_bytes()
+    assert (tmp_path / "curves.json").read_bytes() == (out / "curves.json").read_bytes()
+
+
+def test_resume_reuses_finished_sequences(tiny_run, tmp_path) -> None:
+    import shutil
+
+    out, _ = tiny_run
+    shutil.copytree(out, tmp_path / "r")
+    saved = json.loads((tmp_path / "r" / "sequences" / "D.json").read_text())
+    saved["fingerprint"] = "stale"  # D must rerun, A is reused
+    (tmp_path / "r" / "sequences" / "D.json").write_text(json.dumps(saved))
+    run_suite(load_suite(TINY), tmp_path / "r", show_progress=False, resume=True)
+    assert (tmp_path / "r" / "results.json").read_bytes() == (out / "results.json").read_bytes()
+    timings = json.loads((tmp_path / "r" / "timings.json").read_text())["sequences"]
+    assert timings["A"].get("resumed") is True and "resumed" not in timings["D"]
+
+
+def test_injected_pitch_error_fails_the_gate(tmp_path) -> None:
+    results = run_suite(load_suite(TINY), tmp_path, camera_transform=pitch_error(0.5), show_progress=False)
+    regressions = gate.check(results, gate.load_baseline(BASELINE))
+    assert any("labels error_m[0-30]" in line for line in regressions), regressions
+    # no camera, no change: the digital-map course does not read the calibration
+    assert not any("no_optical_map" in line for line in regressions)
+
+
+def test_summary_table_lists_every_row(tiny_run) -> None:
+    table = summary_table(tiny_run[1])
+    assert len(table.splitlines()) == 2 + 2 * 3
+    assert "lane_based" in table and "0-30 m" in table
+
+
+# ---------------------------------------------------------------------------------- bad inputs
+def _suite(tmp_path: Path, head: str, scenes: str | None = None) -> Path:
+    scene = (ROOT / "bench" / "scenes" / "tiny_A.toml").as_posix()
+    body = f'[suite]\nname = "t"\n{head}\n' + (scenes if scenes is not None else f'[[scene]]\npath = "{scene}"\n')
+    path = tmp_path / "suite.toml"
+    path.write_text(body)
+    return path
+
+
+@pytest.mark.parametrize(("head", "scenes", "expected"), [
+    ('variants = ["labels", "nonsense"]', None, "unknown variant 'nonsense'"),
+    ('variants = ["labels"]\nframez = 3', None, "unknown key 'suite.framez'"),
+    ('variants = ["labels"]', '[[scene]]\npath = "missing.toml"\n', "no such file"),
+    ('variants = ["labels"]', '[[scene]]\npath = "x.toml"\ncolour = 1\n', "unknown key 'scene[0].colour'"),
+    ('variants = ["labels"]\nframes = 0', None, "suite.frames = 0"),
+    ('variants = ["labels"]\ndistance_bins_m = [[30, 0]]', None, "distance_bins_m"),
+    ('variants = ["python:my.mod"]', None, "expected python:<package.module>:<Name>"),
+    ('variants = ["cnn"]', None, "needs a model"),
+])
+def test_bad_suite_gives_one_line(tmp_path, head, scenes, expected) -> None:
+    with pytest.raises(ConfigError) as err:
+        load_suite(_suite(tmp_path, head, scenes))
+    message = str(err.value)
+    assert expected in message and "\n" not in message
+    assert str(tmp_path / "suite.toml") in message
+
+
+def test_missing_or_wrong_model_is_refused_before_work(tmp_path) -> None:
+    pytest.importorskip("torch")
+    suite = load_suite(_suite(tmp_path, f'variants = ["cnn:{(tmp_path / "none.pt").as_posix()}"]'))
+    with pytest.raises(RoadpredError, match="not found"):
+        preflight(suite, tmp_path / "out")
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a model")
+    suite = load_suite(_suite(tmp_path, f'variants = ["cnn:{bad.as_posix()}"]'))
+    with pytest.raises(RoadpredError, match="not a roadpred model file") as err:
+        preflight(suite, tmp_path / "out")
+    assert "\n" not in str(err.value)
+
+
+def test_unwritable_out_dir(tmp_path) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    with pytest.raises(RoadpredError, match="not a folder"):
+        check_out_dir(blocker)
+    with pytest.raises(RoadpredError, match="not writable"):
+        check_out_dir(blocker / "sub")
+
+
+def test_cli_bad_suite_exits_2_with_one_line(tmp_path, capsys) -> None:
+    path = _suite(tmp_path, 'variants = ["nonsense"]')
+    assert bench_main(["--suite", str(path), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("roadpred: error:") and "unknown variant" in err and "\n" not in err
+
+
+def test_module_runs_as_a_script(tmp_path) -> None:
+    done = subprocess.run([sys.executable, "-m", "roadpred.bench.runner", "--help"], capture_output=True, text=True,
+                          cwd=ROOT, check=False)
+    assert done.returncode == 0 and "--suite" in done.stdout
+
+
+def test_cnn_variant_runs_and_scores_segmentation(tmp_path) -> None:
+    pytest.importorskip("torch")
+    from roadpred.bench.report import write_report
+    from roadpred.perception.modelfile import save_model
+    from roadpred.perception.network import build_network
+
+    model = tmp_path / "untrained.pt"
+    save_model(model, build_network("topo-1-1-16", generator=0), input_size=(160, 120), card={})
+    path = _suite(tmp_path, f'variants = ["no_optical_map", "cnn:{model.as_posix()}"]\nframes = 11')
+    results = run_suite(load_suite(path), tmp_path / "out", show_progress=False)
+    seg = results["segmentation"][f"cnn:{model.as_posix()}"]
+    assert seg["n_pixels"] == 2 * 160 * 120  # frames 0 and 10
+    assert -1.0 <= seg["mcc"] <= 1.0
+    assert results["road_course"]["tiny_A"][f"cnn:{model.as_posix()}"]["frames"] == 11  # key: the scene name
+    assert "Table I analog" in write_report(tmp_path / "out").read_text()
+
+
+def test_cli_check_exits_1_naming_the_regression(tiny_run, tmp_path, capsys) -> None:
+    import shutil
+
+    out, results = tiny_run
+    shutil.copytree(out, tmp_path / "r")
+    strict = gate.make_baseline(results)
+    strict["road_course"]["A"]["lane_based"]["error_m"]["0-30"] = 0.001  # pretend it used to be perfect
+    strict["tolerances"]["error_m"] = {"abs": 0.005, "rel": 0.0}
+    (tmp_path / "base.json").write_text(json.dumps(strict))
+    argv = ["--suite", str(TINY), "--out", str(tmp_path / "r"), "--resume", "--no-report", "--check",
+            str(tmp_path / "base.json")]
+    assert bench_main(argv) == 1
+    captured = capsys.readouterr()
+    assert "REGRESSION: A/lane_based error_m[0-30]" in captured.err
+    assert "lane_based" in captured.out  # the summary table
