@@ -31,9 +31,9 @@ test: lint
 test-slow: setup
 	$(BIN)/python -m pytest -q -m slow
 
-# The main job: previews of A-E, then the quick bench suite (until a default CNN model ships: without
-# the cnn variant) into reports/quick.
-SUITE ?= bench/quick_nocnn.toml
+# The main job: previews of A-E, then the quick bench suite with the shipped default model
+# (models/default.pt) into reports/quick (about 7 minutes here).
+SUITE ?= bench/quick.toml
 bench: setup
 	$(BIN)/roadpred preview --all-sequences --out reports/preview
 	$(BIN)/roadpred bench --suite $(SUITE) --out reports/quick
