@@ -369,11 +369,12 @@ def scene_from_dict(data: dict[str, Any], source: str = "<scene>") -> SceneConfi
         raise ConfigError(_format_errors(err, source, SceneConfig)) from None
 
 
-def _read_toml(path: Path) -> dict[str, Any]:
+def read_toml(path: Path, kind: str = "file") -> dict[str, Any]:
+    """Parse a TOML file; a missing, unreadable or malformed file is a one-line :class:`ConfigError`."""
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
-        raise ConfigError(f"{path}: no such file") from None
+        raise ConfigError(f"{path}: no such {kind}") from None
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read ({exc.strerror})") from None
     try:
@@ -385,7 +386,7 @@ def _read_toml(path: Path) -> dict[str, Any]:
 def load_scene(path: str | Path) -> SceneConfig:
     """Load and validate a scene file."""
     path = Path(path)
-    data = _read_toml(path)
+    data = read_toml(path)
     if "mix" in data:
         raise ConfigError(f"{path}: this is a training-mix file ([mix]); a scene file is needed here")
     return scene_from_dict(data, source=str(path))
@@ -464,7 +465,7 @@ def _deep_merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
 def load_mix(path: str | Path) -> MixConfig:
     """Load a training-mix file; every variant is validated as a full scene."""
     path = Path(path)
-    data = _read_toml(path)
+    data = read_toml(path)
     try:
         mix = _MixFile.model_validate(data)
     except ValidationError as err:
@@ -472,7 +473,7 @@ def load_mix(path: str | Path) -> MixConfig:
     variants = []
     for v in mix.variant:
         base_path = (path.parent / v.base).resolve()
-        base_data = _read_toml(base_path)
+        base_data = read_toml(base_path)
         if "scene" in v.override:
             raise ConfigError(f"{path}: variant '{v.name}': override.scene is not allowed (seeds come from the mix)")
         merged = _deep_merge(base_data, v.override)

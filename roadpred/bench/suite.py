@@ -33,13 +33,13 @@ from __future__ import annotations
 
 import os
 import re
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 from roadpred.bench.plugins import check_spec, is_plugin, load_method
 from roadpred.errors import ConfigError, RoadpredError
 from roadpred.pipeline import parse_variant
+from roadpred.scene import read_toml
 
 BUILTIN_VARIANTS = ("no_optical_map", "labels", "lane_based", "cnn:<model file or topology>",
                     "python:<package.module>:<Name>")
@@ -214,17 +214,7 @@ def suite_from_dict(data: dict, source: Path) -> Suite:
 def load_suite(path: str | Path) -> Suite:
     """Read and validate a suite file (module docstring)."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: no such suite file") from None
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read ({exc.strerror})") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
-    return suite_from_dict(data, path)
+    return suite_from_dict(read_toml(path, kind="suite file"), path)
 
 
 # --------------------------------------------------------------------------------------- preflight
