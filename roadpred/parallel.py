@@ -1,0 +1,351 @@
+"""Run independent tasks on one of three backends: in this process, a local process pool, or Ray.
+
+:func:`run_tasks` is the one engine behind ``roadpred sweep``, ``roadpred generate --backend`` and
+``roadpred train --all --backend``. A task is ``fn(task)`` with ``fn`` a top-level (picklable) function
+and ``task`` a picklable value, so it runs the same anywhere; results come back in task order, and a
+task that raises becomes a :class:`TaskError` in its place instead of stopping the others.
+
+Backends (:data:`BACKENDS`):
+
+* ``sequential`` - in the calling process, one after another (debugging; no pinning, no pickling);
+* ``processes`` - ``workers`` local processes made with the *spawn* start method (never fork: a
+  process that already holds a GL context must not be copied; each worker makes its own after it
+  starts). A worker runs at most ``max_tasks_per_worker`` tasks and is then replaced by a fresh one,
+  which caps the memory a renderer can accumulate. A worker that dies (segfault, out of memory) turns
+  the task it held into a :class:`TaskError` (kind ``WorkerDied``) and is replaced;
+* ``ray`` - Ray tasks. With no ``address`` a private local instance is started
+  (``ray.init(address="local", num_cpus=workers * threads_per_worker, include_dashboard=False)``) and
+  shut down afterwards; with an address (``host:port``, ``ray://host:port`` or ``auto``) the user's
+  cluster is joined and left running. An address that does not answer within
+  :data:`CONNECT_TIMEOUT_S` is a one-line :class:`~roadpred.errors.RoadpredError` before any task
+  starts. On a cluster, ``roadpred`` must be importable on every node and the files a task names
+  (scenes, models, output folders) must be visible there (a shared file system).
+
+Pinning. Workers of ``processes`` and ``ray`` are pinned to ``threads_per_worker`` threads: the
+environment variables of :data:`THREAD_ENV` (OpenMP, MKL, OpenBLAS, numexpr, Accelerate, and
+``LP_NUM_THREADS`` for Mesa's llvmpipe rasterizer) are in the worker's environment from its start,
+before anything heavy is imported, and before each task ``torch.set_num_threads`` and
+``cv2.setNumThreads`` are called where those modules are loaded.
+
+``on_result(index, result_or_error)`` is called in the calling process as each task finishes (in
+completion order), so a caller can append a row atomically and resume after an interruption.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import socket
+import sys
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from roadpred.errors import RoadpredError
+
+BACKENDS = ("sequential", "processes", "ray")
+#: environment variables that pin a worker's thread pools (llvmpipe: LP_NUM_THREADS)
+THREAD_ENV = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMEXPR_NUM_THREADS",
+              "VECLIB_MAXIMUM_THREADS", "LP_NUM_THREADS")
+#: seconds to wait for a Ray address to accept a connection before giving up
+CONNECT_TIMEOUT_S = 3.0
+
+
+@dataclass(frozen=True)
+class TaskError:
+    """A task that raised (or whose worker died): its index in the task list, the exception's class
+    name (``WorkerDied`` for a lost worker) and its message (one line)."""
+
+    index: int
+    kind: str
+    message: str
+
+
+def check_backend(backend: str) -> str:
+    """``backend`` unchanged if it is one of :data:`BACKENDS`, else a one-line RoadpredError."""
+    if backend not in BACKENDS:
+        raise RoadpredError(f"--backend {backend!r}: unknown; allowed: {', '.join(BACKENDS)}")
+    return backend
+
+
+def thread_env(threads: int) -> dict[str, str]:
+    """The environment that pins a worker to ``threads`` threads (:data:`THREAD_ENV`)."""
+    return dict.fromkeys(THREAD_ENV, str(int(threads)))
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return text or type(exc).__name__
+
+
+def _pin_loaded_libraries(threads: int) -> None:
+    """Pin the thread pools of torch and OpenCV if the task's module loaded them."""
+    torch = sys.modules.get("torch")
+    if torch is not None and torch.get_num_threads() != threads:
+        torch.set_num_threads(threads)
+    cv2 = sys.modules.get("cv2")
+    if cv2 is not None:
+        cv2.setNumThreads(threads)
+
+
+def _call(fn: Callable, task: Any, index: int, threads: int | None) -> tuple[bool, Any]:
+    """Run one task: ``(True, result)`` or ``(False, TaskError)``; never raises (but for interrupts)."""
+    if threads is not None:
+        _pin_loaded_libraries(threads)
+    try:
+        return True, fn(task)
+    except Exception as exc:  # noqa: BLE001 - every task error becomes a row, the sweep goes on
+        return False, TaskError(index, type(exc).__name__, _one_line(exc))
+
+
+def _check_args(workers: int, threads_per_worker: int, max_tasks_per_worker: int) -> None:
+    for name, value in (("workers", workers), ("threads_per_worker", threads_per_worker),
+                        ("max_tasks_per_worker", max_tasks_per_worker)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise RoadpredError(f"{name} = {value!r}: expected an integer >= 1")
+
+
+def run_tasks(fn: Callable[[Any], Any], tasks: Sequence[Any], *, backend: str = "sequential", workers: int = 1,
+              address: str | None = None, threads_per_worker: int = 1, max_tasks_per_worker: int = 1,
+              on_result: Callable[[int, Any], None] | None = None) -> list:
+    """Run ``fn(task)`` for every task (module docstring); returns results (or TaskError) in task order.
+
+    Parameters
+    ----------
+    fn : top-level function of one argument (picklable by reference)
+    tasks : sequence of picklable task values
+    backend : one of :data:`BACKENDS`
+    workers : int >= 1
+        Processes of the local pool, CPUs of a local Ray instance, or (with ``address``) the most tasks
+        in flight at once on the cluster.
+    address : str or None
+        Ray only: the cluster to join (None: start a local instance). Refused with other backends.
+    threads_per_worker : int >= 1
+        Threads each worker may use (module docstring, "Pinning"); Ray tasks ask for as many CPUs.
+    max_tasks_per_worker : int >= 1
+        Tasks a worker process runs before it is replaced (``processes``; Ray's ``max_calls``).
+    on_result : callable(index, result_or_error), optional
+        Called in this process as each task finishes.
+    """
+    check_backend(backend)
+    _check_args(workers, threads_per_worker, max_tasks_per_worker)
+    if address is not None and backend != "ray":
+        raise RoadpredError(f"--address {address}: only the ray backend joins a cluster (got --backend {backend})")
+    tasks = list(tasks)
+    results: list = [None] * len(tasks)
+
+    def done(i: int, value: Any) -> None:
+        results[i] = value
+        if on_result is not None:
+            on_result(i, value)
+
+    if backend == "ray":
+        _run_ray(fn, tasks, done, workers, address, threads_per_worker, max_tasks_per_worker)
+    elif not tasks:
+        pass
+    elif backend == "sequential":
+        for i, task in enumerate(tasks):
+            done(i, _call(fn, task, i, None)[1])
+    else:
+        _run_processes(fn, tasks, done, workers, threads_per_worker, max_tasks_per_worker)
+    return results
+
+
+# ---------------------------------------------------------------------------------------- processes
+@contextlib.contextmanager
+def _environment(env: dict[str, str]) -> Iterator[None]:
+    """Set ``env`` in this process while spawning workers (a spawned child copies it at start)."""
+    saved = {k: os.environ.get(k) for k in env}
+    os.environ.update(env)
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def _worker_main(conn, threads: int) -> None:
+    """A pool worker: receive ``(index, fn, task)``, send back ``(index, ok, value)``; ``None`` ends it."""
+    while True:
+        try:
+            msg = conn.recv()
+        except (EOFError, KeyboardInterrupt):
+            return
+        if msg is None:
+            return
+        index, fn, task = msg
+        ok, value = _call(fn, task, index, threads)
+        try:
+            conn.send((index, ok, value))
+        except Exception as exc:  # noqa: BLE001 - an unpicklable result is the task's error
+            conn.send((index, False, TaskError(index, type(exc).__name__, f"result not picklable: {_one_line(exc)}")))
+
+
+@dataclass
+class _Slot:
+    process: Any
+    conn: Any
+    index: int | None = None  # the task it holds
+    served: int = 0
+
+
+def _run_processes(fn, tasks, done, workers, threads, max_tasks) -> None:
+    import multiprocessing as mp
+    from multiprocessing.connection import wait
+
+    ctx = mp.get_context("spawn")
+    env = thread_env(threads)
+    pending = list(range(len(tasks)))[::-1]  # pop() takes the lowest index first
+    slots: list[_Slot] = []
+
+    def spawn() -> _Slot:
+        parent, child = ctx.Pipe()
+        proc = ctx.Process(target=_worker_main, args=(child, threads), daemon=True)
+        with _environment(env):
+            proc.start()
+        child.close()
+        return _Slot(proc, parent)
+
+    def retire(slot: _Slot) -> None:
+        with contextlib.suppress(OSError, BrokenPipeError):
+            slot.conn.send(None)
+        slot.process.join(timeout=10)
+        if slot.process.is_alive():
+            slot.process.terminate()
+            slot.process.join()
+        slot.conn.close()
+
+    def feed(slot: _Slot) -> None:
+        i = pending.pop()
+        slot.index = i
+        slot.served += 1
+        try:
+            slot.conn.send((i, fn, tasks[i]))
+        except Exception as exc:  # noqa: BLE001 - an unpicklable task is that task's error
+            slot.index = None
+            done(i, TaskError(i, type(exc).__name__, f"task not picklable: {_one_line(exc)}"))
+
+    try:
+        for _ in range(min(workers, len(tasks))):
+            slots.append(spawn())
+        for s in slots:
+            while s.index is None and pending:
+                feed(s)
+        while any(s.index is not None for s in slots):
+            busy = [s for s in slots if s.index is not None]
+            ready = wait([s.conn for s in busy] + [s.process.sentinel for s in busy])
+            for s in busy:
+                result = None
+                if s.conn in ready:
+                    with contextlib.suppress(EOFError, OSError):
+                        result = s.conn.recv()
+                elif s.process.sentinel not in ready:
+                    continue
+                if result is None:  # the worker died holding its task
+                    s.process.join(timeout=1)
+                    code = s.process.exitcode
+                    done(s.index, TaskError(s.index, "WorkerDied", f"worker process died (exit code {code})"))
+                    s.index = None
+                    s.conn.close()
+                    fresh = spawn()
+                    s.process, s.conn, s.served = fresh.process, fresh.conn, 0
+                else:
+                    i, _, value = result
+                    s.index = None
+                    done(i, value)
+                    if s.served >= max_tasks and pending:
+                        retire(s)
+                        fresh = spawn()
+                        s.process, s.conn, s.served = fresh.process, fresh.conn, 0
+                while s.index is None and pending:
+                    feed(s)
+    finally:
+        for s in slots:
+            if s.index is not None:  # interrupted: do not wait for running tasks
+                s.process.terminate()
+            retire(s)
+
+
+# ---------------------------------------------------------------------------------------------- ray
+def check_address(address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> None:
+    """Refuse (one line) a ``host:port`` / ``ray://host:port`` address that does not accept a TCP
+    connection within ``timeout_s``; ``auto`` and ``local`` are left to Ray."""
+    if address in ("auto", "local"):
+        return
+    text = address.removeprefix("ray://")
+    host, sep, port = text.rpartition(":")
+    if not sep or not host or not port.isdigit():
+        raise RoadpredError(f"--address {address!r}: expected host:port, ray://host:port or auto")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s):
+            pass
+    except OSError as exc:
+        reason = exc.strerror or type(exc).__name__
+        raise RoadpredError(f"--address {address}: no Ray cluster answers there ({reason} within "
+                            f"{timeout_s:g} s); start one with `ray start --head` or omit --address") from None
+
+
+def _ray_call(fn, task, index, threads):
+    return _call(fn, task, index, threads)
+
+
+def _ray_error(index: int, exc: BaseException) -> TaskError:
+    cause = getattr(exc, "cause", None)
+    if isinstance(cause, BaseException):
+        return TaskError(index, type(cause).__name__, _one_line(cause))
+    return TaskError(index, type(exc).__name__, _one_line(exc))
+
+
+def _run_ray(fn, tasks, done, workers, address, threads, max_tasks) -> None:
+    if address is not None:
+        check_address(address)
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    try:
+        import ray
+    except ImportError:
+        raise RoadpredError("--backend ray: Ray is not installed (it comes with `make`; pip install ray)") from None
+    import logging
+
+    started = False
+    env = {"env_vars": thread_env(threads) | {"RAY_USAGE_STATS_ENABLED": "0"}}
+    if not ray.is_initialized():
+        kwargs: dict = {"runtime_env": env, "logging_level": logging.WARNING, "log_to_driver": False,
+                        "configure_logging": True}
+        if address is None:
+            kwargs |= {"address": "local", "num_cpus": workers * threads, "include_dashboard": False,
+                       "object_store_memory": 256 * 2**20}
+        else:
+            kwargs |= {"address": address}
+        try:
+            ray.init(**kwargs)
+        except (ConnectionError, RuntimeError, ValueError, TimeoutError) as exc:
+            raise RoadpredError(f"--backend ray{'' if address is None else ' --address ' + address}: "
+                                f"cannot start or join Ray ({_one_line(exc)})") from None
+        started = True
+    try:
+        remote = ray.remote(num_cpus=threads, max_calls=max_tasks, max_retries=0)(_ray_call)
+        fn_ref = ray.put(fn)
+        pending = list(range(len(tasks)))[::-1]
+        flight: dict = {}
+        while pending or flight:
+            while pending and len(flight) < workers:
+                i = pending.pop()
+                flight[remote.remote(fn_ref, tasks[i], i, threads)] = i
+            ready, _ = ray.wait(list(flight), num_returns=1)
+            for ref in ready:
+                i = flight.pop(ref)
+                try:
+                    _, value = ray.get(ref)
+                except Exception as exc:  # noqa: BLE001 - a lost worker or a Ray error is the task's error
+                    value = _ray_error(i, exc)
+                done(i, value)
+    finally:
+        if started:
+            ray.shutdown()
+
+
+__all__ = ["BACKENDS", "CONNECT_TIMEOUT_S", "THREAD_ENV", "TaskError", "check_address", "check_backend",
+           "run_tasks", "thread_env"]
