@@ -97,6 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
         ("train", "roadpred.perception.train", "train a multi-scale CNN on generated data sets, write a model file"),
         ("evaluate", "roadpred.perception.evaluate", "MCC, ACC and IU (the paper's Table I columns) of a model on a data set"),
         ("bench", "roadpred.bench.runner", "run a bench suite: Table II analog, figures, AR overlays, regression gate"),
+        ("sweep", "roadpred.bench.sweep", "scenario sweep (weather, markings, traffic, map/GPS) on processes or Ray"),
     ):
         sub.add_parser(name, help=text, add_help=False, description=f"{text}; see `roadpred {name} --help`")
         DELEGATED[name] = module

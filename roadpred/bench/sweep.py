@@ -1,0 +1,399 @@
+"""``roadpred sweep``: scenario sweeps (weather x markings x traffic x map/GPS quality) on any backend.
+
+A :class:`~roadpred.bench.sweepfile.Sweep` becomes a list of :class:`SweepTask`: one per (point, seed),
+running every pipeline over one simulated, rendered drive (``share_simulation = true``, the default:
+rendering is most of the cost), or one per (point, seed, pipeline). :func:`run_task` is a pure function
+of its task - the resolved scene data, the pipelines, the seed - and gives one result per pipeline,
+computed by the bench's own :func:`~roadpred.bench.runner.run_sequence`, so a sweep point scores
+exactly like a ``roadpred bench`` run of the same scene. It runs the same in this process, in a local
+process pool or on Ray (:func:`roadpred.parallel.run_tasks`).
+
+Outputs in ``DIR``:
+
+* ``rows.csv`` - one row per (task, pipeline): :data:`META_COLUMNS`, the value of every varied parameter
+  (the base scene's where a point leaves it alone), the pipeline and seed, ``status`` (``ok`` or
+  ``error``), ``frames``, ``failure_rate``, ``error_m_<bin>`` and ``error_with_fallback_m_<bin>``
+  [m], ``error_kind`` and ``error_message`` of a task that raised, then :data:`TIMING_COLUMNS`. After
+  each finished task the whole file is rewritten under a temporary name and renamed (rows in task
+  order), so an interruption at any moment leaves the complete previous table; CSV (standard
+  library, diffable, readable by every tool) rather than Parquet, whose files cannot be appended to;
+* ``sweep.json`` - the plan and its fingerprint (``--resume`` refuses a folder of another sweep);
+* ``timings.json`` - this run's backend, workers, wall time, tasks run and skipped;
+* ``report.md`` + ``figures/`` (:mod:`roadpred.bench.sweep_report`).
+
+``--resume`` skips every task whose rows are in ``rows.csv`` (a failed task too: its error is
+deterministic; ``--retry-errors`` runs those again). A task that raises - a value the scene refuses, a
+crash of its worker - gives rows with ``status = error`` and its error; the others go on.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import hashlib
+import io
+import json
+import math
+import os
+import socket
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from roadpred import __version__
+from roadpred.bench.metrics import bin_key
+from roadpred.bench.sweepfile import Sweep, load_sweep
+from roadpred.errors import RoadpredError
+from roadpred.io import write_bytes_atomic, write_json_atomic
+from roadpred.parallel import BACKENDS, TaskError, check_address, check_backend, run_tasks
+
+META_COLUMNS = ("task", "point", "varied")
+RESULT_COLUMNS = ("pipeline", "seed", "status", "frames", "failure_rate")
+ERROR_COLUMNS = ("error_kind", "error_message")
+#: columns that differ between otherwise identical runs (left out when rows are compared)
+TIMING_COLUMNS = ("wall_s", "setup_s", "render_ms_per_frame", "pipeline_ms_per_frame", "worker")
+ROWS = "rows.csv"
+
+
+@dataclass(frozen=True)
+class SweepTask:
+    """One task: everything :func:`run_task` needs, as plain picklable data.
+
+    ``scene`` is the base scene's data with the overrides applied (not yet validated); ``model_paths``
+    maps each ``cnn:`` pipeline to its model file (absolute); ``gl`` is the OpenGL backend.
+    """
+
+    key: str
+    point: int
+    varied: str
+    overrides: tuple[tuple[str, Any], ...]
+    seed: int
+    pipelines: tuple[str, ...]
+    scene: dict
+    frames: int | None
+    distance_bins_m: tuple[tuple[float, float], ...]
+    detect_every: int
+    model_paths: tuple[tuple[str, str], ...] = ()
+    gl: str = "egl"
+
+
+def task_key(overrides: tuple, seed: int, pipelines: tuple[str, ...]) -> str:
+    """Stable id of a task (12 hex digits) from what it computes, not from its position."""
+    doc = json.dumps({"overrides": [list(o) for o in overrides], "seed": seed, "pipelines": list(pipelines)},
+                     sort_keys=True)
+    return hashlib.sha256(doc.encode()).hexdigest()[:12]
+
+
+def plan_tasks(sweep: Sweep, gl: str = "egl") -> list[SweepTask]:
+    """Every task of ``sweep`` in order: point by point, seed by seed (then pipeline by pipeline)."""
+    models = tuple(sweep.model_paths().items())
+    groups = [sweep.pipelines] if sweep.share_simulation else [(p,) for p in sweep.pipelines]
+    tasks = []
+    for pt in sweep.points():
+        for seed in sweep.seeds:
+            for pipes in groups:
+                tasks.append(SweepTask(
+                    key=task_key(pt.overrides, seed, pipes), point=pt.index, varied=pt.varied,
+                    overrides=pt.overrides, seed=seed, pipelines=pipes, scene=sweep.scene_data(pt.overrides, seed),
+                    frames=sweep.frames, distance_bins_m=sweep.distance_bins_m, detect_every=sweep.detect_every,
+                    model_paths=tuple((v, p) for v, p in models if v in pipes), gl=gl))
+    return tasks
+
+
+# ------------------------------------------------------------------------------------------- the task
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return ("inf" if v > 0 else "-inf") if math.isinf(v) else repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)
+    raise TypeError(f"cannot write {v!r} as a TOML value")
+
+
+def scene_toml(data: dict) -> str:
+    """A validated scene's plain data (:meth:`SceneConfig.to_dict`) as TOML that loads back to it."""
+    lines = []
+    for section, table in data.items():
+        lines.append(f"[{section}]")
+        lines += [f"{k} = {_toml_value(v)}" for k, v in table.items() if not isinstance(v, list | tuple)]
+        for k, items in table.items():
+            if isinstance(items, list | tuple):  # road.pieces: an array of tables
+                for item in items:
+                    lines.append(f"[[{section}.{k}]]")
+                    lines += [f"{kk} = {_toml_value(vv)}" for kk, vv in item.items()]
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _overrides_text(overrides: tuple) -> str:
+    return ", ".join(f"{k}={v!r}" for k, v in overrides) or "base scene"
+
+
+def run_task(task: SweepTask) -> list[dict]:
+    """Simulate the task's scene once, run its pipelines over it, score them: one dict per pipeline with
+    ``pipeline``, ``frames``, ``failure_rate``, ``error_m`` and ``error_with_fallback_m`` ({bin: m}) and
+    the timings. A scene the validation refuses raises :class:`~roadpred.errors.ConfigError`."""
+    from roadpred.bench.plugins import is_plugin, load_method
+    from roadpred.bench.runner import run_sequence
+    from roadpred.bench.suite import SceneEntry, Suite
+    from roadpred.scene import load_scene, scene_from_dict
+
+    t0 = time.perf_counter()
+    scene = scene_from_dict(task.scene, source=f"scene with {_overrides_text(task.overrides)}")
+    with tempfile.TemporaryDirectory(prefix="roadpred-sweep-") as tmp:
+        path = Path(tmp) / "scene.toml"
+        path.write_text(scene_toml(scene.to_dict()), encoding="utf-8")
+        if load_scene(path) != scene:
+            raise RuntimeError(f"task {task.key}: the scene did not survive its TOML round trip")
+        entry = SceneEntry(path=path, key=task.key, seed=task.seed)
+        suite = Suite(name="sweep", source=path, scenes=(entry,), variants=task.pipelines, seed=task.seed,
+                      frames=task.frames, distance_bins_m=task.distance_bins_m, detect_every=task.detect_every)
+        models = {}
+        if task.model_paths:
+            from roadpred.perception.modelfile import load_model
+
+            models = {v: load_model(p) for v, p in task.model_paths}
+        methods = {v: load_method(v, path) for v in task.pipelines if is_plugin(v)}
+        run = run_sequence(entry, suite, models, methods=methods, backend=task.gl)
+    worker = f"{socket.gethostname()}:{os.getpid()}"
+    out = []
+    for v in task.pipelines:
+        s = run.summaries[v]
+        stage = run.timings["stage_ms_per_frame"].get(v, {})
+        out.append({"pipeline": v, "frames": s["frames"], "failure_rate": s["failure_rate"],
+                    "error_m": s["error_m"], "error_with_fallback_m": s["error_with_fallback_m"],
+                    "wall_s": round(time.perf_counter() - t0, 3), "setup_s": run.timings["setup_s"],
+                    "render_ms_per_frame": run.timings["render_ms_per_frame"],
+                    "pipeline_ms_per_frame": round(sum(stage.values()), 3), "worker": worker})
+    return out
+
+
+# ----------------------------------------------------------------------------------------------- rows
+def columns(sweep: Sweep) -> list[str]:
+    """The header of ``rows.csv``."""
+    bins = [bin_key(*b) for b in sweep.distance_bins_m]
+    return [*META_COLUMNS, *sweep.keys, *RESULT_COLUMNS, *(f"error_m_{b}" for b in bins),
+            *(f"error_with_fallback_m_{b}" for b in bins), *ERROR_COLUMNS, *TIMING_COLUMNS]
+
+
+def _cell(v: Any) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return repr(v)
+    return str(v)
+
+
+def task_rows(sweep: Sweep, task: SweepTask, result: list[dict] | TaskError, base: dict) -> list[dict[str, str]]:
+    """The rows of one finished task (one per pipeline), every cell a string."""
+    values = base | dict(task.overrides)
+    head = {"task": task.key, "point": task.point, "varied": task.varied} | {k: values[k] for k in sweep.keys}
+    rows = []
+    if isinstance(result, TaskError):
+        for v in task.pipelines:
+            rows.append(head | {"pipeline": v, "seed": task.seed, "status": "error", "error_kind": result.kind,
+                                "error_message": result.message})
+    else:
+        for r in result:
+            row = head | {"pipeline": r["pipeline"], "seed": task.seed, "status": "ok", "frames": r["frames"],
+                          "failure_rate": r["failure_rate"]}
+            for name in ("error_m", "error_with_fallback_m"):
+                row |= {f"{name}_{b}": e for b, e in r[name].items()}
+            row |= {k: r[k] for k in TIMING_COLUMNS}
+            rows.append(row)
+    return [{c: _cell(r.get(c)) for c in columns(sweep)} for r in rows]
+
+
+def rows_csv(header: list[str], rows: list[dict[str, str]]) -> bytes:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=header, lineterminator="\n")
+    w.writeheader()
+    w.writerows(rows)
+    return buf.getvalue().encode("utf-8")
+
+
+def read_rows(path: Path) -> tuple[list[str], list[dict[str, str]]]:
+    """Header and rows of a ``rows.csv`` (all cells strings)."""
+    with open(path, encoding="utf-8", newline="") as f:
+        reader = csv.DictReader(f)
+        return list(reader.fieldnames or []), list(reader)
+
+
+class RowStore:
+    """The rows of a sweep, rewritten atomically to ``DIR/rows.csv`` after every finished task."""
+
+    def __init__(self, out: Path, sweep: Sweep, tasks: list[SweepTask], rows: list[dict[str, str]]):
+        self.path = out / ROWS
+        self.header = columns(sweep)
+        self.order = {(t.key, p): (i, j) for i, t in enumerate(tasks) for j, p in enumerate(t.pipelines)}
+        self.rows = {(r["task"], r["pipeline"]): r for r in rows if (r["task"], r["pipeline"]) in self.order}
+
+    def add(self, rows: list[dict[str, str]]) -> None:
+        self.rows.update({(r["task"], r["pipeline"]): r for r in rows})
+        ordered = [self.rows[k] for k in sorted(self.rows, key=self.order.__getitem__)]
+        write_bytes_atomic(self.path, rows_csv(self.header, ordered))
+
+    def finished(self, task: SweepTask) -> bool:
+        return all((task.key, p) in self.rows for p in task.pipelines)
+
+
+def open_store(out: Path, sweep: Sweep, tasks: list[SweepTask], resume: bool, retry_errors: bool) -> RowStore:
+    """Check ``out`` against the sweep (module docstring) and load what ``--resume`` keeps."""
+    from roadpred.bench.suite import check_out_dir
+
+    check_out_dir(out)
+    fp = sweep.fingerprint()
+    meta, rows_path = out / "sweep.json", out / ROWS
+    rows: list[dict[str, str]] = []
+    if meta.exists() or rows_path.exists():
+        try:
+            stored = json.loads(meta.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            stored = None
+        if not isinstance(stored, dict) or stored.get("fingerprint") is None:
+            raise RoadpredError(f"--out {out}: holds a {ROWS} of no known sweep; choose another folder")
+        if stored["fingerprint"] != fp:
+            raise RoadpredError(f"--out {out}: holds the results of another sweep ({stored.get('plan', {}).get('name')},"
+                                " or this one with other settings, scene or models); choose another folder")
+        if rows_path.exists():
+            if not resume:
+                raise RoadpredError(f"--out {out}: already holds results of this sweep; add --resume to continue")
+            header, rows = read_rows(rows_path)
+            if header != columns(sweep):
+                raise RoadpredError(f"--out {out}/{ROWS}: unexpected columns; choose another folder")
+            if retry_errors:
+                rows = [r for r in rows if r["status"] != "error"]
+    write_json_atomic(meta, {"fingerprint": fp, "roadpred_version": __version__, "plan": sweep.to_dict(),
+                             "columns": columns(sweep), "tasks": len(tasks)})
+    return RowStore(out, sweep, tasks, rows)
+
+
+def preflight(sweep: Sweep, backend: str, address: str | None) -> None:
+    """The cheap checks before any task: backend, address, model files, plugins (one line each)."""
+    from roadpred.bench.plugins import is_plugin, load_method
+    from roadpred.perception.modelfile import load_model
+
+    check_backend(backend)
+    if address is not None:
+        if backend != "ray":
+            raise RoadpredError(f"--address {address}: only --backend ray joins a cluster")
+        check_address(address)
+    for v, p in sweep.model_paths().items():
+        try:
+            load_model(p)
+        except RoadpredError as exc:
+            raise RoadpredError(f"{sweep.source}: pipeline {v!r}: {exc}") from None
+    for v in sweep.pipelines:
+        if is_plugin(v):
+            load_method(v, sweep.source)
+
+
+def run_sweep(sweep: Sweep, out: Path, *, backend: str = "processes", workers: int = 1, address: str | None = None,
+              threads_per_worker: int = 1, max_tasks_per_worker: int = 1, resume: bool = False,
+              retry_errors: bool = False, gl: str = "egl", log=None) -> dict:
+    """Run every unfinished task of ``sweep`` into ``out`` (module docstring); returns the timings document.
+
+    ``log``: a callable taking one line of progress (e.g. ``sys.stderr.write``), or None.
+    """
+    out = Path(out)
+    preflight(sweep, backend, address)
+    tasks = plan_tasks(sweep, gl)
+    store = open_store(out, sweep, tasks, resume, retry_errors)
+    base = sweep.base_values()
+    todo = [t for t in tasks if not store.finished(t)]
+    count = [0]
+
+    def on_result(i: int, result) -> None:
+        task = todo[i]
+        store.add(task_rows(sweep, task, result, base))
+        count[0] += 1
+        if log is not None:
+            state = f"error {result.kind}: {result.message}" if isinstance(result, TaskError) else \
+                f"ok in {result[0]['wall_s']:.1f} s"
+            log(f"[{count[0]}/{len(todo)}] {_overrides_text(task.overrides)} seed {task.seed}: {state}\n")
+
+    t0 = time.perf_counter()
+    results = run_tasks(run_task, todo, backend=backend, workers=workers, address=address,
+                        threads_per_worker=threads_per_worker, max_tasks_per_worker=max_tasks_per_worker,
+                        on_result=on_result)
+    timings = {"backend": backend, "workers": workers, "threads_per_worker": threads_per_worker,
+               "address": address, "tasks": len(tasks), "tasks_run": len(todo),
+               "tasks_skipped": len(tasks) - len(todo),
+               "tasks_failed": sum(isinstance(r, TaskError) for r in results),
+               "wall_s": round(time.perf_counter() - t0, 3)}
+    write_json_atomic(out / "timings.json", timings)
+    return timings
+
+
+# ------------------------------------------------------------------------------------------------ CLI
+def _positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected an integer >= 1") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value}: expected an integer >= 1")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="roadpred sweep",
+        description="Run a scenario sweep (a base scene, parameters to vary, pipelines, seeds) on one machine or "
+        "a Ray cluster; write DIR/rows.csv (one row per task and pipeline), DIR/report.md with figures.")
+    p.add_argument("sweep", type=Path, metavar="SWEEP.toml", help="sweep file (e.g. bench/sweeps/weather.toml)")
+    p.add_argument("--backend", default="processes", metavar="|".join(BACKENDS),
+                   help="sequential (debugging), processes (local pool; default) or ray")
+    p.add_argument("--workers", type=_positive, default=os.cpu_count() or 1, metavar="K",
+                   help="parallel workers (default: the CPU count); with --address the most tasks in flight")
+    p.add_argument("--threads-per-worker", type=_positive, default=1, metavar="T",
+                   help="threads per worker: torch, BLAS, OpenCV, llvmpipe (default 1)")
+    p.add_argument("--max-tasks-per-worker", type=_positive, default=1, metavar="N",
+                   help="tasks a worker process runs before a fresh one replaces it (default 1)")
+    p.add_argument("--address", default=None, metavar="ADDR",
+                   help="ray: join this cluster (host:port, ray://host:port, auto); default: a local instance")
+    p.add_argument("--out", type=Path, default=None, metavar="DIR", help="output folder (default: reports/sweeps/<name>)")
+    p.add_argument("--resume", action="store_true", help="skip the tasks DIR already holds rows of")
+    p.add_argument("--retry-errors", action="store_true", help="with --resume: run the failed tasks again")
+    p.add_argument("--no-report", action="store_true", help="skip report.md and its figures")
+    p.add_argument("--gl", choices=("egl", "osmesa"), default="egl", help="OpenGL backend of the renderer")
+    return p
+
+
+def main(argv=None) -> int:
+    """``roadpred sweep``: 0 done (even with failed tasks: they are rows), 2 user error (one line)."""
+    args = build_parser().parse_args(argv)
+    try:
+        check_backend(args.backend)
+        sweep = load_sweep(args.sweep)
+        out = args.out if args.out is not None else Path("reports") / "sweeps" / sweep.name
+        timings = run_sweep(sweep, out, backend=args.backend, workers=args.workers, address=args.address,
+                            threads_per_worker=args.threads_per_worker, max_tasks_per_worker=args.max_tasks_per_worker,
+                            resume=args.resume, retry_errors=args.retry_errors, gl=args.gl, log=sys.stderr.write)
+        if not args.no_report:
+            from roadpred.bench.sweep_report import write_report
+
+            write_report(out)
+    except RoadpredError as exc:
+        sys.stderr.write(f"roadpred: error: {exc}" + "\n")
+        return 2
+    sys.stdout.write(f"{out}: {timings['tasks_run']} task(s) run, {timings['tasks_skipped']} skipped, "
+                     f"{timings['tasks_failed']} failed, {timings['wall_s']:.1f} s; {ROWS}"
+                     + ("" if args.no_report else ", report.md") + "\n")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
+
+
+__all__ = ["ROWS", "TIMING_COLUMNS", "RowStore", "SweepTask", "build_parser", "columns", "main", "plan_tasks",
+           "read_rows", "run_sweep", "run_task", "scene_toml", "task_key", "task_rows"]
