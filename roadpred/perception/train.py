@@ -406,10 +406,58 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoint", type=Path, default=None, help="checkpoint file (written every 100 steps)")
     p.add_argument("--checkpoint-every", type=int, default=d.checkpoint_every)
     p.add_argument("--resume", action="store_true", help="continue from --checkpoint")
-    p.add_argument("--out", type=Path, required=True, metavar="MODEL.pt")
+    p.add_argument("--out", type=Path, required=True, metavar="MODEL.pt",
+                   help="model file; with --all the output folder OUTDIR")
     p.add_argument("--threads", type=int, default=None, metavar="N",
-                   help="torch CPU threads (default torch's choice; 1 is much faster on a busy shared machine)")
+                   help="torch CPU threads (default torch's choice; 1 is much faster on a busy shared machine); "
+                   "with --all per model (default 1)")
+    s = p.add_argument_group("topology study (--all): every topology at an equal budget, the Table I analog")
+    s.add_argument("--all", action="store_true",
+                   help="train all 20 topologies (or --topologies), write OUTDIR/<topology>[-r<k>].pt, "
+                   "table1.json, table1.md and mcc_vs_levels.png; a rerun skips finished models")
+    s.add_argument("--topologies", nargs="+", default=None, metavar="NAME", help="subset of the topologies")
+    s.add_argument("--repeats", type=int, default=1, help="trainings per topology, seeds SEED+k (paper: 3)")
+    s.add_argument("--eval-data", type=Path, nargs="+", default=None, metavar="DIR",
+                   help="held-out evaluation folder(s), all frames (required with --all)")
+    s.add_argument("--eval-frames", type=int, default=0, metavar="N",
+                   help="evaluate on at most N evenly spaced frames of --eval-data (default all)")
+    s.add_argument("--val-frames", type=int, default=0, metavar="N",
+                   help="bias tuning and validation on at most N evenly spaced validation frames (default all)")
+    s.add_argument("--backend", choices=("sequential", "processes", "ray"), default="sequential",
+                   help="how the models run: in this process, a local process pool, or Ray (roadpred.parallel)")
+    s.add_argument("--workers", type=int, default=1, metavar="K", help="parallel models (not sequential)")
+    s.add_argument("--address", default=None, help="ray cluster address (backend ray)")
     return p
+
+
+def run_all(args: argparse.Namespace, on_result: Callable[[int, dict], None] | None = None) -> tuple[list, list]:
+    """Execute ``--all``: the topology study of :mod:`roadpred.perception.study`; returns (rows, failures)."""
+    from roadpred.perception import study
+
+    topologies = tuple(args.topologies) if args.topologies else study.default_topologies()
+    try:
+        deepest = max(topologies, key=lambda name: parse_topology(name, n_pool=args.n_pool).n_levels)
+        cfg = TrainConfig(topology=deepest, n_pool=args.n_pool, steps=args.steps, lr=args.lr,
+                          lr_grid=args.lr_grid, mini_steps=args.mini_steps, crop_px=args.crop,
+                          crops_per_step=args.crops_per_step, samples_per_class=args.samples_per_class,
+                          balance=args.balance, seed=args.seed, checkpoint_every=args.checkpoint_every)
+    except ValueError as exc:  # the crop must suit nl = 5 too: every topology gets the same crops
+        raise DataError(f"{exc} (with --all one crop size serves every topology)") from None
+    threads = args.threads if args.threads is not None else 1
+    if args.resolution is None:
+        resolution = RoadpredDataset(args.data, split="all", require_labels=False).resolution
+    else:
+        resolution = args.resolution
+    base = study.base_config(cfg)
+    tasks = study.study_tasks(base, topologies=topologies, repeats=args.repeats, data=args.data,
+                              val_data=args.val_data or [], eval_data=args.eval_data or [],
+                              resolution=resolution, val_frames=args.val_frames, eval_frames=args.eval_frames,
+                              outdir=args.out, threads=threads)
+    description = study.describe(base, topologies=topologies, repeats=args.repeats, resolution=resolution,
+                                 data=args.data, eval_data=args.eval_data, val_frames=args.val_frames,
+                                 eval_frames=args.eval_frames, threads=threads)
+    return study.run_study(tasks, args.out, description=description, backend=args.backend,
+                           workers=args.workers, address=args.address, on_result=on_result)
 
 
 def run(args: argparse.Namespace, on_step: Callable[[int, float], None] | None = None) -> dict:
@@ -440,6 +488,8 @@ def run(args: argparse.Namespace, on_step: Callable[[int, float], None] | None =
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry; reports progress on stderr, the summary on stdout."""
     args = build_parser().parse_args(argv)
+    if args.all:
+        return _main_all(args)
 
     def report(step: int, loss: float) -> None:
         if (step + 1) % 50 == 0:
@@ -453,3 +503,21 @@ def main(argv: list[str] | None = None) -> int:
     sys.stdout.write(f"{args.out}: {card['steps']} steps, lr {card['lr']:g}, validation MCC "
                      f"{card['val_mcc_before_bias']:.3f} -> {card['val_mcc_after_bias']:.3f} after bias adjustment\n")
     return 0
+
+
+def _main_all(args: argparse.Namespace) -> int:
+    def report(index: int, result) -> None:
+        if isinstance(result, dict):
+            sys.stderr.write(f"[{index + 1}] {result['model']}: MCC {result['metrics']['mcc']:.3f}, "
+                             f"train {result['train_wall_s'] or 0:.0f} s, eval {result['eval_wall_s']:.0f} s\n")
+        else:
+            sys.stderr.write(f"[{index + 1}] failed: {result}\n")
+
+    try:
+        rows, failures = run_all(args, on_result=report)
+    except RoadpredError as exc:
+        sys.stderr.write(f"roadpred train: error: {exc}\n")
+        return 2
+    sys.stdout.write(f"{args.out}: {len(rows)} topologies -> table1.json, table1.md, mcc_vs_levels.png"
+                     f"{f'; {len(failures)} model(s) failed' if failures else ''}\n")
+    return 1 if failures else 0
