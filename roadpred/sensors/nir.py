@@ -415,9 +415,13 @@ class NirRenderer:
         ga, gr = albedo[ground] * texture, retro[ground] * texture
         weather = self.weather
         on_road = label.ravel()[hit][ground] == mm.CLASS_ROAD
-        if weather.wetness > 0.0:
+        film_mm = nw.film_depth_mm(weather.wetness, weather.rain)
+        if weather.wetness > 0.0 or film_mm > 0.0:
             paint = retro[ground] > f32(2.5 * self.look.materials.asphalt_retro_mcd)
             wa, wr = nw.wet_road(ga, gr, paint, weather.wetness)
+            up = self._normal_lut(pose)[:, 0]
+            cos_incidence = (up @ rg) / np.sqrt(np.einsum("kn,kn->n", rg, rg))
+            wa, wr = nw.water_film(wa, wr, paint, cos_incidence, film_mm)
             ga, gr = np.where(on_road, wa, ga), np.where(on_road, wr, gr)
         if weather.snow_cover > 0.0:
             cover = nw.snow_coverage(self._snow_field(wx, wy), mm.decode_lateral(rgba[ground, 3]), on_road,

@@ -8,8 +8,21 @@ is still road, a flake in front of a car does not make it sky.
 - **Wet road** (``wetness`` w): a water film turns diffuse and retroreflected light into a mirror
   reflection away from the camera: the road's albedo falls by ``35 %`` of w, asphalt
   retroreflection by ``60 %`` and paint retroreflection by ``80 %`` (wet marking R_L of 30..60 mcd
-  against 250 dry, the figures of EN 1436 wet-night classes). Mirror images of other lights are not
-  rendered yet (the scene has no other lights yet).
+  against 250 dry, the figures of EN 1436 wet-night classes). This is the *damp* road whose water
+  sits inside the surface texture (a road after rain; EN 1436 condition RW).
+- **Water film in rain** (``rain`` r, with ``wetness`` w): falling rain keeps a film of depth
+  ``h = w * DAMP_FILM_MM + r * RAIN_FILM_MM`` on the road (a steady rain of ~25 mm/h keeps about
+  1 mm on a 2.5 % cross-fall, after Gallaway). Where the film tops the macrotexture
+  (``TEXTURE_DEPTH_MM``) the road is a flat water surface: light reaches the surface and comes back
+  to the camera only through it, so diffuse and retroreflected light are both scaled by the Fresnel
+  transmission of water squared, ``(1 - R(theta))^2`` at the pixel's incidence angle (camera and lamps
+  nearly co-located) — about 0.3 at 10 m and under 0.05 at 40 m for a camera 1.3 m up. The film
+  also submerges the marking's glass beads (``BEAD_DIAMETER_MM``), which then no longer focus light
+  back (beads n = 1.5 in water n = 1.33): paint retroreflection falls by a further
+  ``SUBMERGED_BEAD_LOSS`` (EN 1436 condition RR, plain markings ~10 % of dry). The fraction of the
+  surface under a continuous film is a smooth step in ``h / TEXTURE_DEPTH_MM`` (0 below 0.2,
+  1 from 1.0), so a damp road (B-like) is untouched and a sweep over ``rain`` changes smoothly.
+  Mirror images of oncoming lights on the wet road are in :mod:`nir_lights`.
 - **Lying snow** (``snow_cover`` c): a world-anchored smooth noise field decides where snow lies;
   the verge is covered where the field exceeds about ``1 - 2c``, the road ``1 - c``, except
   in the wheel tracks of both lanes (cleared by traffic), so markings (outside the tracks) vanish
@@ -38,6 +51,16 @@ SNOW_ALBEDO = 0.8
 SNOW_RETRO_MCD = 15.0
 #: backscatter phase function of fog droplets near 180 deg [1/sr]
 FOG_BACKSCATTER_PER_SR = 0.03
+#: water film [mm]: held in the texture of a damp road at wetness 1; kept by steady rain at rain 1
+DAMP_FILM_MM = 0.1
+RAIN_FILM_MM = 1.2
+#: mean texture depth of an asphalt surface course [mm] (a film deeper than this is a flat mirror)
+TEXTURE_DEPTH_MM = 0.8
+#: drop-on glass beads of road markings: diameter [mm], retroreflection lost when submerged
+BEAD_DIAMETER_MM = 0.4
+SUBMERGED_BEAD_LOSS = 0.85
+#: refractive index of water (NIR)
+WATER_INDEX = 1.333
 #: most samples along one rain streak
 STREAK_SAMPLES = 24
 #: range the fog veil is integrated to where a ray hits nothing [m]
@@ -74,6 +97,48 @@ def wet_road(albedo: np.ndarray, retro_mcd: np.ndarray, paint: np.ndarray, wetne
     w = np.float32(wetness)
     retro_loss = np.where(paint, np.float32(0.8), np.float32(0.6)) * w
     return albedo * (np.float32(1.0) - np.float32(0.35) * w), retro_mcd * (np.float32(1.0) - retro_loss)
+
+
+def film_depth_mm(wetness: float, rain: float) -> float:
+    """Water film depth [mm] on the road for ``wetness`` and ``rain`` intensities 0..1."""
+    return float(wetness) * DAMP_FILM_MM + float(rain) * RAIN_FILM_MM
+
+
+def film_cover(depth_mm: float) -> float:
+    """Fraction 0..1 of the road surface under a continuous water film of ``depth_mm``."""
+    x = min(max((depth_mm / TEXTURE_DEPTH_MM - 0.2) / 0.8, 0.0), 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+def water_transmission(cos_incidence: np.ndarray, index: float = WATER_INDEX) -> np.ndarray:
+    """Fresnel transmittance (N,) float32 of unpolarized light from air into water.
+
+    ``cos_incidence`` (N,) cosine of the angle between the ray and the surface normal.
+    """
+    ci = np.clip(np.abs(cos_incidence).astype(np.float64), 1e-6, 1.0)
+    st = np.sqrt(1.0 - ci * ci) / index
+    ct = np.sqrt(np.maximum(1.0 - st * st, 0.0))
+    rs = ((ci - index * ct) / (ci + index * ct)) ** 2
+    rp = ((ct - index * ci) / (ct + index * ci)) ** 2
+    return (1.0 - 0.5 * (rs + rp)).astype(np.float32)
+
+
+def water_film(albedo: np.ndarray, retro_mcd: np.ndarray, paint: np.ndarray, cos_incidence: np.ndarray,
+               depth_mm: float) -> tuple[np.ndarray, np.ndarray]:
+    """Albedo and retroreflection (N,) float32 of road points under a water film of ``depth_mm``.
+
+    Light in and out passes the water surface (Fresnel transmission squared at the incidence angle
+    ``cos_incidence`` (N,)); on ``paint`` (N,) bool the submerged beads lose retroreflection.
+    """
+    cover = np.float32(film_cover(depth_mm))
+    if cover <= 0.0:
+        return albedo, retro_mcd
+    f32 = np.float32
+    through = water_transmission(cos_incidence) ** 2
+    scale = f32(1.0) - cover + cover * through
+    submerged = f32(min(depth_mm / BEAD_DIAMETER_MM, 1.0) * SUBMERGED_BEAD_LOSS)
+    bead = np.where(paint, f32(1.0) - cover * submerged, f32(1.0))
+    return albedo * scale, retro_mcd * scale * bead
 
 
 def snow_coverage(field: np.ndarray, lateral_m: np.ndarray, on_road: np.ndarray, cover: float,

@@ -528,3 +528,36 @@ def test_roadside_meshes_are_low_poly_and_carry_their_retroreflection(scenes_dir
     _, road_retro, _ = mm.decode_attributes(road[None, :, :3])
     # per-run paint retroreflection (8-bit sqrt code: ~2 % steps at 250 mcd), not one constant
     assert np.unique(road_retro).size > 15
+
+
+def test_water_transmission_follows_fresnel() -> None:
+    normal = float(nw.water_transmission(np.array([1.0]))[0])
+    assert normal == pytest.approx(1.0 - ((1.333 - 1.0) / (1.333 + 1.0)) ** 2, abs=1e-6)
+    cos = np.cos(np.radians(np.array([0.0, 60.0, 80.0, 85.0, 88.0, 89.9])))
+    t = nw.water_transmission(cos)
+    assert np.all(np.diff(t) < 0.0)  # less and less gets through towards grazing incidence
+    assert t[-1] < 0.02
+
+
+def test_film_cover_is_a_smooth_step_between_a_damp_and_a_flooded_road() -> None:
+    assert nw.film_cover(nw.film_depth_mm(1.0, 0.0)) == 0.0  # damp road: water inside the texture
+    assert nw.film_cover(nw.film_depth_mm(1.0, 1.0)) == 1.0
+    depths = np.linspace(0.0, 1.5, 31)
+    assert np.all(np.diff([nw.film_cover(h) for h in depths]) >= 0.0)
+
+
+def test_a_water_film_in_rain_drowns_the_markings(weathered) -> None:
+    """Rain keeps a film over the texture: paint loses its contrast far more than on a damp road,
+    and more with range (grazing incidence); the verge (no film) keeps its brightness."""
+    def excess(name: str, lo: float, hi: float) -> float:
+        m = _band_means(weathered, name, lo, hi)
+        return m["paint"] - m["asphalt"]
+
+    for lo, hi in ((6.0, 16.0), (16.0, 30.0)):
+        assert excess("rain", lo, hi) < 0.3 * excess("clear", lo, hi), (lo, hi)
+        assert excess("rain", lo, hi) < 0.5 * excess("wet", lo, hi), (lo, hi)
+    near = excess("rain", 6.0, 16.0) / excess("clear", 6.0, 16.0)
+    far = excess("rain", 16.0, 30.0) / excess("clear", 16.0, 30.0)
+    assert far < near
+    rain, clear = _band_means(weathered, "rain", 6.0, 16.0), _band_means(weathered, "clear", 6.0, 16.0)
+    assert rain["verge"] == pytest.approx(clear["verge"], rel=0.05)
