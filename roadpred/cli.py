@@ -86,7 +86,11 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder (empty, or this data set)")
     g.add_argument("--seed", type=_seed, default=None,
                    help="scene: override its seed; mix: seed of the draw of sequences (default: the mix's seed_min)")
-    g.add_argument("--workers", type=int, default=1, metavar="K", help="parallel render processes (default 1)")
+    g.add_argument("--workers", type=int, default=1, metavar="K", help="parallel render workers (default 1)")
+    g.add_argument("--backend", default=None, metavar="sequential|processes|ray",
+                   help="where the render tasks run (default: sequential with 1 worker, else processes)")
+    g.add_argument("--address", default=None, metavar="ADDR",
+                   help="ray: join this cluster (its nodes must see --out); default: a local instance")
     g.add_argument("--frames-per-sequence", type=int, default=50, metavar="M",
                    help="mix only: frames taken from each drawn sequence, spread over its drive (default 50)")
     g.add_argument("--resume", action="store_true", help="continue (or verify and repair) a data set in DIR")
@@ -114,7 +118,8 @@ def _cmd_generate(args: argparse.Namespace) -> int:
     if not args.scene.is_file():
         raise RoadpredError(f"--scene {args.scene}: no such file")
     manifest = generate(args.scene, args.frames, args.out, seed=args.seed, workers=args.workers,
-                        resume=args.resume, frames_per_sequence=args.frames_per_sequence)
+                        resume=args.resume, frames_per_sequence=args.frames_per_sequence,
+                        parallel=args.backend, address=args.address)
     print(f"{args.out}: {manifest['frame_count']} frames, {len(manifest['files'])} files, "
           f"{len(manifest['sequences'])} sequence(s)")
     return 0

@@ -6,7 +6,8 @@ contributing ``frames_per_sequence`` frames spread evenly over its drive. Every 
 pure function of (sequence scene, sequence seed, frame index in the sequence), so the output does not
 depend on the number of workers or on interruptions.
 
-Writing. Images of a frame (NIR, label, depth) are rendered by workers, each file written to a
+Writing. Images of a frame (NIR, label, depth) are rendered by tasks of :mod:`roadpred.parallel`
+(``sequential``, ``processes`` or ``ray``; a task is a chunk of one sequence's frames), each file written to a
 temporary name and renamed; when all three are in place the worker writes the frame's checksum record
 ``.progress/NNNNNN.json`` (atomically). The main process writes the records (``frames.jsonl``), the
 lanes, ``map.json`` and ``calib.json``, then ``manifest.json`` (last), and removes ``.progress``.
@@ -21,7 +22,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import multiprocessing as mp
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,6 +32,7 @@ import numpy as np
 from roadpred import __version__
 from roadpred.errors import RoadpredError
 from roadpred.io import write_bytes_atomic, write_json_atomic
+from roadpred.parallel import TaskError, check_address, check_backend, run_tasks
 from roadpred.scene import SceneConfig, load_mix, load_scene
 
 FORMAT = "roadpred.dataset"
@@ -219,8 +220,14 @@ def _valid(out: Path, path: str, known: dict[str, str]) -> bool:
 
 def generate(source: Path, frames: int, out: Path, *, seed: int | None = None, workers: int = 1,
              resume: bool = False, frames_per_sequence: int = 50, backend: str = "egl",
-             progress: bool | None = None) -> dict:
-    """Write a data set; returns the manifest. ``progress=None``: a bar only on a terminal."""
+             progress: bool | None = None, parallel: str | None = None, address: str | None = None) -> dict:
+    """Write a data set; returns the manifest. ``progress=None``: a bar only on a terminal.
+
+    ``backend`` is the OpenGL backend; ``parallel`` the task backend of :mod:`roadpred.parallel`
+    (default: ``sequential`` with one worker, else ``processes``), ``workers`` its pool size and
+    ``address`` a Ray cluster (whose nodes must see ``out``). Each task renders a chunk of one
+    sequence's frames; the output is byte-identical whatever the backend and the workers.
+    """
     from tqdm import tqdm
 
     from roadpred.sensors.suite import simulate_sensors
@@ -230,6 +237,12 @@ def generate(source: Path, frames: int, out: Path, *, seed: int | None = None, w
 
     if workers < 1:
         raise RoadpredError(f"--workers {workers}: must be at least 1")
+    if parallel is not None:
+        check_backend(parallel)
+    if address is not None:
+        if parallel != "ray":
+            raise RoadpredError(f"--address {address}: only --backend ray joins a cluster")
+        check_address(address)
     header, sequences = plan(source, frames, seed, frames_per_sequence)
     out = Path(out)
     known = _check_out(out, header, resume)
@@ -248,15 +261,18 @@ def generate(source: Path, frames: int, out: Path, *, seed: int | None = None, w
             todo.append((seq.scene.to_dict(), missing[i : i + chunk]))
     n_todo = sum(len(t[1]) for t in todo)
     bar = tqdm(total=n_todo, desc="render", unit="frame", disable=None if progress is None else not progress)
-    if workers == 1 or len(todo) <= 1:
-        for scene_dict, fr in todo:
-            bar.update(render_frames(out, scene_dict, fr, backend))
-    else:
-        ctx = mp.get_context("spawn")  # each worker makes its own GL context after it starts
-        with ctx.Pool(processes=min(workers, len(todo)), maxtasksperchild=1) as pool:
-            for n in pool.imap_unordered(_worker, [(out, s, fr, backend) for s, fr in todo]):
-                bar.update(n)
+    if parallel is None:
+        parallel = "sequential" if workers == 1 or len(todo) <= 1 else "processes"
+    # processes / ray: spawned workers, each making its own GL context after it starts, one chunk each
+    results = run_tasks(_worker, [(out, s, fr, backend) for s, fr in todo], backend=parallel, workers=workers,
+                        address=address, max_tasks_per_worker=1,
+                        on_result=lambda _, n: bar.update(n) if isinstance(n, int) else None)
     bar.close()
+    errors = [r for r in results if isinstance(r, TaskError)]
+    if errors:
+        e = errors[0]
+        raise RoadpredError(f"rendering failed in {len(errors)} of {len(todo)} chunk(s) (frames done are kept for "
+                            f"--resume); first: {e.kind}: {e.message}")
 
     # records, lanes, map and calibration (cheap: no rendering), then the manifest
     files: dict[str, str] = {}
