@@ -38,9 +38,9 @@ import numpy as np
 
 from roadpred import __version__
 from roadpred.bench.metrics import bin_key, frame_errors, method_summary
-from roadpred.bench.plugins import as_course, needs_images
+from roadpred.bench.plugins import as_course, is_plugin, needs_images
 from roadpred.bench.sources import frames_from_suite, sequence_info_from_suite
-from roadpred.bench.suite import Suite, load_methods, load_suite, preflight, variant_base
+from roadpred.bench.suite import Suite, check_variant, load_methods, load_suite, preflight, variant_base
 from roadpred.errors import RoadpredError
 from roadpred.io import write_bytes_atomic, write_json_atomic
 from roadpred.perception.metrics import N_CLASSES
@@ -410,6 +410,20 @@ def run_suite(suite: Suite, out: Path, *, models: dict | None = None, model_over
 
 
 # --------------------------------------------------------------------------------------------- CLI
+def with_methods(suite: Suite, methods: list[str]) -> Suite:
+    """The suite with the ``--method`` plugin variants added (each validated; no duplicates)."""
+    added = []
+    for m in methods:
+        if not is_plugin(m):
+            raise RoadpredError(f"--method {m!r}: expected python:<package.module>:<Name> "
+                                "(a class implementing the plugin protocol, docs/bench.md)")
+        check_variant(m, "--method")
+        if m in suite.variants or m in added:
+            raise RoadpredError(f"--method {m!r}: the suite already runs this variant")
+        added.append(m)
+    return replace(suite, variants=suite.variants + tuple(added)) if added else suite
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="roadpred bench",
@@ -418,6 +432,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--suite", type=Path, default=Path("bench/quick.toml"), metavar="TOML",
                    help="suite file (default: bench/quick.toml)")
     p.add_argument("--model", type=Path, default=None, metavar="PATH", help="model file for every cnn: variant")
+    p.add_argument("--method", action="append", default=[], metavar="python:PKG.MOD:NAME",
+                   help="add your own road-course method (docs/bench.md, plugin protocol) to the suite's "
+                   "variants; repeatable")
     p.add_argument("--out", type=Path, default=None, metavar="DIR", help="output folder (default: reports/<suite>)")
     p.add_argument("--check", type=Path, default=None, metavar="BASELINE",
                    help="compare with a baseline JSON (figures + tolerances); exit 1 naming what regressed")
@@ -434,7 +451,7 @@ def main(argv=None) -> int:
     try:
         from roadpred.bench import gate
 
-        suite = load_suite(args.suite)
+        suite = with_methods(load_suite(args.suite), args.method)
         out = args.out if args.out is not None else Path("reports") / suite.name
         baseline = gate.load_baseline(args.check) if args.check is not None else None
         results = run_suite(suite, out, model_override=args.model, backend=args.backend, resume=args.resume)
@@ -461,5 +478,5 @@ if __name__ == "__main__":  # pragma: no cover
     raise SystemExit(main())
 
 
-__all__ = ["SequenceRun", "build_parser", "load_sequence", "main", "pitch_error", "results_document", "run_sequence",
+__all__ = ["SequenceRun", "build_parser", "with_methods", "load_sequence", "main", "pitch_error", "results_document", "run_sequence",
            "run_suite", "save_sequence", "sequence_fingerprint", "summary_table"]

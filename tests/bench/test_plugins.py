@@ -71,3 +71,31 @@ def test_as_course_validates_shapes_and_marks_empty_as_failed() -> None:
         as_course((np.zeros(2), np.ones(2, bool)), 3)
     with pytest.raises(ValueError, match="MethodCourse"):
         as_course(np.zeros(3), 3)
+
+
+def test_method_option_adds_the_plugin_on_the_command_line(tmp_path, monkeypatch, capsys) -> None:
+    """`roadpred bench --method python:...` scores the method like one named in the suite."""
+    from roadpred.cli import main
+
+    monkeypatch.chdir(ROOT)
+    suite = _suite(tmp_path, ["no_optical_map"])
+    assert main(["bench", "--suite", str(suite), "--out", str(tmp_path / "cli"), "--no-report", "--method", SPEC]) == 0
+    cli = json.loads((tmp_path / "cli" / "results.json").read_text())["road_course"]["A"]
+    named = run_suite(load_suite(_suite(tmp_path, ["no_optical_map", SPEC])), tmp_path / "named", show_progress=False)
+    assert cli == named["road_course"]["A"]
+
+
+@pytest.mark.parametrize(("method", "expected"), [
+    ("lane_based", "expected python:<package.module>:<Name>"),
+    ("python:no_such_module_xyz:M", "cannot import no_such_module_xyz"),
+    ("python:examples.yaw_rate_course:YawRateCourse", "already runs this variant"),
+])
+def test_method_option_refuses_bad_methods_in_one_line(tmp_path, monkeypatch, capsys, method, expected) -> None:
+    from roadpred.cli import main
+
+    monkeypatch.chdir(ROOT)
+    suite = _suite(tmp_path, ["no_optical_map", SPEC])
+    args = ["bench", "--suite", str(suite), "--out", str(tmp_path / "o"), "--method", method]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert expected in err and err.count("\n") == 1

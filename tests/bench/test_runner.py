@@ -174,3 +174,20 @@ def test_cli_check_exits_1_naming_the_regression(tiny_run, tmp_path, capsys) -> 
     captured = capsys.readouterr()
     assert "REGRESSION: A/lane_based error_m[0-30]" in captured.err
     assert "lane_based" in captured.out  # the summary table
+
+
+def test_shipped_suites_load_and_full_names_all_twenty_topologies(tmp_path, monkeypatch) -> None:
+    from roadpred.perception.network import all_topology_names
+
+    quick, full = load_suite(ROOT / "bench" / "quick.toml"), load_suite(ROOT / "bench" / "full.toml")
+    keys = ["A", "B", "C", "D", "E"]
+    assert [e.key for e in quick.scenes] == keys and [e.key for e in full.scenes] == keys
+    assert quick.frames >= 300 and full.frames is None  # None: every frame
+    assert {f"cnn:{n}" for n in all_topology_names()} <= set(full.variants)
+    assert {"no_optical_map", "labels", "lane_based"} <= set(full.variants)
+    monkeypatch.chdir(ROOT)
+    if (ROOT / "models" / "topo-1-1-16.pt").exists():
+        pytest.skip("models/topo-*.pt trained here (roadpred train --all --out models/)")
+    # the first missing topology file is named before any work starts
+    with pytest.raises(RoadpredError, match=r"cnn:topo-1-1-16.*models/topo-1-1-16\.pt"):
+        preflight(full, tmp_path / "out")
