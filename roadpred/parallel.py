@@ -177,7 +177,10 @@ def _worker_main(conn, threads: int) -> None:
         if msg is None:
             return
         index, fn, task = msg
-        ok, value = _call(fn, task, index, threads)
+        try:
+            ok, value = _call(fn, task, index, threads)
+        except KeyboardInterrupt:  # Ctrl-C reaches the whole process group: the parent reports it
+            return
         try:
             conn.send((index, ok, value))
         except Exception as exc:  # noqa: BLE001 - an unpicklable result is the task's error

@@ -34,11 +34,11 @@ def scene(tmp_path_factory) -> Path:
 def test_generate_is_byte_identical_on_every_backend(scene, tmp_path):
     pytest.importorskip("ray")
     trees = {}
-    for parallel, workers in (("sequential", 1), ("processes", 2), ("ray", 2)):
+    # processes: tests/dataset/test_generate.py (--workers 2)
+    for parallel, workers in (("sequential", 1), ("ray", 2)):
         out = tmp_path / parallel
         generate(scene, 6, out, workers=workers, parallel=parallel, progress=False)
         trees[parallel] = _tree(out)
-    assert trees["processes"] == trees["sequential"]
     assert trees["ray"] == trees["sequential"]
 
 

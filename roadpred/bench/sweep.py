@@ -18,7 +18,8 @@ Outputs in ``DIR``:
   order), so an interruption at any moment leaves the complete previous table; CSV (standard
   library, diffable, readable by every tool) rather than Parquet, whose files cannot be appended to;
 * ``sweep.json`` - the plan and its fingerprint (``--resume`` refuses a folder of another sweep);
-* ``timings.json`` - this run's backend, workers, wall time, tasks run and skipped;
+* ``timings.json`` - ``{"runs": [...]}``: each invocation's backend, workers, wall time, tasks run,
+  skipped and failed (a resumed sweep appends its run);
 * ``report.md`` + ``figures/`` (:mod:`roadpred.bench.sweep_report`).
 
 ``--resume`` skips every task whose rows are in ``rows.csv`` (a failed task too: its error is
@@ -329,8 +330,19 @@ def run_sweep(sweep: Sweep, out: Path, *, backend: str = "processes", workers: i
                "tasks_skipped": len(tasks) - len(todo),
                "tasks_failed": sum(isinstance(r, TaskError) for r in results),
                "wall_s": round(time.perf_counter() - t0, 3)}
-    write_json_atomic(out / "timings.json", timings)
+    write_json_atomic(out / "timings.json", {"runs": [*previous_runs(out), timings]})
     return timings
+
+
+def previous_runs(out: Path) -> list[dict]:
+    """The runs ``DIR/timings.json`` already records (a resumed sweep adds its own)."""
+    try:
+        doc = json.loads((Path(out) / "timings.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return []
+    if isinstance(doc, dict) and isinstance(doc.get("runs"), list):
+        return doc["runs"]
+    return [doc] if isinstance(doc, dict) else []
 
 
 # ------------------------------------------------------------------------------------------------ CLI
@@ -385,6 +397,9 @@ def main(argv=None) -> int:
     except RoadpredError as exc:
         sys.stderr.write(f"roadpred: error: {exc}" + "\n")
         return 2
+    except KeyboardInterrupt:
+        sys.stderr.write("roadpred: interrupted; the finished tasks are in rows.csv, continue with --resume\n")
+        return 130
     sys.stdout.write(f"{out}: {timings['tasks_run']} task(s) run, {timings['tasks_skipped']} skipped, "
                      f"{timings['tasks_failed']} failed, {timings['wall_s']:.1f} s; {ROWS}"
                      + ("" if args.no_report else ", report.md") + "\n")

@@ -146,9 +146,9 @@ def write_report(out: Path | str) -> Path:
     except (OSError, ValueError) as exc:
         raise RoadpredError(f"{out}: no sweep results to report ({exc})") from None
     plan = meta["plan"]
-    timings = {}
-    if (out / "timings.json").is_file():
-        timings = json.loads((out / "timings.json").read_text(encoding="utf-8"))
+    from roadpred.bench.sweep import previous_runs
+
+    runs = previous_runs(out)
     bins = [bin_key(*b) for b in plan["distance_bins_m"]]
     ok = [r for r in rows if r["status"] == "ok"]
     failed = [r for r in rows if r["status"] == "error"]
@@ -180,8 +180,12 @@ def write_report(out: Path | str) -> Path:
             params = ", ".join(f"{k}={r[k]}" for k in plan["vary"])
             md.append(f"| {r['task']} | {params} | {r['seed']} | {r['error_kind']}: {r['error_message']} |")
         md.append("")
-    md += ["## Run", "", "```json", json.dumps(timings, indent=2, sort_keys=True), "```", "",
-           "Plan:", "", "```json", json.dumps(plan, indent=2, sort_keys=True), "```", ""]
+    md += ["## Runs", "", "| run | backend | workers x threads | tasks run | skipped | failed | wall time |",
+           "| --- | --- | --- | --- | --- | --- | --- |"]
+    md += [f"| {i + 1} | {r.get('backend')}{' ' + r['address'] if r.get('address') else ''} | "
+           f"{r.get('workers')} x {r.get('threads_per_worker')} | {r.get('tasks_run')} | {r.get('tasks_skipped')} | "
+           f"{r.get('tasks_failed')} | {r.get('wall_s', 0):.0f} s |" for i, r in enumerate(runs)]
+    md += ["", "Plan (`sweep.json`):", "", "```json", json.dumps(plan, indent=2, sort_keys=True), "```", ""]
     path = out / "report.md"
     write_bytes_atomic(path, "\n".join(md).encode("utf-8"))
     return path

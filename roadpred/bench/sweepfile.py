@@ -39,6 +39,7 @@ import copy
 import hashlib
 import itertools
 import json
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -169,12 +170,14 @@ class Sweep:
         """sha256 over what decides the rows: the plan, the base scene, the model files' bytes."""
         models = {v: hashlib.sha256(Path(p).read_bytes()).hexdigest() if Path(p).is_file() else None
                   for v, p in self.model_paths().items()}
-        return hashlib.sha256(json.dumps({"plan": self.to_dict(), "base": self.base_data, "models": models},
+        plan = {k: v for k, v in self.to_dict().items() if k != "source"}  # resumable from another folder
+        return hashlib.sha256(json.dumps({"plan": plan, "base": self.base_data, "models": models},
                                          sort_keys=True, default=str).encode()).hexdigest()
 
     def to_dict(self) -> dict:
         """JSON-ready plan (what ``DIR/sweep.json`` records)."""
-        return {"name": self.name, "source": str(self.source), "base": str(self.base_path),
+        return {"name": self.name, "source": str(self.source),
+                "base": os.path.relpath(self.base_path, self.source.resolve().parent),
                 "pipelines": list(self.pipelines), "seeds": list(self.seeds),
                 "frames": "all" if self.frames is None else self.frames,
                 "distance_bins_m": [list(b) for b in self.distance_bins_m], "detect_every": self.detect_every,
