@@ -206,6 +206,8 @@ def main(argv=None) -> int:
     p.add_argument("--figure-frames", type=int, nargs="+", default=[100, 250])
     p.add_argument("--pf-seed", type=int, default=0)
     p.add_argument("--map-noise-m", type=float, default=None, help="override [map] noise_m (what-if)")
+    p.add_argument("--trajectory-window-m", type=float, default=None,
+                   help="override the matcher's trajectory-shape window [m] (0: off; what-if)")
     p.add_argument("--map-offset-sigma-m", type=float, default=None, help="override [map] offset_sigma_m")
     args = p.parse_args(argv)
     results = {}
@@ -219,7 +221,16 @@ def main(argv=None) -> int:
             scene = scene_from_dict(data, f"{letter} with map {overrides}")
         t0 = time.perf_counter()
         keep = tuple(args.figure_frames) if (args.figure is not None and letter == args.scenes[0]) else ()
-        world, suite, frames, snap = run_scene(scene, args.pf_seed, keep)
+        config = None
+        if args.trajectory_window_m is not None:
+            import dataclasses
+
+            from roadpred.localization.localizer import LocalizerConfig
+            from roadpred.localization.matching import MatchingConfig
+
+            config = LocalizerConfig(matching=dataclasses.replace(MatchingConfig(),
+                                                                  trajectory_window_m=args.trajectory_window_m))
+        world, suite, frames, snap = run_scene(scene, args.pf_seed, keep, config=config)
         res = evaluate(world, suite, frames)
         res["map_config"] = {"noise_m": scene.map.noise_m, "offset_sigma_m": scene.map.offset_sigma_m}
         results[letter] = res  # no timings in the JSON: it is deterministic

@@ -266,8 +266,12 @@ class MapConfig(_Section):
     chord_tolerance_m: Annotated[float, Field(gt=0.0, le=5.0)] = 0.5
     min_spacing_m: Annotated[float, Field(ge=2.0, le=200.0)] = 10.0
     max_spacing_m: Annotated[float, Field(ge=2.0, le=500.0)] = 100.0
-    noise_m: Annotated[float, Field(ge=0.0, le=10.0)] = 0.5
-    offset_sigma_m: Annotated[float, Field(ge=0.0, le=20.0)] = 1.5
+    #: independent error of each shape point, per axis [m]. 2.0 m: a commercial (SD, navigation-grade)
+    #: map with a relative accuracy of ~5 m at 95 % (2-D: 2.45 sigma); frozen with issue 5
+    noise_m: Annotated[float, Field(ge=0.0, le=10.0)] = 2.0
+    #: one offset of the whole map per sequence, per axis [m]. 3.0 m: with the shape-point noise an
+    #: absolute accuracy of ~9 m at 95 %, within the < 12 m vendors state for navigation maps
+    offset_sigma_m: Annotated[float, Field(ge=0.0, le=20.0)] = 3.0
 
     @model_validator(mode="after")
     def _check(self) -> MapConfig:

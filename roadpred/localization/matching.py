@@ -43,6 +43,16 @@ The score ``mean(bands) - surface_weight * mean(surface)`` lies in [-1, 1]; its 
 pseudo-likelihood, not a sensor model). Everything is vectorized over particles x stations x offsets.
 The GPS term uses an inflated sigma and gates outliers (:class:`MatchingConfig`).
 
+* **trajectory shape** (optional, ``trajectory_window_m`` > 0): the ego's own path over the last
+  ``trajectory_window_m`` (dead-reckoned by the ego-motion filter, a point every
+  ``trajectory_step_m``), laid onto the map from each particle's pose, should keep the particle's
+  lateral offset ``d`` all along (the ego keeps its lane): Gaussian in the lateral residuals with
+  ``trajectory_sigma_m`` (:func:`trajectory_log_likelihood`). A wrong ``s`` bends the laid path away
+  from the map by about ``ds * dkappa * u`` at ``u`` metres back, so a curvature change anywhere in the
+  window fixes ``s`` -- the local grid window (-20..40 m) sees one only when the ego is at it. Applied
+  every ``trajectory_every_m`` with the weight ``trajectory_every_m / trajectory_window_m`` (each
+  metre of path counts about once, not once per update).
+
 Limits (measured with bench/localization_report.py): the fit fixes ``d`` and ``psi`` tightly, but ``s``
 only where the road's curvature changes; on straights and constant-radius arcs ``s`` follows the GPS
 and odometry, and the map's shape-point noise can make spurious longitudinal locks.
@@ -93,6 +103,10 @@ class MatchingConfig:
         ``d`` is clipped to ``+-(B + lateral_margin_m)`` (the ego is on or beside the road).
     table_step_m : float
         Sampling step of the map table used by the vectorized code [m].
+    trajectory_window_m, trajectory_step_m, trajectory_every_m, trajectory_sigma_m : float
+        The trajectory-shape feature (module docstring): path length compared [m] (0: off), spacing of
+        its points [m], travel between two applications [m], lateral residual sigma [m] (map shape
+        error plus lane keeping).
     gps_gate_sigma : float
         A GPS fix farther than ``gps_gate_sigma * gps_sigma_scale * sigma_m`` from the cloud's mean
         position is ignored as an outlier (:attr:`MapMatcher.last_gps_gated`).
@@ -125,6 +139,10 @@ class MatchingConfig:
     decorrelation_m: float = 0.0
     gps_gate_sigma: float = 5.0
     table_step_m: float = 0.25
+    trajectory_window_m: float = 150.0
+    trajectory_step_m: float = 10.0
+    trajectory_every_m: float = 10.0
+    trajectory_sigma_m: float = 2.0
 
     def __post_init__(self) -> None:
         if int(self.n_particles) != self.n_particles or self.n_particles < 10:
@@ -133,12 +151,13 @@ class MatchingConfig:
             raise ValueError("MatchingConfig stations need station_stop_m > station_start_m and station_step_m > 0")
         if len(self.band_offsets_m) == 0:
             raise ValueError("MatchingConfig.band_offsets_m must name at least one offset")
-        for name in ("temperature", "gps_sigma_scale", "table_step_m", "max_abs_heading_rad", "gps_gate_sigma"):
+        for name in ("temperature", "gps_sigma_scale", "table_step_m", "max_abs_heading_rad", "gps_gate_sigma",
+                     "trajectory_step_m", "trajectory_every_m", "trajectory_sigma_m"):
             value = getattr(self, name)
             if not np.isfinite(value) or value <= 0.0:
                 raise ValueError(f"MatchingConfig.{name} must be finite and > 0, got {value!r}")
         for name in ("surface_margin_m", "surface_weight", "init_heading_std_rad", "noise_s_m", "noise_s_rel",
-                     "noise_d_m", "noise_psi_rad", "lateral_margin_m", "decorrelation_m"):
+                     "noise_d_m", "noise_psi_rad", "lateral_margin_m", "decorrelation_m", "trajectory_window_m"):
             value = getattr(self, name)
             if not np.isfinite(value) or value < 0.0:
                 raise ValueError(f"MatchingConfig.{name} must be finite and >= 0, got {value!r}")
@@ -287,6 +306,28 @@ def gps_log_likelihood(poses, gps_xy, sigma_m: float) -> np.ndarray:
     return -0.5 * np.sum(diff * diff, axis=1) / (sigma_m * sigma_m)
 
 
+def trajectory_log_likelihood(table: MapTable, s_m, d_m, psi_rad, path_ego_xy, back_m, sigma_m: float) -> np.ndarray:
+    """Log-likelihood (N,) of the ego's past path for map states (N,), up to a constant.
+
+    ``path_ego_xy`` (J, 2) past ego positions in the current ego frame [m], ``back_m`` (J,) the distance
+    travelled since each [m]. Each point is laid onto the map from the particle's pose; its lateral
+    offset from the centreline at ``s - back`` (first order: along the map normal there) should be the
+    particle's ``d``.
+    """
+    poses = table.poses(s_m, d_m, psi_rad)
+    c, sn = np.cos(poses[:, 2:3]), np.sin(poses[:, 2:3])
+    px, py = path_ego_xy[None, :, 0], path_ego_xy[None, :, 1]
+    qx = poses[:, 0:1] + c * px - sn * py
+    qy = poses[:, 1:2] + sn * px + c * py
+    sj = np.asarray(s_m)[:, None] - np.asarray(back_m)[None, :]
+    grid = table.s_m
+    mx, my = np.interp(sj, grid, table.x_m), np.interp(sj, grid, table.y_m)
+    mth = np.interp(sj, grid, table.heading_rad)
+    lateral = (qy - my) * np.cos(mth) - (qx - mx) * np.sin(mth)
+    r = lateral - np.asarray(d_m)[:, None]
+    return -0.5 * np.sum(r * r, axis=1) / (sigma_m * sigma_m)
+
+
 def propagate(table: MapTable, s_m, d_m, psi_rad, motion, config: MatchingConfig, rng: np.random.Generator):
     """Move particle states (N,) by an ego motion ``(dx_m, dy_m, dheading_rad)``, plus process noise.
 
@@ -369,6 +410,9 @@ class MapMatcher:
         self.last_score = 0.0
         self._travelled_m = np.inf  # the first grid update counts fully
         self.last_gps_gated = False
+        self._odo_m = 0.0  # distance travelled since the start [m]
+        self._path: list[tuple[float, np.ndarray]] = []  # (odo distance, odometry-frame pose) of past points
+        self._last_trajectory_m = -np.inf
         self._set_map_only(digital_map)
 
     def _set_map_only(self, digital_map: DigitalMap) -> None:
@@ -451,7 +495,34 @@ class MapMatcher:
             raise ValueError(f"motion must be a finite (3,) (dx_m, dy_m, dheading_rad), got {motion!r}")
         self.s, self.d, self.psi = propagate(self.table, self.s, self.d, self.psi, m, self.config, self.rng)
         self._travelled_m += float(np.hypot(m[0], m[1]))
+        self._odo_m += float(np.hypot(m[0], m[1]))
         self._clip()
+
+    def _trajectory_term(self, ego_pose_odo: np.ndarray) -> np.ndarray | None:
+        """Record the path; the trajectory-shape log-likelihood (N,) when it is due, else None."""
+        cfg = self.config
+        if cfg.trajectory_window_m <= 0.0 or not np.isfinite(ego_pose_odo).all():
+            return None
+        if not self._path or self._odo_m - self._path[-1][0] >= cfg.trajectory_step_m:
+            self._path.append((self._odo_m, np.array(ego_pose_odo, dtype=float)))
+        while self._path and self._odo_m - self._path[0][0] > cfg.trajectory_window_m + cfg.trajectory_step_m:
+            self._path.pop(0)
+        if self._odo_m - self._last_trajectory_m < cfg.trajectory_every_m:
+            return None
+        back = np.array([self._odo_m - o for o, _ in self._path])
+        pts = np.array([p[:2] for _, p in self._path])
+        s_mean = float(self.weights @ self.s)
+        keep = (back > 0.5 * cfg.trajectory_step_m) & (back <= cfg.trajectory_window_m) & (s_mean - back > 0.0)
+        if keep.sum() < 3:
+            return None
+        self._last_trajectory_m = self._odo_m
+        x0, y0, th0 = ego_pose_odo
+        dx, dy = pts[keep, 0] - x0, pts[keep, 1] - y0
+        c, sn = np.cos(th0), np.sin(th0)
+        path = np.stack([c * dx + sn * dy, -sn * dx + c * dy], axis=1)
+        gain = cfg.trajectory_every_m / cfg.trajectory_window_m
+        return gain * trajectory_log_likelihood(self.table, self.s, self.d, self.psi, path, back[keep],
+                                                cfg.trajectory_sigma_m)
 
     def update(self, grid: RadarGridMap | None, ego_pose_odo, gps_xy=None, gps_sigma_m: float | None = None) -> bool:
         """Weight by the grid fit (when ``grid`` is given) and a GPS fix (when given); resample if needed.
@@ -482,6 +553,9 @@ class MapMatcher:
             log_lik += gain * score / cfg.temperature
             self._travelled_m = 0.0
             self.last_score = float(np.dot(self.weights, score))
+        trajectory = self._trajectory_term(np.asarray(ego_pose_odo, dtype=float))
+        if trajectory is not None:
+            log_lik += trajectory
         self.last_gps_gated = False
         if gps_xy is not None:
             poses = self.table.poses(self.s, self.d, self.psi)
