@@ -46,9 +46,13 @@ class PieceConfig(_Section):
     ``1/end_radius_m`` (``inf`` = straight).
     """
 
+    #: straight, arc (constant radius) or clothoid (curvature linear in length)
     kind: Literal["straight", "arc", "clothoid"]
+    #: length of the piece [m]
     length_m: Annotated[float, Field(gt=0.0, le=20000.0)]
+    #: arc radius, or a clothoid's start radius [m]; negative = right-hand curve
     radius_m: float | None = None
+    #: a clothoid's end radius [m] (inf = straight)
     end_radius_m: float | None = None
 
     @model_validator(mode="after")
@@ -90,17 +94,21 @@ def _check_radius(value: float | None, key: str, *, allow_inf: bool) -> None:
 class RoadConfig(_Section):
     """Road geometry: a rural two-lane road, one lane per direction, right-hand traffic."""
 
+    #: road length [m]
     length_m: Annotated[float, Field(ge=100.0, le=20000.0)] = 1000.0
+    #: width of each of the two lanes [m]
     lane_width_m: Annotated[float, Field(ge=2.75, le=3.75)] = 3.25
     #: paved strip outside each edge line [m]; the road border is its outer edge
     shoulder_m: Annotated[float, Field(ge=0.0, le=1.5)] = 0.25
     #: smallest radius the generator draws [m] (rural roads: >= 80 m)
     min_radius_m: Annotated[float, Field(ge=MIN_RURAL_RADIUS_M, le=5000.0)] = 150.0
+    #: largest radius the generator draws [m]
     max_radius_m: Annotated[float, Field(ge=MIN_RURAL_RADIUS_M, le=20000.0)] = 1200.0
     #: share of the length drawn as straights
     straight_fraction: Annotated[float, Field(ge=0.0, le=1.0)] = 0.35
     #: peak-to-mean height of the gentle elevation profile [m]; 0 = flat
     elevation_amplitude_m: Annotated[float, Field(ge=0.0, le=30.0)] = 2.0
+    #: largest longitudinal grade (rise / run)
     max_grade: Annotated[float, Field(ge=0.0, le=0.08)] = 0.05
     #: explicit layout; when given, the generator is off and the pieces are used as they are
     pieces: Annotated[tuple[PieceConfig, ...], Field(strict=False)] | None = None
@@ -126,10 +134,15 @@ class MarkingsConfig(_Section):
 
     #: good: complete and bright; worn: gaps, partial removal, low retroreflection; none: unmarked road
     quality: Literal["good", "worn", "none"] = "good"
+    #: solid lines at both outer lane edges
     edge_lines: bool = True
+    #: the line between the two lanes
     centre_line: Literal["dashed", "solid", "none"] = "dashed"
+    #: painted line width [m]
     line_width_m: Annotated[float, Field(ge=0.08, le=0.30)] = 0.12
+    #: dash length of a dashed line [m]
     dash_m: Annotated[float, Field(ge=1.0, le=20.0)] = 6.0
+    #: gap between dashes [m]
     gap_m: Annotated[float, Field(ge=1.0, le=30.0)] = 12.0
     #: fraction of paint lost on a worn road (gaps and shortened dashes), 0..1
     wear: Annotated[float, Field(ge=0.0, le=1.0)] = 0.5
@@ -140,25 +153,32 @@ class MarkingsConfig(_Section):
 class RoadsideConfig(_Section):
     """What stands beside the road."""
 
+    #: grass verge beside the shoulder [m]
     verge_width_m: Annotated[float, Field(ge=0.5, le=15.0)] = 3.0
     #: share of the length with curbs on a side
     curb_fraction: Annotated[float, Field(ge=0.0, le=1.0)] = 0.0
+    #: height of curbs where there are curbs [m]
     curb_height_m: Annotated[float, Field(ge=0.05, le=0.3)] = 0.12
     #: share of the length with guardrail on a side
     guardrail_fraction: Annotated[float, Field(ge=0.0, le=1.0)] = 0.15
     #: delineator post spacing on both sides [m]; none when left out
     post_spacing_m: Annotated[float, Field(ge=10.0, le=250.0)] | None = 50.0
+    #: trees per km (both sides)
     trees_per_km: Annotated[float, Field(ge=0.0, le=600.0)] = 80.0
+    #: traffic signs per km
     signs_per_km: Annotated[float, Field(ge=0.0, le=100.0)] = 6.0
+    #: buildings per km
     buildings_per_km: Annotated[float, Field(ge=0.0, le=60.0)] = 2.0
 
 
 class TrafficConfig(_Section):
     """Other road users, driven by highway-env."""
 
+    #: oncoming vehicles per km of road
     oncoming_per_km: Annotated[float, Field(ge=0.0, le=30.0)] = 4.0
     #: vehicles ahead of the ego in its own lane
     preceding: Annotated[int, Field(ge=0, le=4)] = 1
+    #: desired speed of other vehicles [km/h]
     speed_kmh: Annotated[float, Field(ge=20.0, le=130.0)] = 80.0
     #: pedestrians and cyclists on the shoulder
     vru_per_km: Annotated[float, Field(ge=0.0, le=30.0)] = 1.0
@@ -169,8 +189,11 @@ class EgoConfig(_Section):
 
     #: cruise speed on straights [km/h]; curves are taken slower
     speed_kmh: Annotated[float, Field(ge=10.0, le=130.0)] = 85.0
+    #: the speed profile keeps the lateral acceleration below this [m/s^2]
     max_lateral_accel_mps2: Annotated[float, Field(gt=0.0, le=3.0)] = 2.5
+    #: largest acceleration of the speed profile [m/s^2]
     max_accel_mps2: Annotated[float, Field(gt=0.0, le=4.0)] = 1.2
+    #: largest deceleration of the speed profile [m/s^2]
     max_decel_mps2: Annotated[float, Field(gt=0.0, le=6.0)] = 2.0
     #: amplitude of the slow lateral wander of the driver about the lane centre [m]
     lateral_wander_m: Annotated[float, Field(ge=0.0, le=0.5)] = 0.15
@@ -185,9 +208,13 @@ class EgoConfig(_Section):
 class CameraConfig(_Section):
     """The NIR camera (read by the renderer; the pipeline reads the saved calibration)."""
 
+    #: camera frame rate [Hz]
     frame_rate_hz: Annotated[float, Field(gt=0.0, le=60.0)] = 10.0
+    #: image width [px]
     width_px: Annotated[int, Field(ge=16, le=4096)] = 640
+    #: image height [px]
     height_px: Annotated[int, Field(ge=16, le=4096)] = 480
+    #: horizontal field of view [deg]
     hfov_deg: Annotated[float, Field(gt=5.0, lt=150.0)] = 48.0
     #: height of the optical centre above the ground [m]
     mount_height_m: Annotated[float, Field(gt=0.2, le=4.0)] = 1.3
@@ -200,8 +227,11 @@ class CameraConfig(_Section):
 class WeatherConfig(_Section):
     """Weather intensities, each 0 (none) .. 1 (extreme); fog as extinction coefficient."""
 
+    #: damp road 0..1: water in the surface texture (lower albedo and retroreflection, mirror images of lights)
     wetness: Annotated[float, Field(ge=0.0, le=1.0)] = 0.0
+    #: rain intensity 0..1: falling drops, windscreen drops and blur, and a water film on the road (1.2 mm at 1)
     rain: Annotated[float, Field(ge=0.0, le=1.0)] = 0.0
+    #: snowfall intensity 0..1: lit flakes in the air
     snow: Annotated[float, Field(ge=0.0, le=1.0)] = 0.0
     #: snow lying on verge, road and markings, 0..1
     snow_cover: Annotated[float, Field(ge=0.0, le=1.0)] = 0.0
@@ -212,45 +242,65 @@ class WeatherConfig(_Section):
 class GnssConfig(_Section):
     """Consumer GPS with slowly wandering error."""
 
+    #: fix rate [Hz]
     rate_hz: Annotated[float, Field(ge=0.5, le=20.0)] = 5.0
+    #: std of the slowly wandering (Gauss-Markov) error per axis [m]
     drift_sigma_m: Annotated[float, Field(ge=0.0, le=20.0)] = 3.0
+    #: correlation time of that error [s]
     drift_tau_s: Annotated[float, Field(gt=0.0, le=3600.0)] = 60.0
+    #: white noise per fix and axis [m]
     white_sigma_m: Annotated[float, Field(ge=0.0, le=10.0)] = 0.5
+    #: rate of outages (no fix for a few seconds) [1/min]
     outages_per_min: Annotated[float, Field(ge=0.0, le=10.0)] = 0.2
 
 
 class OdometryConfig(_Section):
     """Wheel speeds and yaw rate from the vehicle bus."""
 
+    #: bus message rate [Hz]
     rate_hz: Annotated[float, Field(ge=10.0, le=200.0)] = 50.0
+    #: white noise of each wheel speed [m/s]
     wheel_speed_sigma_mps: Annotated[float, Field(ge=0.0, le=1.0)] = 0.03
     #: per-wheel tyre-radius scale error, drawn once per sequence with this sigma (relative)
     wheel_scale_sigma: Annotated[float, Field(ge=0.0, le=0.05)] = 0.003
     #: speed quantum of the bus signal [m/s]
     wheel_speed_quantum_mps: Annotated[float, Field(ge=0.0, le=0.5)] = 0.01
+    #: white noise of the yaw rate [rad/s]
     yaw_rate_sigma_rps: Annotated[float, Field(ge=0.0, le=0.1)] = 0.002
     #: constant yaw-rate bias drawn once per sequence with this sigma [rad/s]
     yaw_rate_bias_sigma_rps: Annotated[float, Field(ge=0.0, le=0.05)] = 0.002
+    #: quantum of the yaw-rate signal [rad/s]
     yaw_rate_quantum_rps: Annotated[float, Field(ge=0.0, le=0.01)] = 0.0002
+    #: rear track width [m]
     track_width_m: Annotated[float, Field(ge=1.0, le=2.5)] = 1.6
+    #: wheelbase [m]
     wheelbase_m: Annotated[float, Field(ge=1.5, le=4.5)] = 2.8
 
 
 class RadarConfig(_Section):
     """Imaging automotive radar (77 GHz) behind the front bumper."""
 
+    #: scan rate [Hz]
     rate_hz: Annotated[float, Field(ge=1.0, le=50.0)] = 20.0
+    #: largest range [m]
     max_range_m: Annotated[float, Field(ge=10.0, le=300.0)] = 150.0
+    #: half the azimuth field of view [deg]
     half_fov_deg: Annotated[float, Field(gt=0.0, le=90.0)] = 45.0
+    #: mount position ahead of the rear axle [m]
     mount_x_m: Annotated[float, Field(ge=-1.0, le=6.0)] = 3.7
+    #: mount height above the ground [m]
     mount_height_m: Annotated[float, Field(ge=0.1, le=2.0)] = 0.5
+    #: range noise [m]
     range_sigma_m: Annotated[float, Field(ge=0.0, le=2.0)] = 0.15
+    #: azimuth noise [deg]
     azimuth_sigma_deg: Annotated[float, Field(ge=0.0, le=5.0)] = 0.5
+    #: Doppler (radial velocity) noise [m/s]
     velocity_sigma_mps: Annotated[float, Field(ge=0.0, le=2.0)] = 0.1
     #: SNR [dB] of a 0 dBsm target at 1 m (sets the link budget: SNR = C + RCS - 40 log10 R - loss)
     snr_at_1m_db: Annotated[float, Field(ge=40.0, le=160.0)] = 94.0
     #: probability of false alarm per resolution cell, and the number of cells in a scan
     false_alarm_prob: Annotated[float, Field(gt=0.0, le=1e-2)] = 1e-6
+    #: range-azimuth-Doppler cells per scan (false alarms: n_cells * false_alarm_prob)
     n_cells: Annotated[int, Field(ge=1000, le=10_000_000)] = 1_000_000
     #: spacing of scatterers along guardrails, curbs and the verge edge [m]
     scatterer_spacing_m: Annotated[float, Field(ge=0.2, le=10.0)] = 1.0
@@ -264,7 +314,9 @@ class MapConfig(_Section):
     utm_origin_northing_m: Annotated[float, Field(ge=0.0, le=9_400_000.0)] = 5_364_000.0
     #: chord (sagitta) tolerance of the shape points [m]: spacing ~ sqrt(8 tol R) in curves
     chord_tolerance_m: Annotated[float, Field(gt=0.0, le=5.0)] = 0.5
+    #: smallest shape-point spacing [m]
     min_spacing_m: Annotated[float, Field(ge=2.0, le=200.0)] = 10.0
+    #: largest shape-point spacing (on straights) [m]
     max_spacing_m: Annotated[float, Field(ge=2.0, le=500.0)] = 100.0
     #: independent error of each shape point, per axis [m]. 2.0 m: a commercial (SD, navigation-grade)
     #: map with a relative accuracy of ~5 m at 95 % (2-D: 2.45 sigma); frozen with issue 5
@@ -283,8 +335,11 @@ class MapConfig(_Section):
 
 
 class SceneMeta(_Section):
+    #: scene name (letters, digits, _ . -); names outputs
     name: Annotated[str, Field(min_length=1, max_length=80, pattern=r"^[A-Za-z0-9_.-]+$")]
+    #: world seed: every random draw of the scene derives from it (roadpred/rng.py)
     seed: Annotated[int, Field(ge=0, le=2**63 - 1)]
+    #: free text
     description: str = ""
 
 
