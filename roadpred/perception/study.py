@@ -39,7 +39,7 @@ from roadpred.perception.data import DataError, RoadpredDataset
 from roadpred.perception.evaluate import evaluate
 from roadpred.perception.modelfile import load_model, save_model
 from roadpred.perception.network import all_topology_names, parse_topology
-from roadpred.perception.table1 import aggregate, plot_mcc_vs_levels, table_markdown
+from roadpred.perception.table1 import aggregate, levels_summary, plot_mcc_vs_levels, table_markdown
 
 log = logging.getLogger(__name__)
 
@@ -214,7 +214,8 @@ def write_study_outputs(records: Sequence[dict], outdir: Path | str, *, descript
     write_json_atomic(outdir / "table1.json", _finite({"format": STUDY_FORMAT, "study": description,
                                                        "rows": rows, "models": list(records)}))
     header = _markdown_header(description, records)
-    write_bytes_atomic(outdir / "table1.md", (header + table_markdown(rows)).encode("utf-8"))
+    trend = "\n### MCC against pyramid levels (mean over the families)\n\n" + levels_summary(rows)
+    write_bytes_atomic(outdir / "table1.md", (header + table_markdown(rows) + trend).encode("utf-8"))
     scale = f"{description.get('steps')} steps, {len(records)} models, {description.get('resolution')}"
     write_atomic(outdir / "mcc_vs_levels.png",
                  lambda p: plot_mcc_vs_levels(rows, p, title=f"MCC vs pyramid levels ({scale}); dashed: paper"))

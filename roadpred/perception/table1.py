@@ -165,6 +165,28 @@ def levels_series(rows: Sequence[Mapping], key: str = "mcc") -> dict[str, dict[s
     return series
 
 
+def levels_summary(rows: Sequence[Mapping], key: str = "mcc") -> str:
+    """Markdown: per ``nl`` the mean over the families present of our mean and of the paper's value,
+    and the change from ``nl - 1`` -- the paper's finding is gains up to 3 levels, then flat."""
+    lines = [f"| nl | families | {key.upper()} ours (mean of families) | change | paper | change |",
+             "| --- | --- | --- | --- | --- | --- |"]
+    previous: tuple[float | None, float | None] = (None, None)
+    for nl in range(LEVEL_RANGE[0], LEVEL_RANGE[1] + 1):
+        at = [r for r in rows if r["n_levels"] == nl and r[key]["mean"] is not None]
+        if not at:
+            continue
+        ours = float(np.mean([r[key]["mean"] for r in at]))
+        papers = [r["paper"][key] for r in at if r["paper"] is not None]
+        paper = float(np.mean(papers)) if papers else None
+        cells = [str(nl), str(len(at)), f"{ours:.3f}",
+                 "-" if previous[0] is None else f"{ours - previous[0]:+.3f}",
+                 "-" if paper is None else f"{paper:.3f}",
+                 "-" if paper is None or previous[1] is None else f"{paper - previous[1]:+.3f}"]
+        lines.append("| " + " | ".join(cells) + " |")
+        previous = (ours, paper)
+    return "\n".join(lines) + "\n"
+
+
 def plot_mcc_vs_levels(rows: Sequence[Mapping], path: Path | str, *, title: str = "") -> None:
     """The paper's figure: MCC against pyramid levels, one line per family (ours solid with the
     spread over repeats as error bars, the paper's Table I thin and dashed in the same colour)."""

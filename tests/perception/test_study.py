@@ -7,7 +7,7 @@ import json
 import pytest
 
 from roadpred.perception import train as train_cli
-from roadpred.perception.table1 import PAPER_TABLE1, aggregate, levels_series, table_markdown
+from roadpred.perception.table1 import PAPER_TABLE1, aggregate, levels_series, levels_summary, table_markdown
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -110,3 +110,10 @@ def test_paper_table_has_all_twenty_topologies():
 
     assert tuple(PAPER_TABLE1) == all_topology_names()
     assert PAPER_TABLE1["topo-4-3-32"] == (0.77, 0.83, 0.59, 0.88, 0.58)
+
+
+def test_levels_summary_gives_the_change_per_added_level():
+    rows = aggregate([_record("topo-1-1-16", 0, 0.50), _record("topo-1-3-16", 0, 0.60), _record("topo-2-1-16", 0, 0.70)])
+    text = levels_summary(rows)
+    assert "| 1 | 2 | 0.550 | - | 0.585 | - |" in text  # paper: (0.56 + 0.61) / 2
+    assert "| 2 | 1 | 0.700 | +0.150 | 0.660 | +0.075 |" in text
