@@ -328,6 +328,9 @@ def write_report(out: Path | str) -> Path:
         _write_png(out / "figures" / "contact_sheet.png", overlay_sheet([(k, ar) for k, _, ar in shown]))
         md += ["All sequences side by side: ![contact sheet](figures/contact_sheet.png)", ""]
         md += [f"**{key}** (frame {frame})\n\n![AR {key}](figures/ar_{key}.png)\n" for key, frame, _ in shown]
+    changes = Path(__file__).resolve().parents[2] / "bench" / "scene_changes.md"
+    if changes.is_file():
+        md += ["## Changes to the scenes and sensor models", "", changes.read_text(encoding="utf-8").strip(), ""]
     md += ["## Run", "", "Config:", "", "```json", json.dumps(config, indent=2, sort_keys=True), "```", "",
            "Timings (not part of results.json):", "", "```json", json.dumps(timings, indent=2, sort_keys=True),
            "```", ""]

@@ -48,6 +48,7 @@ def test_report_has_tables_figures_and_paper_numbers(run_dir) -> None:
     assert "| lane_based | A | 0.20 (50 %) |" in text and "0.19 (6 %)" in text
     for fig in ("figures/error_vs_distance.png", "figures/ar_A.png", "figures/contact_sheet.png"):
         assert f"]({fig})" in text and (run_dir / fig).stat().st_size > 1000
+    assert "## Changes to the scenes and sensor models" in text and "Map database at commercial grade" in text
 
 
 def test_ar_overlay_draws_on_the_road_below_the_horizon(run_dir) -> None:
