@@ -1,0 +1,71 @@
+"""Scaling of `roadpred sweep`: wall time of a weather-sweep subset with 1 and 2 local workers, on the
+``processes`` and ``ray`` backends, each worker pinned to one thread (torch, BLAS, OpenCV, llvmpipe).
+
+The subset: every point of ``bench/sweeps/weather.toml`` (rain and snow, 10 tasks), its first seed,
+``--frames`` frames per task and the pipelines ``--pipelines`` (default: the three without the CNN, so
+that a run takes about a minute). The four runs go side by side in this one process, in fresh folders,
+and must give identical rows (timing columns aside). The wall time includes starting the workers (and
+the local Ray instance). Other users of the machine make the numbers noisy: run it on an idle machine
+to measure, and read the speed-up against the number of free cores.
+
+    .venv/bin/python bench/perf_sweep.py [--frames 20] [--json reports/sweeps/scaling.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import tempfile
+from dataclasses import replace
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def main() -> int:
+    from roadpred.bench.sweep import ROWS, TIMING_COLUMNS, read_rows, run_sweep
+    from roadpred.bench.sweepfile import load_sweep
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sweep", type=Path, default=ROOT / "bench/sweeps/weather.toml")
+    ap.add_argument("--frames", type=int, default=20)
+    ap.add_argument("--pipelines", default="no_optical_map,lane_based,labels")
+    ap.add_argument("--backends", default="processes,ray")
+    ap.add_argument("--json", type=Path, default=None)
+    args = ap.parse_args()
+    os.chdir(ROOT)
+    full = load_sweep(args.sweep)
+    sweep = replace(full, frames=args.frames, seeds=full.seeds[:1], pipelines=tuple(args.pipelines.split(",")))
+    n_tasks = len(sweep.points()) * len(sweep.seeds)
+    results: dict = {"sweep": str(args.sweep.relative_to(ROOT) if args.sweep.is_relative_to(ROOT) else args.sweep),
+                     "tasks": n_tasks, "frames_per_task": args.frames, "pipelines": list(sweep.pipelines),
+                     "threads_per_worker": 1, "cpu_count": os.cpu_count(), "load_avg_before": os.getloadavg(),
+                     "runs": {}}
+    tables = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for backend in args.backends.split(","):
+            for workers in (1, 2):
+                out = Path(tmp) / f"{backend}_{workers}"
+                t = run_sweep(sweep, out, backend=backend, workers=workers, threads_per_worker=1)
+                _, rows = read_rows(out / ROWS)
+                tables[(backend, workers)] = [{k: v for k, v in r.items() if k not in TIMING_COLUMNS} for r in rows]
+                results["runs"][f"{backend}_{workers}"] = {"wall_s": t["wall_s"], "tasks_failed": t["tasks_failed"]}
+                print(f"{backend:9s} workers={workers}: {n_tasks} tasks x {args.frames} frames in {t['wall_s']:.1f} s",
+                      flush=True)
+            w1, w2 = (results["runs"][f"{backend}_{w}"]["wall_s"] for w in (1, 2))
+            results["runs"][f"{backend}_speedup"] = round(w1 / w2, 2)
+            print(f"{backend:9s} speed-up 1 -> 2 workers: {w1 / w2:.2f}x", flush=True)
+    first = next(iter(tables.values()))
+    results["rows_identical"] = all(t == first for t in tables.values())
+    results["load_avg_after"] = os.getloadavg()
+    print(f"rows identical across runs: {results['rows_identical']}; load average before/after: "
+          f"{results['load_avg_before'][0]:.2f} / {results['load_avg_after'][0]:.2f}")
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(results, indent=2) + "\n")
+    return 0 if results["rows_identical"] else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
