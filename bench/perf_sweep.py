@@ -6,7 +6,8 @@ The subset: every point of ``bench/sweeps/weather.toml`` (rain and snow, 10 task
 that a run takes about a minute). The four runs go side by side in this one process, in fresh folders,
 and must give identical rows (timing columns aside). The wall time includes starting the workers (and
 the local Ray instance). Other users of the machine make the numbers noisy: run it on an idle machine
-to measure, and read the speed-up against the number of free cores.
+to measure, and read the speed-up against the number of free cores: for ``processes`` the script
+also gives the CPU seconds its workers got and so how many cores they had on average.
 
     .venv/bin/python bench/perf_sweep.py [--frames 20] [--json reports/sweeps/scaling.json]
 """
@@ -16,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import tempfile
 from dataclasses import replace
 from pathlib import Path
@@ -47,12 +49,20 @@ def main() -> int:
         for backend in args.backends.split(","):
             for workers in (1, 2):
                 out = Path(tmp) / f"{backend}_{workers}"
+                cpu0 = resource.getrusage(resource.RUSAGE_CHILDREN)
                 t = run_sweep(sweep, out, backend=backend, workers=workers, threads_per_worker=1)
+                cpu1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+                # CPU seconds of the (reaped) worker processes; Ray's workers are not our children
+                cpu_s = (cpu1.ru_utime + cpu1.ru_stime) - (cpu0.ru_utime + cpu0.ru_stime)
                 _, rows = read_rows(out / ROWS)
                 tables[(backend, workers)] = [{k: v for k, v in r.items() if k not in TIMING_COLUMNS} for r in rows]
-                results["runs"][f"{backend}_{workers}"] = {"wall_s": t["wall_s"], "tasks_failed": t["tasks_failed"]}
-                print(f"{backend:9s} workers={workers}: {n_tasks} tasks x {args.frames} frames in {t['wall_s']:.1f} s",
-                      flush=True)
+                run = {"wall_s": t["wall_s"], "tasks_failed": t["tasks_failed"]}
+                if backend == "processes":
+                    run |= {"worker_cpu_s": round(cpu_s, 1), "cores_obtained": round(cpu_s / t["wall_s"], 2)}
+                results["runs"][f"{backend}_{workers}"] = run
+                extra = f" (workers got {run['cores_obtained']:.2f} cores)" if "cores_obtained" in run else ""
+                print(f"{backend:9s} workers={workers}: {n_tasks} tasks x {args.frames} frames in {t['wall_s']:.1f} s"
+                      + extra, flush=True)
             w1, w2 = (results["runs"][f"{backend}_{w}"]["wall_s"] for w in (1, 2))
             results["runs"][f"{backend}_speedup"] = round(w1 / w2, 2)
             print(f"{backend:9s} speed-up 1 -> 2 workers: {w1 / w2:.2f}x", flush=True)

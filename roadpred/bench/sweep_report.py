@@ -89,7 +89,9 @@ def plot_parameter(data: dict, key: str, bins: list[str], path: Path) -> Path:
         axes[-1].plot(pos(d["x"]), [100 * f for f in d["failure_rate"]], **style)
     for ax, b in zip(axes, bins, strict=False):
         ax.set_title(f"error {b} m")
-        ax.set_ylim(bottom=0)
+        ys = np.array([y for d in data.values() for y in d["error_m"][b]], float)
+        top = float(np.nanmax(ys)) if np.isfinite(ys).any() else 1.0
+        ax.set_ylim(0, 1.12 * top if top > 0 else 1.0)
     axes[0].set_ylabel("mean lateral error [m]")
     axes[-1].set_title("failure rate")
     axes[-1].set_ylabel("frames failed [%]")
@@ -150,6 +152,8 @@ def write_report(out: Path | str) -> Path:
 
     runs = previous_runs(out)
     bins = [bin_key(*b) for b in plan["distance_bins_m"]]
+    cols = meta["columns"]
+    keys = cols[cols.index("varied") + 1:cols.index("pipeline")]  # file order (sweep.json sorts its keys)
     ok = [r for r in rows if r["status"] == "ok"]
     failed = [r for r in rows if r["status"] == "error"]
     md = [f"# Sweep report: `{plan['name']}`", "", plan.get("description", "") or "", "",
@@ -162,8 +166,10 @@ def write_report(out: Path | str) -> Path:
           "over the frames where the pipeline did not fail (the bench's `error_m`); failure rate: share of frames "
           "without an optical map. Each point is the mean over its seeds"
           + (" and the other parameters." if plan["combine"] == "product" else
-             "; the other parameters stay at the base scene's value."), ""]
-    for key in plan["vary"]:
+             "; the other parameters stay at the base scene's value.")
+          + " Lines that coincide (at far bins the camera pipelines often have no estimate and use the "
+          "digital map, like `no_optical_map`) hide each other; the tables give the numbers.", ""]
+    for key in keys:
         data = curves(rows, key, bins)
         if not data:
             continue
@@ -177,7 +183,7 @@ def write_report(out: Path | str) -> Path:
             if r["task"] in seen:
                 continue
             seen.add(r["task"])
-            params = ", ".join(f"{k}={r[k]}" for k in plan["vary"])
+            params = ", ".join(f"{k}={r[k]}" for k in keys)
             md.append(f"| {r['task']} | {params} | {r['seed']} | {r['error_kind']}: {r['error_message']} |")
         md.append("")
     md += ["## Runs", "", "| run | backend | workers x threads | tasks run | skipped | failed | wall time |",
