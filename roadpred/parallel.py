@@ -14,8 +14,8 @@ Backends (:data:`BACKENDS`):
   which caps the memory a renderer can accumulate. A worker that dies (segfault, out of memory) turns
   the task it held into a :class:`TaskError` (kind ``WorkerDied``) and is replaced;
 * ``ray`` - Ray tasks. With no ``address`` a private local instance is started
-  (``ray.init(address="local", num_cpus=workers * threads_per_worker, include_dashboard=False)``) and
-  shut down afterwards; with an address (``host:port``, ``ray://host:port`` or ``auto``) the user's
+  (``ray.init(address="local", num_cpus=workers * threads_per_worker, include_dashboard=False)``,
+  its workers at the caller's priority rather than Ray's default of +15) and shut down afterwards; with an address (``host:port``, ``ray://host:port`` or ``auto``) the user's
   cluster is joined and left running. An address that does not answer within
   :data:`CONNECT_TIMEOUT_S` is a one-line :class:`~roadpred.errors.RoadpredError` before any task
   starts. On a cluster, ``roadpred`` must be importable on every node and the files a task names
@@ -318,8 +318,10 @@ def _run_ray(fn, tasks, done, workers, address, threads, max_tasks) -> None:
         kwargs: dict = {"runtime_env": env, "logging_level": logging.WARNING, "log_to_driver": False,
                         "configure_logging": True}
         if address is None:
+            # workers at the driver's priority (Ray's default is +15: starved on a shared machine, where
+            # the processes backend's workers are not)
             kwargs |= {"address": "local", "num_cpus": workers * threads, "include_dashboard": False,
-                       "object_store_memory": 256 * 2**20}
+                       "object_store_memory": 256 * 2**20, "_system_config": {"worker_niceness": 0}}
         else:
             kwargs |= {"address": address}
         try:
