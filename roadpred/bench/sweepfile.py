@@ -167,11 +167,13 @@ class Sweep:
         return {v: str(model_path(v).resolve()) for v in self.pipelines if variant_base(v) == "cnn"}
 
     def fingerprint(self) -> str:
-        """sha256 over what decides the rows: the plan, the base scene, the model files' bytes."""
+        """sha256 over what decides the rows: the plan, the base scene as resolved (its defaults included,
+        so a changed default is another sweep), the model files' bytes."""
         models = {v: hashlib.sha256(Path(p).read_bytes()).hexdigest() if Path(p).is_file() else None
                   for v, p in self.model_paths().items()}
         plan = {k: v for k, v in self.to_dict().items() if k != "source"}  # resumable from another folder
-        return hashlib.sha256(json.dumps({"plan": plan, "base": self.base_data, "models": models},
+        base = scene_from_dict(self.scene_data((), self.seeds[0]), source=str(self.base_path)).to_dict()
+        return hashlib.sha256(json.dumps({"plan": plan, "base": base, "models": models},
                                          sort_keys=True, default=str).encode()).hexdigest()
 
     def to_dict(self) -> dict:
