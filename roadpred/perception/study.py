@@ -17,7 +17,8 @@ origins differ only by the alignment to ``2**(nl - 1)`` pixels); the initial wei
 metrics and wall times), ``<model>.ckpt`` (training checkpoint, removed when the model is done),
 ``table1.json``, ``table1.md``, ``mcc_vs_levels.png``. A study run again skips every model whose
 ``.json`` exists (resume); a model file without its ``.json`` is evaluated again; an interrupted
-training continues from its checkpoint.
+training continues from its checkpoint. The table holds every finished model of ``OUTDIR`` with the
+same budget and evaluation data (:func:`compatible_records`), so repeats can be added for a subset.
 """
 
 from __future__ import annotations
@@ -255,7 +256,34 @@ def run_study(tasks: Sequence[StudyTask], outdir: Path | str, *, description: di
     failures = [r for r in results if not isinstance(r, dict)]
     if not records:
         raise DataError(f"no model of the study finished ({len(failures)} failed: {failures[:1]})")
-    return write_study_outputs(records, outdir, description=description), failures
+    return write_study_outputs(compatible_records(outdir, records), outdir, description=description), failures
+
+
+def _budget(record: dict) -> tuple:
+    config = {k: v for k, v in record["config"].items() if k not in ("topology", "seed", "mode")}
+    return json.dumps(config, sort_keys=True), tuple(record.get("eval_seeds") or ()), record.get("eval_frames")
+
+
+def compatible_records(outdir: Path | str, records: Sequence[dict]) -> list[dict]:
+    """``records`` plus every other finished model in ``outdir`` trained and evaluated exactly alike.
+
+    So a study can add repeats for a subset (``--topologies ... --repeats 3``) and still table all
+    topologies. Alike: the same config but topology and seed, the same evaluation seeds and frame
+    count as the first of ``records``. Ordered by model file name.
+    """
+    reference = _budget(records[0])
+    by_name = {r["model"]: r for r in records}
+    for path in sorted(Path(outdir).glob("*.json")):
+        if path.name.startswith("table1"):
+            continue
+        try:
+            record = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError):
+            continue
+        if isinstance(record, dict) and record.get("format") == STUDY_FORMAT and "config" in record \
+                and _budget(record) == reference:
+            by_name.setdefault(record["model"], record)
+    return [by_name[name] for name in sorted(by_name)]
 
 
 def describe(base: dict, *, topologies: Sequence[str], repeats: int, resolution: tuple[int, int],

@@ -57,6 +57,18 @@ def test_train_all_resumes_by_skipping_finished_models(tiny_study, tiny_data, mo
         assert all(a[key] == b[key] for key in ("topology", "mcc", "acc", "iu_global", "iu_road", "iu_vehicle"))
 
 
+def test_extra_repeats_for_a_subset_join_the_table(tiny_study, tiny_data):
+    args = _args(tiny_data, tiny_study)
+    i = args.index("--topologies")
+    args[i + 1 : i + 1 + len(TOPOLOGIES)] = ["topo-1-1-16"]
+    assert train_cli.main([*args, "--repeats", "2"]) == 0
+    record = json.loads((tiny_study / "topo-1-1-16-r1.json").read_text())
+    assert record["repeat"] == 1 and record["seed"] == 1  # seed + repeat (--seed default 0)
+    rows = {r["topology"]: r for r in json.loads((tiny_study / "table1.json").read_text())["rows"]}
+    assert set(rows) == set(TOPOLOGIES) and rows["topo-1-1-16"]["repeats"] == [0, 1]
+    assert rows["topo-2-1-16"]["n_models"] == 1 and "±" in (tiny_study / "table1.md").read_text()
+
+
 @pytest.mark.parametrize("extra, needle", [
     (["--topologies", "topo-9-1-16"], "unknown network topology 'topo-9-1-16'"),
     (["--address", "localhost:1"], "only the ray backend"),
