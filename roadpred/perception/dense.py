@@ -79,6 +79,21 @@ def _pad_to_even(x: torch.Tensor) -> torch.Tensor:
     return x
 
 
+def overlapping_max_pool(x: torch.Tensor) -> torch.Tensor:
+    """2x2 max pooling with stride 1: ``(N, C, H, W)`` -> ``(N, C, H - 1, W - 1)``.
+
+    Without gradients this is two elementwise maxima of shifted views (separable, exact: the same
+    values as ``F.max_pool2d(x, 2, stride=1)``), several times faster than torch's CPU
+    ``max_pool2d_with_indices`` for stride 1, which was over a quarter of the dense inference time.
+    With gradients (training) ``F.max_pool2d`` is kept, so training runs stay bit-identical to
+    earlier ones.
+    """
+    if torch.is_grad_enabled() and x.requires_grad:
+        return F.max_pool2d(x, kernel_size=2, stride=1)
+    rows = torch.maximum(x[..., :-1, :], x[..., 1:, :])
+    return torch.maximum(rows[..., :-1], rows[..., 1:])
+
+
 def dense_branch_features(blocks: nn.ModuleList, x: torch.Tensor) -> torch.Tensor:
     """Run one branch densely: overlapping pooling + fragmentation, then defragmentation.
 
@@ -98,8 +113,7 @@ def dense_branch_features(blocks: nn.ModuleList, x: torch.Tensor) -> torch.Tenso
     n_frag = 0
     for k, convs in enumerate(blocks):
         if k > 0:
-            x = F.max_pool2d(x, kernel_size=2, stride=1)
-            x = fragment(_pad_to_even(x))
+            x = fragment(_pad_to_even(overlapping_max_pool(x)))
             n_frag += 1
         for conv in convs:
             x = F.relu(conv(x))
