@@ -256,7 +256,12 @@ def run_study(tasks: Sequence[StudyTask], outdir: Path | str, *, description: di
     failures = [r for r in results if not isinstance(r, dict)]
     if not records:
         raise DataError(f"no model of the study finished ({len(failures)} failed: {failures[:1]})")
-    return write_study_outputs(compatible_records(outdir, records), outdir, description=description), failures
+    records = compatible_records(outdir, records)
+    per_topology = sorted({sum(r["topology"] == t for r in records) for t in {r["topology"] for r in records}})
+    description = description | {  # what is tabled, which may be more than this run trained
+        "topologies": len({r["topology"] for r in records}),
+        "repeats": per_topology[0] if len(per_topology) == 1 else f"{per_topology[0]}-{per_topology[-1]} per topology"}
+    return write_study_outputs(records, outdir, description=description), failures
 
 
 def _budget(record: dict) -> tuple:
