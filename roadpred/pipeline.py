@@ -127,8 +127,9 @@ class PipelineConfig:
     fusion_scheme : str
         One of :data:`roadpred.fusion.lane_fusion.SCHEMES`; ``ramp_end_m`` [m] for ``"ramp"``.
     map_sigma_m : float [m]
-        Standard deviation of the digital map's own lateral error (shape points after matching; a
-        chosen value).
+        Standard deviation of the digital map's own lateral error (shape points after matching). 2.0 m:
+        the stated accuracy class of a commercial navigation map (~5 m relative at 95 %) -- what the
+        fusion believes about any map of that class, not a scene's setting.
     default_gps_sigma_m : float [m]
         Receiver accuracy assumed until a fix states one.
     max_range_m : float [m]
@@ -154,7 +155,7 @@ class PipelineConfig:
     width_history: int = 20
     fusion_scheme: str = "inverse_variance"
     ramp_end_m: float = 50.0
-    map_sigma_m: float = 0.5
+    map_sigma_m: float = 2.0
     default_gps_sigma_m: float = 3.0
     max_range_m: float = 150.0
     central_fraction: float = 0.5
