@@ -415,12 +415,12 @@ class NirRenderer:
         ga, gr = albedo[ground] * texture, retro[ground] * texture
         weather = self.weather
         on_road = label.ravel()[hit][ground] == mm.CLASS_ROAD
+        normal_lut = self._normal_lut(pose)
         film_mm = nw.film_depth_mm(weather.wetness, weather.rain)
         if weather.wetness > 0.0 or film_mm > 0.0:
             paint = retro[ground] > f32(2.5 * self.look.materials.asphalt_retro_mcd)
             wa, wr = nw.wet_road(ga, gr, paint, weather.wetness)
-            up = self._normal_lut(pose)[:, 0]
-            cos_incidence = (up @ rg) / np.sqrt(np.einsum("kn,kn->n", rg, rg))
+            cos_incidence = (normal_lut[:, 0] @ rg) / np.sqrt(np.einsum("kn,kn->n", rg, rg))
             wa, wr = nw.water_film(wa, wr, paint, cos_incidence, film_mm)
             ga, gr = np.where(on_road, wa, ga), np.where(on_road, wr, gr)
         if weather.snow_cover > 0.0:
@@ -429,7 +429,7 @@ class NirRenderer:
             ga = ga + cover * (f32(nw.SNOW_ALBEDO) - ga)
             gr = gr + cover * (f32(nw.SNOW_RETRO_MCD) - gr)
         lit_albedo[ground], lit_retro[ground] = ga, gr
-        normal = self._normal_lut(pose)[:, code]
+        normal = normal_lut[:, code]
         lum = shade(d, lit_albedo, lit_retro, normal, code == mm.FACING_CODE, ray,
                     self._geometry.lamps_cam_ego, self.look.beam, extinction_per_m=weather.fog_density_per_m)
         out = []
