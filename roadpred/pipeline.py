@@ -30,7 +30,8 @@ Per camera frame (:meth:`RoadCoursePipeline.step`, a :class:`~roadpred.recording
 5. **shaping** (:class:`~roadpred.fusion.shaping.OpticalMapper`): the optical map;
 6. **fusion** (:func:`~roadpred.fusion.lane_fusion.fuse_optical_map`) with the digital map, whose
    lateral variance is :func:`~roadpred.fusion.lane_fusion.digital_lateral_variance` of the matched
-   pose's spread plus the map's own error ``map_sigma_m``.
+   pose's spread plus the map's own error ``map_sigma_m``; where the optical map does not reach, the
+   digital map anchored to it (``fusion_anchor``).
 
 The result (:class:`FrameEstimate`) is the ego-lane centre and the left/right border at the
 look-ahead distances with validity, which source each distance came from (:data:`SOURCES`), the
@@ -126,6 +127,10 @@ class PipelineConfig:
         Frames of measured road width the shaping remembers.
     fusion_scheme : str
         One of :data:`roadpred.fusion.lane_fusion.SCHEMES`; ``ramp_end_m`` [m] for ``"ramp"``.
+    fusion_anchor : bool
+        Where the optical map does not reach, carry the road course on with the digital map anchored
+        to the optical map (:func:`~roadpred.fusion.lane_fusion.anchor_digital`); False: the digital
+        map as it is.
     map_sigma_m : float [m]
         Standard deviation of the digital map's own lateral error (shape points after matching). 2.0 m:
         the stated accuracy class of a commercial navigation map (~5 m relative at 95 %) -- what the
@@ -155,6 +160,7 @@ class PipelineConfig:
     width_history: int = 20
     fusion_scheme: str = "inverse_variance"
     ramp_end_m: float = 50.0
+    fusion_anchor: bool = True
     map_sigma_m: float = 2.0
     default_gps_sigma_m: float = 3.0
     max_range_m: float = 150.0
@@ -171,6 +177,8 @@ class PipelineConfig:
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise ValueError(f"PipelineConfig.{name} must be one of {allowed}, got {getattr(self, name)!r}")
+        if not isinstance(self.fusion_anchor, bool | np.bool_):
+            raise ValueError(f"PipelineConfig.fusion_anchor must be true or false, got {self.fusion_anchor!r}")
         for name in ("seed", "tracker_max_frames", "width_history", "obstacle_margin_px", "detect_every"):
             value = getattr(self, name)
             low = 0 if name == "seed" else 1
@@ -384,7 +392,7 @@ class RoadCoursePipeline:
             dvar = np.full(len(x), np.inf)
             digital = {k: (np.full(len(x), np.nan), np.zeros(len(x), bool)) for k in TRACKS}
         fused = fuse_optical_map(optical, digital, np.where(np.isfinite(dvar), dvar, 0.0), x_m=x,
-                                 scheme=cfg.fusion_scheme, ramp_end_m=cfg.ramp_end_m)
+                                 scheme=cfg.fusion_scheme, ramp_end_m=cfg.ramp_end_m, anchor=cfg.fusion_anchor)
         tracks = {name: course_estimate(getattr(fused, name),
                                         np.zeros(len(x), bool) if optical is None else getattr(optical, name).valid,
                                         digital[name][1]) for name in TRACKS}

@@ -16,8 +16,9 @@ from roadpred.fusion.lane_fusion import FusedCourse
 from roadpred.fusion.shaping import OpticalMap
 from roadpred.localization.localizer import LocalizationFrame
 
-SOURCES = ("none", "optical", "digital", "fused")
-"""Per-distance source codes of a course: 0 invalid, 1 optical map only, 2 digital map only, 3 both."""
+SOURCES = ("none", "optical", "digital", "fused", "anchored")
+"""Per-distance source codes of a course: 0 invalid, 1 optical map only, 2 digital map only, 3 both,
+4 the digital map anchored to the optical map (:func:`roadpred.fusion.lane_fusion.anchor_digital`)."""
 TRACKS = ("centre", "left", "right")
 
 
@@ -150,5 +151,5 @@ def course_estimate(fused: FusedCourse, optical_valid: np.ndarray, digital_valid
     """A fused track with its per-distance source code (:data:`SOURCES`)."""
     o = optical_valid & fused.valid
     d = digital_valid & fused.valid
-    source = np.where(o & d, 3, np.where(o, 1, np.where(d, 2, 0))).astype(np.uint8)
+    source = np.where(o & d, 3, np.where(o, 1, np.where(fused.anchored & d, 4, np.where(d, 2, 0)))).astype(np.uint8)
     return CourseEstimate(fused.y_m, fused.valid, fused.var_m2, fused.weight_optical, source)

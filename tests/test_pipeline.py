@@ -241,6 +241,8 @@ def test_variant_names_and_bad_config():
         PipelineConfig(tracking_frame="world")
     with pytest.raises(ValueError, match="seed"):
         PipelineConfig(seed=-1)
+    with pytest.raises(ValueError, match="fusion_anchor"):
+        PipelineConfig(fusion_anchor="yes")
     with pytest.raises(ValueError, match="model"):
         RoadCoursePipeline(PipelineConfig(variant="cnn"))
     with pytest.raises(RuntimeError, match="reset"):

@@ -20,8 +20,25 @@ Schemes
     ``ramp_end_m`` (default 50 m), whatever either source's reliability; fused variance
     ``w^2 var_opt + (1 - w)^2 var_dig``.
 
-Either way: where only the optical map is valid the result is the optical map (``w = 1``), where only
-the digital map is valid it is the digital map (``w = 0``), and where neither is, it is invalid (NaN).
+Either way: where only the optical map is valid the result is the optical map (``w = 1``), and where
+neither is, it is invalid (NaN).
+
+Where only the digital map is valid
+-----------------------------------
+``anchor=False``: the digital map as it is (``w = 0``). ``anchor=True`` (the pipeline's default): the
+digital map *anchored to the optical map* (:func:`anchor_digital`). In the ego frame most of the
+digital course's error is the matched pose's lateral error, which the map's shape does not share:
+near a gap, the optical map measures it as ``y_opt - y_dig``. The digital course is moved by that
+difference, averaged over the ``ANCHOR_WINDOW_M`` (10 m) of optical course next to the gap (beyond the
+camera's reach, nearer than its first measured distance; inside a gap, interpolated between its two
+sides), and carries the road course on with the map's shape. No heading is fitted: a heading from a
+short, correlated optical stretch tilted the far course (tried: a weighted line fit with a 0.01-0.05
+rad prior made the lane baseline's 60-100 m error in snow 3.4 -> 6.5 m). Measured on the 300-frame
+quick sequences with the shipped CNN (ego-lane centre against the trajectory, mean): A 0-30 / 30-60 /
+60-100 m 0.18 / 0.88 / 3.29 -> 0.15 / 0.84 / 2.72, D 0.47 / 1.65 / 3.25 -> 0.33 / 1.15 / 2.10, E 0.51 /
+1.44 / 3.36 -> 0.52 / 1.41 / 2.34 (E's error is in its optical map itself). The variance reported
+there stays the digital map's own ``var_dig`` (conservative: the map's shape error away from the
+anchor is not modelled). Without a common distance the digital map is used as it is.
 """
 
 from __future__ import annotations
@@ -39,12 +56,18 @@ SCHEMES = ("inverse_variance", "ramp")
 @dataclass(frozen=True)
 class FusedCourse:
     """One fused track at ``x_m``: ``y_m`` (M,) [m] (NaN where invalid), ``valid`` (M,) bool,
-    ``var_m2`` (M,) [m^2], ``weight_optical`` (M,) in [0, 1] (0 where only the digital map counts)."""
+    ``var_m2`` (M,) [m^2], ``weight_optical`` (M,) in [0, 1] (0 where only the digital map counts),
+    ``anchored`` (M,) bool (the digital map anchored to the optical map, module docstring)."""
 
     y_m: np.ndarray
     valid: np.ndarray
     var_m2: np.ndarray
     weight_optical: np.ndarray
+    anchored: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.anchored is None:
+            object.__setattr__(self, "anchored", np.zeros(np.shape(self.valid), dtype=bool))
 
 
 @dataclass(frozen=True)
@@ -91,6 +114,44 @@ def inverse_variance_weights(optical_var_m2: np.ndarray, digital_var_m2: np.ndar
     return np.divide(dv, total, out=np.full(np.broadcast(ov, dv).shape, 0.5), where=total > 0.0)
 
 
+ANCHOR_WINDOW_M = 10.0
+"""Length of optical course next to a gap whose mean difference from the map anchors it [m] (five
+2 m shaping bins)."""
+
+
+def anchor_digital(
+    x_m: np.ndarray,
+    optical_y_m: np.ndarray,
+    optical_ok: np.ndarray,
+    optical_var_m2: np.ndarray,
+    digital_y_m: np.ndarray,
+    digital_ok: np.ndarray,
+    window_m: float = ANCHOR_WINDOW_M,
+) -> np.ndarray | None:
+    """The digital course moved onto the optical one (M,) [m], or None without a common distance.
+
+    With ``r = y_opt - y_dig`` where both are valid (module docstring): nearer than the first common
+    distance ``x_0`` the shift is the mean of ``r`` over ``[x_0, x_0 + window_m]``, beyond the last one
+    ``x_1`` its mean over ``[x_1 - window_m, x_1]`` (weights ``1 / max(var_opt, 1e-4)``), and inside a
+    gap ``r`` interpolated linearly between its two sides. Inputs are checked by the caller.
+    """
+    both = optical_ok & digital_ok
+    if not both.any():
+        return None
+    resid = np.where(both, optical_y_m - digital_y_m, 0.0)
+    weight = np.where(both, 1.0 / np.maximum(np.where(both, optical_var_m2, 1.0), 1e-4), 0.0)
+    xs = x_m[both]
+    x0, x1 = float(xs[0]), float(xs[-1])
+
+    def mean_over(lo: float, hi: float) -> float:
+        sel = both & (x_m >= lo) & (x_m <= hi)
+        return float(np.sum(weight[sel] * resid[sel]) / np.sum(weight[sel]))
+
+    shift = np.interp(x_m, xs, resid[both])
+    shift = np.where(x_m < x0, mean_over(x0, x0 + window_m), np.where(x_m > x1, mean_over(x1 - window_m, x1), shift))
+    return digital_y_m + shift
+
+
 def fuse_course(
     x_m: np.ndarray,
     optical_y_m: np.ndarray,
@@ -102,6 +163,7 @@ def fuse_course(
     *,
     scheme: str = "inverse_variance",
     ramp_end_m: float = 50.0,
+    anchor: bool = False,
 ) -> FusedCourse:
     """Fuse one track (module docstring).
 
@@ -118,6 +180,9 @@ def fuse_course(
     scheme : ``"inverse_variance"`` or ``"ramp"``
     ramp_end_m : float [m]
         End of the fixed ramp (``scheme="ramp"`` only).
+    anchor : bool
+        Where only the digital track is valid, use it anchored to the optical one
+        (:func:`anchor_digital`) instead of as it is.
     """
     if scheme not in SCHEMES:
         raise ValueError(f"scheme must be one of {SCHEMES}, got {scheme!r}")
@@ -142,11 +207,18 @@ def fuse_course(
         var_both = w_both**2 * ovar + (1.0 - w_both) ** 2 * dvar  # = ov dv / (ov + dv)
     w = np.where(both, w_both, np.where(ov_ok, 1.0, 0.0))
     valid = ov_ok | dv_ok
+    anchored = np.zeros(m, dtype=bool)
+    dy_only = dy
+    if anchor:
+        moved = anchor_digital(x, oy, ov_ok, ovar, dy, dv_ok)
+        if moved is not None:
+            anchored = dv_ok & ~ov_ok
+            dy_only = np.where(anchored, moved, dy)
     with np.errstate(invalid="ignore"):
-        y = np.where(both, w * oy + (1.0 - w) * dy, np.where(ov_ok, oy, dy))
+        y = np.where(both, w * oy + (1.0 - w) * dy, np.where(ov_ok, oy, dy_only))
         var = np.where(both, var_both, np.where(ov_ok, ovar, dvar))
     return FusedCourse(np.where(valid, y, np.nan), valid, np.where(valid, var, np.nan),
-                       np.where(valid, w, 0.0))
+                       np.where(valid, w, 0.0), anchored)
 
 
 def digital_lateral_variance(
@@ -198,12 +270,14 @@ def fuse_optical_map(
     x_m: np.ndarray | None = None,
     scheme: str = "inverse_variance",
     ramp_end_m: float = 50.0,
+    anchor: bool = True,
 ) -> FusedRoadCourse:
     """Fuse the three tracks of an optical map with the digital map's.
 
     ``optical`` None (a failed frame: no optical map) gives the digital map alone; then ``x_m`` (M,)
     [m] is required. ``digital`` maps ``"left"``, ``"right"``, ``"centre"`` to ``(y (M,), valid (M,))``
-    as :func:`digital_road_courses` returns; ``digital_var_m2`` is a number or (M,) [m^2].
+    as :func:`digital_road_courses` returns; ``digital_var_m2`` is a number or (M,) [m^2]. ``anchor``:
+    see :func:`fuse_course` (each track is anchored on its own).
     """
     missing = {"left", "right", "centre"} - set(digital)
     if missing:
@@ -222,7 +296,7 @@ def fuse_optical_map(
         tracks = {"left": optical.left, "right": optical.right, "centre": optical.centre}
     fused = {
         name: fuse_course(x, track.y_m, track.valid, track.var_m2, *digital[name], digital_var_m2,
-                          scheme=scheme, ramp_end_m=ramp_end_m)
+                          scheme=scheme, ramp_end_m=ramp_end_m, anchor=anchor)
         for name, track in tracks.items()
     }
     return FusedRoadCourse(x.copy(), fused["left"], fused["right"], fused["centre"], scheme)

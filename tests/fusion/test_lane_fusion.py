@@ -8,6 +8,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from roadpred.fusion.lane_fusion import (
+    anchor_digital,
     digital_lateral_variance,
     digital_road_courses,
     fuse_course,
@@ -53,7 +54,7 @@ def test_at_distance_zero_the_result_is_the_optical_map():
 
 def test_far_ahead_the_result_tends_to_the_digital_map():
     optical = optical_map(np.random.default_rng(1))
-    fused = fuse_optical_map(optical, digital(1.0), digital_var_m2=0.25)
+    fused = fuse_optical_map(optical, digital(1.0), digital_var_m2=0.25, anchor=False)  # the weights alone
     w = fused.centre.weight_optical
     assert np.all(np.diff(w[::10]) < 0.0)  # the optical weight falls with distance
     assert w[0] > 0.95 and w[100] < 0.6
@@ -70,7 +71,7 @@ def test_far_ahead_the_result_tends_to_the_digital_map():
 def test_where_the_optical_map_is_invalid_the_result_is_the_digital_map():
     optical = optical_map(np.random.default_rng(2), x_max_m=60.0)
     dig = digital(0.7)
-    fused = fuse_optical_map(optical, dig, digital_var_m2=0.5)
+    fused = fuse_optical_map(optical, dig, digital_var_m2=0.5, anchor=False)
     beyond = ~optical.centre.valid
     assert beyond[62:].all()
     np.testing.assert_array_equal(fused.centre.y_m[beyond], dig["centre"][0][beyond])
@@ -83,17 +84,72 @@ def test_where_the_optical_map_is_invalid_the_result_is_the_digital_map():
     none = {k: (np.full(M, np.nan), np.zeros(M, bool)) for k in ("left", "right", "centre")}
     empty = fuse_optical_map(None, none, 0.5, x_m=X_GRID_M)
     assert not empty.centre.valid.any() and np.isnan(empty.centre.y_m).all()
+    assert not failed.centre.anchored.any()  # nothing to anchor to: the map as it is
     # Digital map invalid where the optical map is valid: the optical map.
     half = {k: (v[0], X_GRID_M > 50) for k, v in dig.items()}
-    opt_only = fuse_optical_map(optical, half, 0.5)
+    opt_only = fuse_optical_map(optical, half, 0.5, anchor=False)
     np.testing.assert_array_equal(opt_only.centre.y_m[:50], optical.centre.y_m[:50])
+
+
+def test_beyond_the_optical_map_the_digital_map_is_anchored_to_it():
+    """A map course off by an offset and a heading error, an optical map of the near 40 m: beyond the
+    camera's reach the result keeps the map's shape (a curve) without the pose error."""
+    rng = np.random.default_rng(11)
+    x = X_GRID_M
+    true_centre = 0.002 * x**2  # a left curve, R = 250 m
+    x_pts = rng.uniform(0.0, 40.0, 1200)
+    left = np.column_stack([x_pts, 0.002 * x_pts**2 + 5.25 + rng.normal(0.0, 0.03, len(x_pts))])
+    right = np.column_stack([x_pts, 0.002 * x_pts**2 - 1.75 + rng.normal(0.0, 0.03, len(x_pts))])
+    optical = shape_borders(left, right, META)
+    beyond = ~optical.centre.valid
+    assert beyond[55:].all() and optical.centre.valid[5:40].all()
+    pose_error = 1.2 + 0.0005 * x  # 1.2 m off, a small heading error
+    valid = np.ones(M, dtype=bool)
+    dig = {"left": (true_centre + 5.25 + pose_error, valid), "right": (true_centre - 1.75 + pose_error, valid),
+           "centre": (true_centre + pose_error, valid)}
+    anchored = fuse_optical_map(optical, dig, digital_var_m2=4.0)
+    plain = fuse_optical_map(optical, dig, digital_var_m2=4.0, anchor=False)
+    err_anchored = np.abs(anchored.centre.y_m - true_centre)[beyond]
+    err_plain = np.abs(plain.centre.y_m - true_centre)[beyond]
+    assert err_plain.min() > 1.0  # the map as it is keeps its pose error
+    assert err_anchored.max() < 0.1, err_anchored.max()  # the curve's shape, the camera's offset
+    assert anchored.centre.anchored[beyond].all() and not anchored.centre.anchored[~beyond].any()
+    # where the camera sees, anchoring changes nothing
+    np.testing.assert_array_equal(anchored.centre.y_m[~beyond], plain.centre.y_m[~beyond])
+    # the variance stays the map's (conservative), the source code says "anchored"
+    np.testing.assert_array_equal(anchored.centre.var_m2[beyond], 4.0)
+
+
+def test_anchoring_fills_near_range_and_gaps_from_their_own_sides():
+    """The shift nearer than the camera's first distance comes from the near end of the optical course,
+    a gap is bridged between its two sides -- not one offset for the whole course."""
+    x = X_GRID_M
+    ok = (x >= 8.0) & (x <= 60.0) & ~((x > 30.0) & (x < 40.0))
+    optical = np.where(ok, 0.5 + 0.02 * x, np.nan)  # the map's error changes along the road
+    digital_y = np.zeros(len(x))
+    moved = anchor_digital(x, optical, ok, np.full(len(x), 0.01), digital_y, np.ones(len(x), bool))
+    near = 0.5 + 0.02 * np.mean(x[(x >= 8.0) & (x <= 18.0)])
+    np.testing.assert_allclose(moved[x < 8.0], near)
+    np.testing.assert_allclose(moved[(x > 30.0) & (x < 40.0)], 0.5 + 0.02 * x[(x > 30.0) & (x < 40.0)])
+    np.testing.assert_allclose(moved[x > 60.0], 0.5 + 0.02 * np.mean(x[(x >= 50.0) & (x <= 60.0)]))
+    assert anchor_digital(x, optical, np.zeros(len(x), bool), np.ones(len(x)), digital_y, np.ones(len(x), bool)) is None
+
+
+def test_anchoring_needs_a_common_distance():
+    """An optical track valid only where the map is not: nothing to anchor to, the map as it is."""
+    optical = optical_map(np.random.default_rng(12), x_max_m=40.0)
+    dig = digital(0.7)
+    dig_far = {k: (y, X_GRID_M > 60.0) for k, (y, _) in dig.items()}
+    fused = fuse_optical_map(optical, dig_far, 0.5)
+    np.testing.assert_array_equal(fused.centre.y_m[X_GRID_M > 60.0], dig["centre"][0][X_GRID_M > 60.0])
+    assert not fused.centre.anchored.any()
 
 
 def test_fixed_ramp():
     w = ramp_weights(X_GRID_M, 50.0)
     assert w[0] == 1.0 and w[25] == pytest.approx(0.5) and np.all(w[50:] == 0.0)
     optical = optical_map(np.random.default_rng(3))
-    fused = fuse_optical_map(optical, digital(1.0), 0.25, scheme="ramp", ramp_end_m=50.0)
+    fused = fuse_optical_map(optical, digital(1.0), 0.25, scheme="ramp", ramp_end_m=50.0, anchor=False)
     assert fused.scheme == "ramp"
     assert fused.centre.y_m[0] == optical.centre.y_m[0]
     np.testing.assert_array_equal(fused.centre.y_m[50:], digital(1.0)["centre"][0][50:])

@@ -150,7 +150,10 @@ def test_optical_map_record_feeds_the_fusion():
                (("left", 3.3), ("right", -3.3), ("centre", -1.65))}
     fused = fuse_optical_map(om, digital, 0.5)
     assert abs(fused.centre.y_m[0] - om.centre.y_m[0]) < 0.05
-    assert np.isclose(fused.centre.y_m[-1], -1.65)
+    # beyond the markings' reach: the (straight) map anchored to the optical map, not the map as it is
+    assert fused.centre.anchored[-1] and abs(fused.centre.y_m[-1] - om.centre.y_m[0]) < 0.1
+    plain = fuse_optical_map(om, digital, 0.5, anchor=False)
+    assert np.isclose(plain.centre.y_m[-1], -1.65)
 
 
 def test_deterministic_with_the_same_seed():
