@@ -34,6 +34,7 @@ results need the same torch thread count (``--threads``); other counts differ by
 from __future__ import annotations
 
 import argparse
+import hashlib
 import io
 import sys
 from collections.abc import Callable
@@ -287,8 +288,11 @@ def _load_checkpoint(path: Path, cfg: TrainConfig) -> dict:
 
 def train(cfg: TrainConfig, train_data: RoadpredDataset, val_data: RoadpredDataset, *,
           checkpoint: Path | None = None, resume: bool = False, stop_after: int | None = None,
-          on_step: Callable[[int, float], None] | None = None) -> TrainResult:
+          on_step: Callable[[int, float], None] | None = None, init: MultiScaleCNN | None = None) -> TrainResult:
     """Train, optionally resuming from / writing ``checkpoint``; see the module docstring.
+
+    ``init``: start from this network's weights instead of the Gaussian initialization (a warm start,
+    e.g. more training of a shipped model; same topology and pooling). A resumed checkpoint wins.
 
     ``stop_after`` ends the run after that many total steps (a checkpoint is written) without the
     bias adjustment, as an interrupted run would. ``on_step(step, loss)`` reports progress.
@@ -301,6 +305,11 @@ def train(cfg: TrainConfig, train_data: RoadpredDataset, val_data: RoadpredDatas
         source = make_batches(cfg, train_data)
         state = _load_checkpoint(Path(checkpoint), cfg) if resume and checkpoint and Path(checkpoint).exists() else None
         net = initial_network(cfg)
+        if init is not None:
+            if init.topology.name != cfg.topology or init.topology.n_pool != cfg.n_pool:
+                raise DataError(f"--init model is {init.topology.name} with n_pool {init.topology.n_pool}; this run trains "
+                                f"{cfg.topology} with n_pool {cfg.n_pool}")
+            net.load_state_dict(init.state_dict())
         probe = source.batch(_stream(cfg.seed, _PROBE))
         with torch.no_grad():
             probe_start = float(batch_loss(net, probe))
@@ -406,6 +415,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoint", type=Path, default=None, help="checkpoint file (written every 100 steps)")
     p.add_argument("--checkpoint-every", type=int, default=d.checkpoint_every)
     p.add_argument("--resume", action="store_true", help="continue from --checkpoint")
+    p.add_argument("--init", type=Path, default=None, metavar="MODEL.pt",
+                   help="start from this model file's weights (a warm start: same topology and --n-pool)")
     p.add_argument("--out", type=Path, required=True, metavar="MODEL.pt",
                    help="model file; with --all the output folder OUTDIR")
     p.add_argument("--threads", type=int, default=None, metavar="N",
@@ -478,8 +489,22 @@ def run(args: argparse.Namespace, on_step: Callable[[int, float], None] | None =
         val_data = RoadpredDataset(args.val_data, split="all", resolution=train_data.resolution)
     else:
         val_data = RoadpredDataset(args.data, split="val", resolution=train_data.resolution)
-    result = train(cfg, train_data, val_data, checkpoint=args.checkpoint, resume=args.resume, on_step=on_step)
+    init, init_card = None, None
+    if getattr(args, "init", None) is not None:
+        from roadpred.perception.modelfile import load_model
+
+        start = load_model(args.init)
+        if tuple(start.input_size) != tuple(train_data.resolution):
+            raise DataError(f"--init {args.init}: model input {start.input_size[0]}x{start.input_size[1]}, "
+                            f"training data {train_data.resolution[0]}x{train_data.resolution[1]}")
+        init = start.net
+        init_card = {"path": str(args.init), "sha256": hashlib.sha256(Path(args.init).read_bytes()).hexdigest(), "steps": start.card.get("steps"),
+                     "init": start.card.get("init")}
+    result = train(cfg, train_data, val_data, checkpoint=args.checkpoint, resume=args.resume, on_step=on_step,
+                   init=init)
     card = model_card(cfg, result, train_data, val_data)
+    if init_card is not None:
+        card["init"] = init_card
     save_model(args.out, result.net, input_size=train_data.resolution, card=card)
     write_json_atomic(args.out.with_suffix(".json"), card)
     return card

@@ -224,3 +224,34 @@ def test_adjust_biases_leaves_classes_missing_from_validation_alone():
     truth = rng.choice([0, 1, 3], size=5000)
     offsets, before, after = adjust_biases(logits, truth)
     assert after >= before and np.all(offsets[[2, 4, 5]] == 0.0)
+
+
+def test_warm_start_from_a_model_file(tiny_data, tmp_path, capsys):
+    """``--init``: training starts from the given model's weights (a warm start), the card says so, and a
+    model of another topology or input size is refused with a one-line error."""
+    common = ["--data", *map(str, tiny_data), "--resolution", "80x60", "--lr", "0.01", "--crop", "16",
+              "--crops-per-step", "2", "--samples-per-class", "16"]
+    first = tmp_path / "first.pt"
+    assert train_cli.main([*common, "--topology", "topo-1-1-16", "--steps", "3", "--out", str(first)]) == 0
+    warm = tmp_path / "warm.pt"
+    assert train_cli.main([*common, "--topology", "topo-1-1-16", "--steps", "2", "--init", str(first),
+                           "--out", str(warm)]) == 0
+    card = json.loads(warm.with_suffix(".json").read_text())
+    assert card["init"]["path"] == str(first) and card["init"]["steps"] == 3 and len(card["init"]["sha256"]) == 64
+    # the warm start really starts from the first model's weights (not the Gaussian initialization)
+    start = load_model(first).net
+    zero = train(dataclasses.replace(TINY, crop_px=16), *(RoadpredDataset(tiny_data, split=s, resolution=(80, 60))
+                                                         for s in ("train", "val")), init=start, stop_after=0)
+    for (name, a), (_, b) in zip(start.state_dict().items(), zero.net.state_dict().items(), strict=True):
+        assert torch.equal(a, b), name
+    assert not torch.equal(initial_network(TINY).classifier.weight, start.classifier.weight)
+    capsys.readouterr()
+    for extra, match in ((["--topology", "topo-2-1-16"], "topo-1-1-16"), (["--resolution", "160x120"], "80x60")):
+        args = [*common, "--topology", "topo-1-1-16", "--steps", "2", "--init", str(first), "--out",
+                str(tmp_path / "bad.pt")]
+        for i in range(0, len(extra), 2):
+            args[args.index(extra[i]) + 1] = extra[i + 1]
+        assert train_cli.main(args) == 2
+        err = capsys.readouterr().err
+        assert match in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+        assert not (tmp_path / "bad.pt").exists()
