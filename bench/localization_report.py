@@ -4,7 +4,8 @@ Usage::
 
     .venv/bin/python bench/localization_report.py [--scenes A B ...] [--json OUT.json] [--figure FIG.png]
                                                   [--figure-frames N ...] [--pf-seed 0]
-                                                  [--map-noise-m X] [--map-offset-sigma-m X]
+                                                  [--map-noise-m X] [--map-offset-sigma-m X] [--seed N]
+                                                  [--matching KEY=VALUE ...]
 
 For each scene (letters A-E map to ``scenes/<letter>_*.toml``) it simulates the sensors, runs the
 localization chain (:mod:`roadpred.localization.localizer`) and scores against the truth:
@@ -209,10 +210,15 @@ def main(argv=None) -> int:
     p.add_argument("--trajectory-window-m", type=float, default=None,
                    help="override the matcher's trajectory-shape window [m] (0: off; what-if)")
     p.add_argument("--map-offset-sigma-m", type=float, default=None, help="override [map] offset_sigma_m")
+    p.add_argument("--seed", type=int, default=None, help="world seed override (validation on unseen worlds)")
+    p.add_argument("--matching", nargs="+", default=[], metavar="KEY=VALUE",
+                   help="override MatchingConfig fields (what-if), e.g. shape_window_m=0")
     args = p.parse_args(argv)
     results = {}
     for letter in args.scenes:
         scene = load_scene(scene_path(letter))
+        if args.seed is not None:
+            scene = scene.with_seed(args.seed)
         overrides = {k: v for k, v in (("noise_m", args.map_noise_m), ("offset_sigma_m", args.map_offset_sigma_m))
                      if v is not None}
         if overrides:
@@ -222,17 +228,22 @@ def main(argv=None) -> int:
         t0 = time.perf_counter()
         keep = tuple(args.figure_frames) if (args.figure is not None and letter == args.scenes[0]) else ()
         config = None
+        changes = dict(kv.split("=", 1) for kv in args.matching)
         if args.trajectory_window_m is not None:
+            changes["trajectory_window_m"] = args.trajectory_window_m
+        if changes:
             import dataclasses
 
             from roadpred.localization.localizer import LocalizerConfig
             from roadpred.localization.matching import MatchingConfig
 
-            config = LocalizerConfig(matching=dataclasses.replace(MatchingConfig(),
-                                                                  trajectory_window_m=args.trajectory_window_m))
+            base = MatchingConfig()
+            changes = {k: type(getattr(base, k))(float(v)) for k, v in changes.items()}
+            config = LocalizerConfig(matching=dataclasses.replace(base, **changes))
         world, suite, frames, snap = run_scene(scene, args.pf_seed, keep, config=config)
         res = evaluate(world, suite, frames)
         res["map_config"] = {"noise_m": scene.map.noise_m, "offset_sigma_m": scene.map.offset_sigma_m}
+        res["world_seed"] = scene.seed
         results[letter] = res  # no timings in the JSON: it is deterministic
         print(f"{letter} ({time.perf_counter() - t0:.1f} s for world, sensors and chain): {json.dumps(res, indent=1)}")
         if snap:
