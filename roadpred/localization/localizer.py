@@ -316,7 +316,7 @@ class Localizer:
         if prev_pose is not None:
             self.matcher.predict(relative_pose(prev_pose, odo_pose))
         gps_sigma = self.gnss.sigma_m if fix is not None else None
-        self.matcher.update(self.grid, odo_pose, fix, gps_sigma)
+        self.matcher.update(self.grid, odo_pose, fix, gps_sigma, self._last_gps_t if fix is not None else None)
         if self.matcher.last_gps_gated:
             self._warn("gps_outliers", f"GPS fix at t = {t_s:.2f} s far from the matched position (an outlier)")
             if "rejected_reading" not in faults:

@@ -56,6 +56,14 @@ The GPS term uses an inflated sigma and gates outliers (:class:`MatchingConfig`)
 Limits (measured with bench/localization_report.py): the fit fixes ``d`` and ``psi`` tightly, but ``s``
 only where the road's curvature changes; on straights and constant-radius arcs ``s`` follows the GPS
 and odometry, and the map's shape-point noise can make spurious longitudinal locks.
+
+How much the map's shape can tell about ``s`` at all is bounded in bench/longitudinal_bound.py: with
+the commercial-grade map (2 m independent shape-point noise, 3 m offset) an efficient estimator's
+median longitudinal error relative to the map is 0.97-1.00 of GPS's on scenes A-E (the map's shape
+in a 250 m window pins ``s`` no better than GPS does), so the matched longitudinal error is at GPS
+level by necessity, not by a defect of the filter (reports/localization/longitudinal.md). The
+calibrated alternatives (``gps_correlation_s``, ``shape_window_m``, ``grid_s_trend_m``) are off by
+default for that reason.
 """
 
 from __future__ import annotations
@@ -110,6 +118,39 @@ class MatchingConfig:
     gps_gate_sigma : float
         A GPS fix farther than ``gps_gate_sigma * gps_sigma_scale * sigma_m`` from the cloud's mean
         position is ignored as an outlier (:attr:`MapMatcher.last_gps_gated`).
+    gps_correlation_s : float
+        If > 0 (off by default), a GPS fix is weighted as what it is relative to the map: its error is
+        drift-dominated (a receiver's drift correlation time, about a minute for consumer GPS) and the
+        map adds its own systematic offset, so each fix counts ``min(1, dt / (2 gps_correlation_s))`` of
+        an independent one with sigma ``hypot(sigma_m, map_offset_sigma_m)`` (``dt`` the time since the
+        previous fix used; the first fix is the prior of :meth:`MapMatcher.initialize_from_gps`). Needs
+        the fix time (``gps_t_s`` of :meth:`MapMatcher.update`); without it the ``gps_sigma_scale`` model
+        applies. The gate is the same either way. Alone it makes the longitudinal error worse (the grid's
+        spurious pull on ``s``, below, is then no longer held back by the over-weighted GPS): median/GPS
+        ratio 1.00 -> 1.33 over 10 worlds.
+    map_offset_sigma_m : float
+        Systematic offset of the map database per axis [m] (the map's accuracy class: 3 m for a
+        commercial navigation map); used by the ``gps_correlation_s`` model only.
+    shape_window_m, shape_path_step_m, shape_every_m, shape_point_sigma_m, shape_search_m : float
+        The shape-point feature (:func:`shape_point_log_likelihood`; 0 window: off, the default): the
+        dead-reckoned path over the last ``shape_window_m`` (a point every ``shape_path_step_m``) against
+        the map database's raw shape points beside it, with the map's accuracy class
+        ``shape_point_sigma_m`` (2 m for a commercial navigation map) as the per-point noise, the
+        path's rotation and cross shift marginalized; evaluated on a 0.5 m grid of ``s`` over the
+        cloud (at most ``shape_search_m`` either side of its mean), every ``shape_every_m`` with the
+        weight ``shape_every_m / shape_window_m``.
+    grid_s_trend_m : float
+        If > 0 (off by default), the grid log-likelihood minus its smooth dependence on ``s``
+        (:func:`remove_longitudinal_trend`, knots every ``grid_s_trend_m``): the grid then weighs the
+        particles' lateral offset and heading only, not their arc length. Why it exists: on the shipped
+        scenes (2 m shape-point noise) the grid term's preferred ``s`` lies within 1 m of the map-relative
+        truth in only 5 % of the frames (bench/diag_longitudinal.py) and beats the truth by about
+        0.7 nats per frame -- at 10 frames/s that drags ``s`` with map noise. Why it is off:
+        measured with ``gps_correlation_s = 60`` and the shape feature (250 m) over 10 worlds x 2 PF
+        seeds, the longitudinal median/GPS ratio went 1.00 -> 0.88 (mean), but the road course at
+        0-30 m got worse (1.03 -> 1.09 m, 0.92 -> 1.02 m): the grid's local choice of ``s`` is the one
+        that lays the noisy map's curve onto the road ahead, which is what the road course needs
+        (reports/localization/longitudinal.md).
     decorrelation_m : float
         If > 0, the grid log-likelihood of an update is scaled by ``min(1, travelled / decorrelation_m)``
         (successive frames see mostly the same grid and map errors, so their evidence is not
@@ -143,6 +184,14 @@ class MatchingConfig:
     trajectory_step_m: float = 10.0
     trajectory_every_m: float = 10.0
     trajectory_sigma_m: float = 2.0
+    gps_correlation_s: float = 0.0
+    map_offset_sigma_m: float = 3.0
+    shape_window_m: float = 0.0
+    shape_path_step_m: float = 2.5
+    shape_every_m: float = 10.0
+    shape_point_sigma_m: float = 2.0
+    shape_search_m: float = 30.0
+    grid_s_trend_m: float = 0.0
 
     def __post_init__(self) -> None:
         if int(self.n_particles) != self.n_particles or self.n_particles < 10:
@@ -152,12 +201,14 @@ class MatchingConfig:
         if len(self.band_offsets_m) == 0:
             raise ValueError("MatchingConfig.band_offsets_m must name at least one offset")
         for name in ("temperature", "gps_sigma_scale", "table_step_m", "max_abs_heading_rad", "gps_gate_sigma",
-                     "trajectory_step_m", "trajectory_every_m", "trajectory_sigma_m"):
+                     "trajectory_step_m", "trajectory_every_m", "trajectory_sigma_m", "shape_path_step_m",
+                     "shape_every_m", "shape_point_sigma_m", "shape_search_m"):
             value = getattr(self, name)
             if not np.isfinite(value) or value <= 0.0:
                 raise ValueError(f"MatchingConfig.{name} must be finite and > 0, got {value!r}")
         for name in ("surface_margin_m", "surface_weight", "init_heading_std_rad", "noise_s_m", "noise_s_rel",
-                     "noise_d_m", "noise_psi_rad", "lateral_margin_m", "decorrelation_m", "trajectory_window_m"):
+                     "noise_d_m", "noise_psi_rad", "lateral_margin_m", "decorrelation_m", "trajectory_window_m",
+                     "gps_correlation_s", "map_offset_sigma_m", "shape_window_m", "grid_s_trend_m"):
             value = getattr(self, name)
             if not np.isfinite(value) or value < 0.0:
                 raise ValueError(f"MatchingConfig.{name} must be finite and >= 0, got {value!r}")
@@ -328,6 +379,89 @@ def trajectory_log_likelihood(table: MapTable, s_m, d_m, psi_rad, path_ego_xy, b
     return -0.5 * np.sum(r * r, axis=1) / (sigma_m * sigma_m)
 
 
+def shape_point_log_likelihood(table: MapTable, s_candidates, d_m: float, psi_rad: float, path_ego_xy,
+                                points_xy, sigma_m: float, rotation_std_rad: float = 0.05,
+                                shift_std_m: float = 5.0) -> np.ndarray:
+    """Log-likelihood (C,) of the map's raw shape points given the ego's past path, per candidate arc length.
+
+    ``path_ego_xy`` (J, 2): the dead-reckoned past path in the current ego frame, ordered from the ego
+    backwards, a point every few metres; ``points_xy`` (I, 2): shape points of the map database (local
+    frame) that lie alongside that path. For each candidate ``s`` (C,) the path is laid onto the map
+    from the pose ``(s, d_m, psi_rad)``; each shape point's residual is its signed distance to the path
+    along the path's normal there (first order), which the map's point noise (``sigma_m`` per axis,
+    independent per point) explains. A small rotation of the laid path (about the points' centroid) and a shift along
+    the ego's normal are fitted out (linear least squares, Gaussian priors ``rotation_std_rad``,
+    ``shift_std_m``) and the likelihood is the marginal over both (Laplace, exact for the linear model):
+    the local heading and lateral offset of a noisy map are not known to better than that, and only the
+    *shape* of the path against the points should decide ``s``. On a straight or a constant arc the result
+    is flat in ``s``; where the curvature changes it is peaked.
+    """
+    s_c = np.asarray(s_candidates, dtype=float)
+    path = np.asarray(path_ego_xy, dtype=float)
+    pts = np.asarray(points_xy, dtype=float)
+    c_n = s_c.size
+    poses = table.poses(s_c, np.full(c_n, d_m), np.full(c_n, psi_rad))  # (C, 3)
+    c, sn = np.cos(poses[:, 2:3]), np.sin(poses[:, 2:3])
+    qx = poses[:, 0:1] + c * path[None, :, 0] - sn * path[None, :, 1]  # (C, J)
+    qy = poses[:, 1:2] + sn * path[None, :, 0] + c * path[None, :, 1]
+    # path tangents (central differences), pointing along the drive (path runs backwards)
+    tx = np.gradient(-qx, axis=1)
+    ty = np.gradient(-qy, axis=1)
+    norm = np.hypot(tx, ty)
+    tx, ty = tx / norm, ty / norm
+    dist2 = (pts[None, :, None, 0] - qx[:, None, :]) ** 2 + (pts[None, :, None, 1] - qy[:, None, :]) ** 2  # (C, I, J)
+    j = np.argmin(dist2, axis=2)  # (C, I) nearest path point
+    ci = np.arange(c_n)[:, None]
+    nqx, nqy = qx[ci, j], qy[ci, j]
+    nx, ny = -ty[ci, j], tx[ci, j]  # left normal of the path at the nearest point
+    r = (pts[None, :, 0] - nqx) * nx + (pts[None, :, 1] - nqy) * ny  # (C, I) signed normal distance
+    ex, ey = pts[:, 0].mean(), pts[:, 1].mean()
+    enx, eny = -np.sin(poses[:, 2:3]), np.cos(poses[:, 2:3])
+    # displacement of a path point q by a rotation a about the points' centroid E and a shift b along the
+    # ego normal: a * perp(q - E) + b * n_E; its normal component is the Jacobian of the residual (about
+    # a fixed centre, the Laplace term is the same for every candidate where the shape says nothing)
+    a_col = (-(nqy - ey)) * nx + (nqx - ex) * ny
+    b_col = enx * nx + eny * ny
+    inv2 = 1.0 / (sigma_m * sigma_m)
+    p11 = inv2 * np.sum(a_col * a_col, axis=1) + 1.0 / rotation_std_rad ** 2
+    p12 = inv2 * np.sum(a_col * b_col, axis=1)
+    p22 = inv2 * np.sum(b_col * b_col, axis=1) + 1.0 / shift_std_m ** 2
+    g1 = inv2 * np.sum(a_col * r, axis=1)
+    g2 = inv2 * np.sum(b_col * r, axis=1)
+    det = p11 * p22 - p12 * p12
+    u1 = (p22 * g1 - p12 * g2) / det
+    u2 = (p11 * g2 - p12 * g1) / det
+    chi2 = inv2 * np.sum(r * r, axis=1) - (u1 * g1 + u2 * g2)
+    return -0.5 * chi2 - 0.5 * np.log(det)
+
+
+def remove_longitudinal_trend(weights, log_lik, s_m, knot_step_m: float, ridge: float = 1e-6) -> np.ndarray:
+    """``log_lik`` (N,) minus its smooth dependence on ``s``: the weighted least-squares fit of a piecewise-
+    linear function of ``s`` (knots every ``knot_step_m``) to ``log_lik`` under ``weights`` (N,).
+
+    What stays are the differences *between particles at the same arc length* (lateral offset,
+    heading): the term no longer moves weight along the road at scales above the knot step, yet all
+    particles still compete laterally.
+    """
+    s = np.asarray(s_m, dtype=float)
+    lo = float(s.min())
+    u = (s - lo) / knot_step_m
+    k = np.minimum(np.floor(u).astype(np.intp), max(int(np.ceil(u.max())) - 1, 0))
+    f = u - k
+    nk = int(k.max()) + 2
+    w = np.asarray(weights, dtype=float)
+    w = w / w.sum()
+    ata = np.zeros((nk, nk))
+    atb = np.zeros(nk)
+    for a_idx, a_val in ((k, 1.0 - f), (k + 1, f)):
+        np.add.at(atb, a_idx, w * a_val * log_lik)
+        for b_idx, b_val in ((k, 1.0 - f), (k + 1, f)):
+            np.add.at(ata, (a_idx, b_idx), w * a_val * b_val)
+    ata[np.diag_indices(nk)] += ridge + 1e-12
+    coef = np.linalg.solve(ata, atb)
+    return log_lik - (coef[k] * (1.0 - f) + coef[k + 1] * f)
+
+
 def propagate(table: MapTable, s_m, d_m, psi_rad, motion, config: MatchingConfig, rng: np.random.Generator):
     """Move particle states (N,) by an ego motion ``(dx_m, dy_m, dheading_rad)``, plus process noise.
 
@@ -413,6 +547,9 @@ class MapMatcher:
         self._odo_m = 0.0  # distance travelled since the start [m]
         self._path: list[tuple[float, np.ndarray]] = []  # (odo distance, odometry-frame pose) of past points
         self._last_trajectory_m = -np.inf
+        self._fine_path: list[tuple[float, np.ndarray]] = []  # the same, a point every shape_path_step_m
+        self._last_shape_m = -np.inf
+        self._last_gps_t: float | None = None
         self._set_map_only(digital_map)
 
     def _set_map_only(self, digital_map: DigitalMap) -> None:
@@ -524,7 +661,45 @@ class MapMatcher:
         return gain * trajectory_log_likelihood(self.table, self.s, self.d, self.psi, path, back[keep],
                                                 cfg.trajectory_sigma_m)
 
-    def update(self, grid: RadarGridMap | None, ego_pose_odo, gps_xy=None, gps_sigma_m: float | None = None) -> bool:
+    def _shape_term(self, ego_pose_odo: np.ndarray) -> np.ndarray | None:
+        """Record the fine path; the shape-point log-likelihood (N,) when it is due, else None."""
+        cfg = self.config
+        if cfg.shape_window_m <= 0.0 or not np.isfinite(ego_pose_odo).all():
+            return None
+        if not self._fine_path or self._odo_m - self._fine_path[-1][0] >= cfg.shape_path_step_m:
+            self._fine_path.append((self._odo_m, np.array(ego_pose_odo, dtype=float)))
+        while self._fine_path and self._odo_m - self._fine_path[0][0] > cfg.shape_window_m + cfg.shape_path_step_m:
+            self._fine_path.pop(0)
+        if self._odo_m - self._last_shape_m < cfg.shape_every_m:
+            return None
+        back = np.array([self._odo_m - o for o, _ in self._fine_path])[::-1]
+        pts = np.array([p[:2] for _, p in self._fine_path])[::-1]
+        keep = (back > 0.5 * cfg.shape_path_step_m) & (back <= cfg.shape_window_m)
+        back, pts = np.r_[0.0, back[keep]], np.vstack([ego_pose_odo[None, :2], pts[keep]])
+        length = float(back[-1])
+        if length < 4.0 * cfg.shape_every_m:
+            return None
+        w = self.weights
+        s_mean = float(w @ self.s)
+        lo = max(float(self.s.min()), s_mean - cfg.shape_search_m)
+        hi = min(float(self.s.max()), s_mean + cfg.shape_search_m)
+        cands = np.arange(lo - 0.5, hi + 1.0, 0.5)
+        knots = self.map.knot_s_m
+        sel = (knots >= cands[-1] - length + cfg.shape_every_m) & (knots <= cands[0] - cfg.shape_path_step_m)
+        if sel.sum() < 3:
+            return None
+        self._last_shape_m = self._odo_m
+        x0, y0, th0 = ego_pose_odo
+        dx, dy = pts[:, 0] - x0, pts[:, 1] - y0
+        c, sn = np.cos(th0), np.sin(th0)
+        path = np.stack([c * dx + sn * dy, -sn * dx + c * dy], axis=1)
+        lik = shape_point_log_likelihood(self.table, cands, float(w @ self.d), float(w @ self.psi), path,
+                                         self.map.points[sel], cfg.shape_point_sigma_m)
+        gain = cfg.shape_every_m / cfg.shape_window_m
+        return gain * np.interp(self.s, cands, lik)
+
+    def update(self, grid: RadarGridMap | None, ego_pose_odo, gps_xy=None, gps_sigma_m: float | None = None,
+               gps_t_s: float | None = None) -> bool:
         """Weight by the grid fit (when ``grid`` is given) and a GPS fix (when given); resample if needed.
 
         Parameters
@@ -534,6 +709,8 @@ class MapMatcher:
             Ego pose in the grid's odometry frame at this frame.
         gps_xy : (2,) float, optional
             GPS fix in the local frame [m]; ``gps_sigma_m`` its stated 1-sigma [m].
+        gps_t_s : float, optional
+            Time of the fix [s] (used by the ``gps_correlation_s`` model only).
 
         Returns
         -------
@@ -550,12 +727,18 @@ class MapMatcher:
                 np.asarray(ego_pose_odo, dtype=float), cfg.stations_m, self._offsets, self._band,
                 cfg.surface_weight)
             gain = 1.0 if cfg.decorrelation_m <= 0.0 else min(1.0, self._travelled_m / cfg.decorrelation_m)
-            log_lik += gain * score / cfg.temperature
+            grid_lik = gain * score / cfg.temperature
+            if cfg.grid_s_trend_m > 0.0:
+                grid_lik = remove_longitudinal_trend(self.weights, grid_lik, self.s, cfg.grid_s_trend_m)
+            log_lik += grid_lik
             self._travelled_m = 0.0
             self.last_score = float(np.dot(self.weights, score))
         trajectory = self._trajectory_term(np.asarray(ego_pose_odo, dtype=float))
         if trajectory is not None:
             log_lik += trajectory
+        shape = self._shape_term(np.asarray(ego_pose_odo, dtype=float))
+        if shape is not None:
+            log_lik += shape
         self.last_gps_gated = False
         if gps_xy is not None:
             poses = self.table.poses(self.s, self.d, self.psi)
@@ -564,6 +747,14 @@ class MapMatcher:
             if np.hypot(*(mean_xy - np.asarray(gps_xy, dtype=float))) > cfg.gps_gate_sigma * sigma:
                 self.last_gps_gated = True
                 gps_xy = None
+            elif cfg.gps_correlation_s > 0.0 and gps_t_s is not None:
+                # drift-dominated error: a fix adds dt / (2 tau) of an independent one (the first is the prior)
+                dt = 0.0 if self._last_gps_t is None else max(float(gps_t_s) - self._last_gps_t, 0.0)
+                self._last_gps_t = float(gps_t_s)
+                weight = min(1.0, dt / (2.0 * cfg.gps_correlation_s))
+                if weight > 0.0:
+                    sigma_map = float(np.hypot(float(gps_sigma_m), cfg.map_offset_sigma_m))
+                    log_lik += weight * gps_log_likelihood(poses, gps_xy, sigma_map)
             else:
                 log_lik += gps_log_likelihood(poses, gps_xy, sigma)
         log_w = self.log_w + log_lik

@@ -206,3 +206,59 @@ def test_bad_input_raises(road):
                             ({"noise_d_m": -1.0}, "noise_d_m")):
         with pytest.raises(ValueError, match=message):
             mm.MatchingConfig(**kwargs)
+
+
+def _laid_path(table, s_ego, d, back):
+    """The ego's past path (J, 2) in its own frame, ``back`` (J,) metres behind it along the lane."""
+    poses = table.poses(s_ego - back, np.full(back.size, d), np.zeros(back.size))
+    c, sn = np.cos(poses[0, 2]), np.sin(poses[0, 2])
+    dx, dy = poses[:, 0] - poses[0, 0], poses[:, 1] - poses[0, 1]
+    return np.stack([c * dx + sn * dy, -sn * dx + c * dy], axis=1)
+
+
+def test_shape_point_likelihood_peaks_where_the_curvature_changes_and_is_flat_on_a_straight(road):
+    table = mm.MapTable.from_map(road, 0.25)
+    back = np.arange(0.0, 200.1, 2.5)
+    deltas = np.arange(-10.0, 10.1, 0.5)
+    knots = road.knot_s_m
+    # 50 m into the curve (it starts at 150 m): the kink behind the ego pins s
+    sel = (knots >= 210.0 - 200.0 + 10.0) & (knots <= 190.0 - 2.5)
+    lik = mm.shape_point_log_likelihood(table, 200.0 + deltas, LANE_D, 0.0, _laid_path(table, 200.0, LANE_D, back),
+                                        road.points[sel], 0.2)
+    assert abs(deltas[np.argmax(lik)]) <= 0.5 and lik.max() - lik[[0, -1]].max() > 5.0
+    # a 2 m noise class (a commercial map): far flatter -- little to learn about s from the shape
+    wide = mm.shape_point_log_likelihood(table, 200.0 + deltas, LANE_D, 0.0, _laid_path(table, 200.0, LANE_D, back),
+                                         road.points[sel], 2.0)
+    assert np.ptp(wide) < 0.1 * np.ptp(lik)
+    # on the straight (0-150 m) the shape says nothing about s
+    back_s = np.arange(0.0, 100.1, 2.5)
+    sel = (knots >= 130.0 - 100.0 + 10.0) & (knots <= 110.0 - 2.5)
+    flat = mm.shape_point_log_likelihood(table, 120.0 + deltas, LANE_D, 0.0, _laid_path(table, 120.0, LANE_D, back_s),
+                                         road.points[sel], 0.5)
+    assert np.ptp(flat) < 1e-4
+
+
+def test_remove_longitudinal_trend_keeps_the_lateral_ranking_only():
+    rng = np.random.default_rng(3)
+    s = rng.uniform(100.0, 120.0, 500)
+    d = rng.normal(0.0, 1.0, 500)
+    lateral = -0.5 * d * d
+    lik = 2.0 * (s - 110.0) + 0.1 * (s - 110.0) ** 2 + lateral
+    out = mm.remove_longitudinal_trend(np.full(500, 1.0 / 500), lik, s, 2.5)
+    quad, slope, _ = np.polyfit(s - 110.0, out, 2)  # was 0.1 and 2.0
+    assert abs(quad) < 1e-3 and abs(slope) < 1e-2
+    assert np.corrcoef(out, lateral)[0, 1] > 0.98  # (the fit also takes the chance s-trend of the lateral part)
+
+
+def test_correlated_gps_fixes_count_dt_over_two_tau(road):
+    cfg = mm.MatchingConfig(n_particles=200, gps_correlation_s=60.0, trajectory_window_m=0.0)
+    pf = mm.MapMatcher(road, cfg, np.random.default_rng(2))
+    fix = _ego_pose(road, 60.0)[:2]
+    pf.initialize_from_gps(fix, 3.0)
+    pf.update(None, np.zeros(3), fix, 3.0, gps_t_s=10.0)  # the fix the cloud was drawn from: adds nothing
+    np.testing.assert_array_equal(pf.log_w, np.zeros(200))
+    other = fix + np.array([4.0, 0.0])
+    pf.update(None, np.zeros(3), other, 3.0, gps_t_s=10.2)
+    poses = pf.table.poses(pf.s, pf.d, pf.psi)
+    want = (0.2 / 120.0) * mm.gps_log_likelihood(poses, other, float(np.hypot(3.0, cfg.map_offset_sigma_m)))
+    np.testing.assert_allclose(pf.log_w - pf.log_w.max(), want - want.max(), atol=1e-12)
