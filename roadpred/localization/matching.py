@@ -147,10 +147,11 @@ class MatchingConfig:
         truth in only 5 % of the frames (bench/diag_longitudinal.py) and beats the truth by about
         0.7 nats per frame -- at 10 frames/s that drags ``s`` with map noise. Why it is off:
         measured with ``gps_correlation_s = 60`` and the shape feature (250 m) over 10 worlds x 2 PF
-        seeds, the longitudinal median/GPS ratio went 1.00 -> 0.88 (mean), but the road course at
-        0-30 m got worse (1.03 -> 1.09 m, 0.92 -> 1.02 m): the grid's local choice of ``s`` is the one
-        that lays the noisy map's curve onto the road ahead, which is what the road course needs
-        (reports/localization/longitudinal.md).
+        seeds, the longitudinal median/GPS ratio went 1.00 -> 0.87 and 1.01 -> 0.98 (mean per PF seed),
+        but the road course at 0-30 m got worse (1.03 -> 1.08 m, 0.92 -> 1.07 m): the grid's local choice
+        of ``s`` is the one that lays the noisy map's curve onto the road ahead, which is what the road
+        course needs -- with noise-free shape points (offset only) the same change costs the road course
+        nothing (0.32 -> 0.32 m) (reports/localization/longitudinal.md).
     decorrelation_m : float
         If > 0, the grid log-likelihood of an update is scaled by ``min(1, travelled / decorrelation_m)``
         (successive frames see mostly the same grid and map errors, so their evidence is not
