@@ -21,11 +21,12 @@ matcher's shape term. Reported per scene, median over frames:
   of the "map frame" truth that no sensor can see (a point slid along the road leaves the shape as
   it is), so even a perfect fit keeps it.
 
-Four sets of assumptions (ASSUMPTIONS): the matcher's (a 250 m window, rotation and cross shift
-free within weak priors), the local map fit (rotation and cross shift known to what the map's
-points near the ego say, as the grid fit lays the map onto the road there), a generous one (heading and lateral offset to the map known almost
-exactly), and the most generous (all points seen so far, one rigid offset for the whole drive,
-perfect odometry). The bound uses the true road (ground truth; bench only) and a perfect sensor:
+Sets of assumptions (ASSUMPTIONS): the matcher's (a 250 m window, rotation and cross shift free
+within weak priors); the local map fit (rotation and cross shift known to what the map's points near
+the ego say, as the grid fit lays the map onto the road there), over 250 m, 500 m or all points seen
+so far; and a generous one (heading and lateral offset to the map known almost exactly). "All past"
+takes one rigid offset for the whole drive and perfect odometry, which is optimistic: the map's offset
+decorrelates over 300 m. The bound uses the true road (ground truth; bench only) and a perfect sensor:
 real matching does worse.
 """
 
@@ -76,8 +77,10 @@ ASSUMPTIONS = {
     # offset there are known to what two shape points ~24 m apart tell: sqrt(2) sigma / 24 m, sigma / sqrt(2)
     "window, free": (250.0, 0.05, 5.0),        # what the matcher's shape term assumes
     "window, local fit": (250.0, None, None),
+    "500 m, local fit": (500.0, None, None),
+    "all past, local fit": (1e9, None, None),  # one rigid offset for the whole drive, perfect odometry
     "window, generous": (250.0, 0.002, 0.3),   # heading and lateral offset to the map known almost exactly
-    "all past, generous": (1e9, 0.002, 0.3),   # + one rigid offset for the whole drive, perfect odometry
+    "all past, generous": (1e9, 0.002, 0.3),
 }
 
 
@@ -108,7 +111,7 @@ def main(argv=None) -> int:
     print(f"GPS relative to the map's offset: {gps_map:.2f} m per axis, a bias over the drive (one fix's worth).")
     print("ratio = expected median |error| of an efficient estimator / that of GPS alone, both against the")
     print("map-frame truth, i.e. sqrt(fused^2 + floor^2) / sqrt(gps_map^2 + floor^2)")
-    print(f"{'seq':6s} {'noise':>5s} {'floor':>5s}  " + "  ".join(f"{k + ' fused / ratio':>34s}" for k in ASSUMPTIONS))
+    print(f"{'seq':6s} {'noise':>5s} {'floor':>5s}  " + "  ".join(f"{k + ' fused/ratio':>31s}" for k in ASSUMPTIONS))
     for letter in args.scenes:
         scene = load_scene(scene_path(letter))
         if args.seed is not None:
@@ -125,7 +128,7 @@ def main(argv=None) -> int:
                 _, fused = bound(world, stations, sigma, back=back, rot_std=rot, shift_std=shift,
                                  gps_map_sigma=gps_map)
                 f = float(np.median(fused))
-                cells.append(f"{f:29.2f} / {np.hypot(f, fl) / np.hypot(gps_map, fl):4.2f}")
+                cells.append(f"{f:26.2f} / {np.hypot(f, fl) / np.hypot(gps_map, fl):4.2f}")
             print(f"{letter + ('' if args.seed is None else str(args.seed)):6s} {sigma:5.2f} {fl:5.2f}  " + "  ".join(cells))
     return 0
 

@@ -59,8 +59,8 @@ and odometry, and the map's shape-point noise can make spurious longitudinal loc
 
 How much the map's shape can tell about ``s`` at all is bounded in bench/longitudinal_bound.py: with
 the commercial-grade map (2 m independent shape-point noise, 3 m offset) an efficient estimator's
-median longitudinal error relative to the map is 0.97-1.00 of GPS's on scenes A-E (the map's shape
-in a 250 m window pins ``s`` no better than GPS does), so the matched longitudinal error is at GPS
+median longitudinal error relative to the map is 0.95-1.00 of GPS's on scenes A-E (the map's shape
+in a 250-500 m window pins ``s`` no better than GPS does), so the matched longitudinal error is at GPS
 level by necessity, not by a defect of the filter (reports/localization/longitudinal.md). The
 calibrated alternatives (``gps_correlation_s``, ``shape_window_m``, ``grid_s_trend_m``) are off by
 default for that reason.
