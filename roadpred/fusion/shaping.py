@@ -24,9 +24,15 @@ Scheme and conventions
   (knots ~15 m apart) through the others are dropped, iterated up to 3 times.
 * **Spline** per border: :class:`scipy.interpolate.UnivariateSpline` (cubic, smoothing
   ``s = number of shape points``) through the reliable, screened shape points, weights
-  ``1 / sigma`` with ``sigma = max(sigma_floor_m, 1.2533 * (fenced iqr / 1.349) / sqrt(fenced
-  count))``, the standard error of a median (IQR / 1.349 is the standard deviation of a normal
-  spread). With 2 or 3 such points a weighted straight line; with fewer the border is not measured.
+  ``1 / spread`` with ``spread = max(sigma_floor_m, fenced iqr / 1.349)`` (IQR / 1.349 is the
+  standard deviation of a normal spread). Not the median's standard error ``1.2533 spread /
+  sqrt(count)``: the tracked points of a bin come from up to ten frames of the same border and are
+  correlated, so ``sqrt(count)`` overstated each shape point's precision and the spline followed a
+  CNN's frame-to-frame border errors (wiggles of several decimetres in E's AR overlay). Measured on the
+  300-frame quick sequences with the shipped CNN, ego-lane centre 0-30 m: A 0.127 -> 0.129, B 0.159 ->
+  0.164, C 0.198 -> 0.199, D 0.245 -> 0.244, E 0.485 -> 0.417 m; exact labels unchanged (A 0.086, E
+  0.070). With 2 or 3 such points a weighted straight line; with fewer the border is not measured.
+  The screening (above) still uses the standard error ``sigma``.
 * **Measured range**: from the smallest x in the first reliable bin to the largest x in the last one,
   except across a gap wider than ``max_gap_m`` between two reliable shape points. Below the first
   shape point the spline is replaced by its second-order Taylor polynomial there (exact on a circle's
@@ -315,6 +321,7 @@ def _fit_border(shape: ShapePoints, x_grid: np.ndarray, cfg: ShapingConfig):
     xs, ys, spread, sigma = xs[keep], ys[keep], spread[keep], sigma[keep]
     if len(xs) < 2:
         return nan, none, none.copy(), nan.copy()
+    sigma = spread  # the spline's weights: the points' spread, not the median's standard error (below)
     if len(xs) >= 4:
         spline = UnivariateSpline(xs, ys, w=1.0 / sigma, k=3, s=float(len(xs)))
         y = spline(x_grid)
