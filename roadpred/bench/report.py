@@ -285,6 +285,7 @@ def write_report(out: Path | str) -> Path:
         raise RoadpredError(f"{out}: no results.json (run the bench first)")
     curves, config = _read(out, "curves.json"), _read(out, "config.json", {})
     timings = _read(out, "timings.json", {})
+    checks = pattern_checks(results)
     md = [f"# Bench report: suite `{results['suite']}`", "",
           f"roadpred {results['roadpred_version']}, pipeline seed {results['seed']}; "
           + ", ".join(f"{k}: {v['scene']} ({v['frames']} frames, world seed {v['world_seed']})"
@@ -297,8 +298,15 @@ def write_report(out: Path | str) -> Path:
           table_ii(results), "", "### The paper's pattern", "",
           "The acceptance pattern of the bench issue, from the simulation alone (first bin, successful frames):",
           "", "| criterion | result | detail |", "| --- | --- | --- |",
-          *[f"| {c} | {r} | {d} |" for c, r, d in pattern_checks(results)],
-          "", "### Every bin", "", bins_table(results), ""]
+          *[f"| {c} | {r} | {d} |" for c, r, d in checks],
+          ""]
+    misses = Path(__file__).resolve().parents[2] / "bench" / "pattern_misses.md"
+    if any(r == "MISS" for _, r, _ in checks) and misses.is_file():
+        md += ["#### Why the misses", "",
+               "The analysis written for the committed reference run (`reports/quick/`, "
+               "`bench/pattern_misses.md`); the table above is this run's own.", "",
+               misses.read_text(encoding="utf-8").strip(), ""]
+    md += ["### Every bin", "", bins_table(results), ""]
     if results.get("segmentation"):
         md += ["## Segmentation (Table I analog)", "",
                "Class map of each CNN against the exact label image (resized to the model's input, nearest) on "

@@ -49,6 +49,14 @@ def test_report_has_tables_figures_and_paper_numbers(run_dir) -> None:
     for fig in ("figures/error_vs_distance.png", "figures/ar_A.png", "figures/contact_sheet.png"):
         assert f"]({fig})" in text and (run_dir / fig).stat().st_size > 1000
     assert "## Changes to the scenes and sensor models" in text and "Map database at commercial grade" in text
+    # a run with a missed criterion (lane_based fails 50 % on A) carries the written analysis of the
+    # misses; one without does not
+    assert "| MISS |" in text and "#### Why the misses" in text and "bench/pattern_misses.md" in text
+    results = json.loads((run_dir / "results.json").read_text())
+    results["road_course"]["A"]["lane_based"]["failure_rate"] = 0.0
+    (run_dir / "results.json").write_text(json.dumps(results))
+    text = write_report(run_dir).read_text()
+    assert "| MISS |" not in text and "#### Why the misses" not in text
 
 
 def test_ar_overlay_draws_on_the_road_below_the_horizon(run_dir) -> None:
