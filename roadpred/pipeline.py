@@ -350,8 +350,14 @@ class RoadCoursePipeline:
             warnings.warn(f"{message} (later frames with this fault are only flagged)", RuntimeWarning, stacklevel=3)
 
     # ------------------------------------------------------------------------------------ a frame
-    def step(self, frame: FrameInput) -> FrameEstimate:
-        """Process one frame (module docstring); call :meth:`reset` first."""
+    def step(self, frame: FrameInput, localization: LocalizationFrame | None = None) -> FrameEstimate:
+        """Process one frame (module docstring); call :meth:`reset` first.
+
+        ``localization``: this frame's result of another pipeline's localizer on the same sequence with
+        the same ``seed`` and ``localization`` config (the bench runs several variants side by side;
+        their localizations are identical, so it computes one). Then this pipeline's own localizer does
+        not run -- pass it on every frame or on none.
+        """
         if self.info is None:
             raise RuntimeError("call RoadCoursePipeline.reset(info) (or run) before step")
         cfg = self.config
@@ -361,7 +367,10 @@ class RoadCoursePipeline:
         clock = time.perf_counter
 
         t0 = clock()
-        loc = self.localizer.step(frame.t_s, frame.odometry, frame.gps, frame.radar)
+        if localization is None:
+            loc = self.localizer.step(frame.t_s, frame.odometry, frame.gps, frame.radar)
+        else:
+            loc = localization
         pose, std, digital = loc.pose, loc.std, localization_courses(loc)
         if cfg.pose_source == "reference":
             ref = None if frame.reference_pose is None else np.asarray(frame.reference_pose, dtype=float)

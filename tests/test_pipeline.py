@@ -174,6 +174,21 @@ def test_same_inputs_give_identical_outputs(dataset, info):
     assert once() == once()
 
 
+def test_a_shared_localization_gives_the_same_course(dataset, info):
+    """The bench computes one localization for its variants: a pipeline fed another's localization gives
+    exactly what it computes on its own."""
+    own = _run(info, frames_from_dataset(dataset, images=False, labels=True, limit=30), variant="labels", seed=5)
+    leader = RoadCoursePipeline(PipelineConfig(variant="none", seed=5))
+    follower = RoadCoursePipeline(PipelineConfig(variant="labels", seed=5))
+    leader.reset(info)
+    follower.reset(info)
+    shared = []
+    for frame in frames_from_dataset(dataset, images=False, labels=True, limit=30):
+        loc = leader.step(frame).localization
+        shared.append(follower.step(frame, localization=loc))
+    assert json.dumps([e.to_dict() for e in shared]) == json.dumps([e.to_dict() for e in own])
+
+
 def test_detection_at_a_lower_rate_keeps_the_tracked_course(dataset, info):
     est = _run(info, frames_from_dataset(dataset, images=False, labels=True, limit=20), variant="labels",
                detect_every=3)

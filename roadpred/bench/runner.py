@@ -127,6 +127,11 @@ def run_sequence(entry, suite: Suite, models: dict, *, methods: dict | None = No
         pipelines[FALLBACK] = RoadCoursePipeline(PipelineConfig(variant="none", seed=suite.seed))
     for p in pipelines.values():
         p.reset(info)
+    # Pipelines with the same seed and localization config compute the same localization (matched
+    # pose): the first of them computes it, the others reuse it (RoadCoursePipeline.step).
+    first = next(iter(pipelines.values())).config
+    sharing = {v for v, p in pipelines.items() if p.config.pose_source == "matched" and p.config.seed == first.seed
+               and p.config.localization == first.localization}
     x = next(iter(pipelines.values())).config.lookahead_m
     for m in methods.values():
         m.reset(info, x.copy())
@@ -174,9 +179,12 @@ def run_sequence(entry, suite: Suite, models: dict, *, methods: dict | None = No
             if frame.index == mid:
                 overlay_image = frame.image
             outputs = {}
+            shared = None  # one localization for every pipeline that would compute the same one
             for v, pipe in pipelines.items():
                 est = pipe.step(replace(frame, image=frame.image if pipe.config.variant in ("lane_based", "cnn")
-                                        else None))
+                                        else None), localization=shared if v in sharing else None)
+                if shared is None and v in sharing:
+                    shared = est.localization
                 outputs[v] = (est.centre.lateral_m, est.centre.valid, *est.digital["centre"], est.diagnostics.failed)
                 if v in stage_ms:  # not the hidden fallback
                     for s in STAGES:
