@@ -316,12 +316,15 @@ class RoadCoursePipeline:
         self.lane_factory = lane_detector
         self.info: SequenceInfo | None = None
         self._warned: set[str] = set()
+        #: ``(frame index, class map)`` of the last frame the CNN ran on (the bench scores it; None before)
+        self.last_class_map: tuple[int, np.ndarray] | None = None
 
     # ------------------------------------------------------------------------------- a sequence
     def reset(self, info: SequenceInfo) -> None:
         """Start a sequence: fresh localizer (generator from the seed), tracker, shaping memory, detector."""
         cfg = self.config
         self.info = info
+        self.last_class_map = None
         rngs = component_rngs(cfg.seed)
         self.localizer = StreamingLocalizer(info.map_db, info.radar_mount, info.utm_origin_easting_m,
                                             info.utm_origin_northing_m, info.track_width_m, info.wheelbase_m,
@@ -439,7 +442,9 @@ class RoadCoursePipeline:
                 self._warn_once("bad_image", f"frame {frame.index}: image is not a ({self.info.camera.height_px}, "
                                 f"{self.info.camera.width_px}) uint8 image")
                 return None
-            return cnn_class_map(self.model, frame.image, cfg.cnn_inference)
+            class_map = cnn_class_map(self.model, frame.image, cfg.cnn_inference)
+            self.last_class_map = (int(frame.index), class_map)
+            return class_map
         finally:
             times["detection"] = time.perf_counter() - t0
 

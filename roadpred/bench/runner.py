@@ -209,8 +209,10 @@ def run_sequence(entry, suite: Suite, models: dict, *, methods: dict | None = No
                         "failed": bool(failed)}
             if cnn and frame.index % SEGMENTATION_EVERY == 0 and frame.image is not None:
                 for v, pipe in cnn.items():
-                    confusion[v] += segmentation_confusion(pipe.model, frame.image, last_label[0],
-                                                           pipe.config.cnn_inference)
+                    last = pipe.last_class_map  # the pipeline's own class map of this frame, if it ran
+                    confusion[v] += segmentation_confusion(
+                        pipe.model, frame.image, last_label[0], pipe.config.cnn_inference,
+                        pred=last[1] if last is not None and last[0] == frame.index else None)
             if progress is not None:
                 progress.update(1)
     finally:
@@ -237,15 +239,18 @@ def run_sequence(entry, suite: Suite, models: dict, *, methods: dict | None = No
                        confusion={v: c.tolist() for v, c in confusion.items()})
 
 
-def segmentation_confusion(model, image: np.ndarray, label: np.ndarray, inference: str = "dense") -> np.ndarray:
+def segmentation_confusion(model, image: np.ndarray, label: np.ndarray, inference: str = "dense",
+                           pred: np.ndarray | None = None) -> np.ndarray:
     """Confusion (K, K) int64 of the model's class map against the label image (H, W) uint8 resized to the
-    model's input size (nearest neighbour; 255 = ignore stays ignored)."""
+    model's input size (nearest neighbour; 255 = ignore stays ignored). ``pred``: that class map when
+    already computed (the pipeline's, :attr:`RoadCoursePipeline.last_class_map`)."""
     import cv2
 
     from roadpred.perception.metrics import confusion_matrix
     from roadpred.pipeline import cnn_class_map
 
-    pred = cnn_class_map(model, image, inference)
+    if pred is None:
+        pred = cnn_class_map(model, image, inference)
     truth = cv2.resize(label, (pred.shape[1], pred.shape[0]), interpolation=cv2.INTER_NEAREST)
     return confusion_matrix(truth, pred)
 
