@@ -30,7 +30,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
-from localization_report import map_error_at, scene_path  # noqa: E402
+from localization_report import localizer_config, map_error_at, scene_variant  # noqa: E402
 
 from roadpred.geo import utm_to_local  # noqa: E402
 from roadpred.localization.localizer import Localizer  # noqa: E402
@@ -40,7 +40,6 @@ from roadpred.localization.matching import (  # noqa: E402
     shape_point_log_likelihood,
     trajectory_log_likelihood,
 )
-from roadpred.scene import load_scene, scene_from_dict  # noqa: E402
 from roadpred.sensors.suite import simulate_sensors  # noqa: E402
 from roadpred.world.world import build_world  # noqa: E402
 
@@ -193,26 +192,9 @@ def main(argv=None) -> int:
     p.add_argument("--map-offset-sigma-m", type=float, default=None, help="override [map] offset_sigma_m")
     p.add_argument("--matching", nargs="*", default=[], metavar="KEY=VALUE", help="MatchingConfig overrides")
     args = p.parse_args(argv)
-    config = None
-    if args.matching:
-        import dataclasses
-
-        from roadpred.localization.localizer import LocalizerConfig
-        from roadpred.localization.matching import MatchingConfig
-
-        base = MatchingConfig()
-        changes = {k: type(getattr(base, k))(float(v)) for k, v in (kv.split("=", 1) for kv in args.matching)}
-        config = LocalizerConfig(matching=dataclasses.replace(base, **changes))
+    config = localizer_config(dict(kv.split("=", 1) for kv in args.matching))
     for letter in args.scenes:
-        scene = load_scene(scene_path(letter))
-        if args.seed is not None:
-            scene = scene.with_seed(args.seed)
-        over = {k: v for k, v in (("noise_m", args.map_noise_m), ("offset_sigma_m", args.map_offset_sigma_m))
-                if v is not None}
-        if over:
-            data = scene.model_dump()
-            data["map"].update(over)
-            scene = scene_from_dict(data, f"{letter} with map {over}")
+        scene = scene_variant(letter, args.seed, args.map_noise_m, args.map_offset_sigma_m)
         summarize(run(scene, args.pf_seed, args.sweep_every, config), f"{letter} seed {scene.seed}")
     return 0
 

@@ -199,6 +199,35 @@ def to_odo_truth(pts, truth, E):
     return np.stack([E[0] + ca * r[:, 0] - sa * r[:, 1], E[1] + sa * r[:, 0] + ca * r[:, 1]], axis=1)
 
 
+def scene_variant(letter: str, seed: int | None = None, map_noise_m: float | None = None,
+                  map_offset_sigma_m: float | None = None):
+    """Scene ``letter`` (A-E), optionally with another world seed and map-noise overrides (what-if runs)."""
+    scene = load_scene(scene_path(letter))
+    if seed is not None:
+        scene = scene.with_seed(seed)
+    overrides = {k: v for k, v in (("noise_m", map_noise_m), ("offset_sigma_m", map_offset_sigma_m)) if v is not None}
+    if overrides:
+        data = scene.model_dump()
+        data["map"].update(overrides)
+        scene = scene_from_dict(data, f"{letter} with map {overrides}")
+    return scene
+
+
+def localizer_config(changes: dict):
+    """A ``LocalizerConfig`` whose ``MatchingConfig`` has the fields in ``changes`` (name -> number or text);
+    None without changes (the defaults)."""
+    if not changes:
+        return None
+    import dataclasses
+
+    from roadpred.localization.localizer import LocalizerConfig
+    from roadpred.localization.matching import MatchingConfig
+
+    base = MatchingConfig()
+    typed = {k: type(getattr(base, k))(float(v)) for k, v in changes.items()}
+    return LocalizerConfig(matching=dataclasses.replace(base, **typed))
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--scenes", nargs="+", default=["A"])
@@ -216,30 +245,13 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     results = {}
     for letter in args.scenes:
-        scene = load_scene(scene_path(letter))
-        if args.seed is not None:
-            scene = scene.with_seed(args.seed)
-        overrides = {k: v for k, v in (("noise_m", args.map_noise_m), ("offset_sigma_m", args.map_offset_sigma_m))
-                     if v is not None}
-        if overrides:
-            data = scene.model_dump()
-            data["map"].update(overrides)
-            scene = scene_from_dict(data, f"{letter} with map {overrides}")
+        scene = scene_variant(letter, args.seed, args.map_noise_m, args.map_offset_sigma_m)
         t0 = time.perf_counter()
         keep = tuple(args.figure_frames) if (args.figure is not None and letter == args.scenes[0]) else ()
-        config = None
         changes = dict(kv.split("=", 1) for kv in args.matching)
         if args.trajectory_window_m is not None:
             changes["trajectory_window_m"] = args.trajectory_window_m
-        if changes:
-            import dataclasses
-
-            from roadpred.localization.localizer import LocalizerConfig
-            from roadpred.localization.matching import MatchingConfig
-
-            base = MatchingConfig()
-            changes = {k: type(getattr(base, k))(float(v)) for k, v in changes.items()}
-            config = LocalizerConfig(matching=dataclasses.replace(base, **changes))
+        config = localizer_config(changes)
         world, suite, frames, snap = run_scene(scene, args.pf_seed, keep, config=config)
         res = evaluate(world, suite, frames)
         res["map_config"] = {"noise_m": scene.map.noise_m, "offset_sigma_m": scene.map.offset_sigma_m}
