@@ -85,6 +85,8 @@ from roadpred.sensors.camera import CameraModel
 
 VARIANTS = ("none", "labels", "cnn", "lane_based")
 ALIASES = {"no_optical_map": "none"}
+#: CNN inference modes (:class:`PipelineConfig`, ``cnn_inference``)
+CNN_INFERENCE = ("dense", "dense-nearest", "strided")
 STAGES = ("localization", "detection", "segmentation", "ground", "tracking", "shaping", "fusion")
 FAULTS = ("no_pose", "no_reference_pose", "no_image", "bad_image", "no_class_map", "bad_class_map", "no_road",
           "no_optical_map", "detector_failed", "stage_error")
@@ -144,7 +146,11 @@ class PipelineConfig:
     detect_every : int
         Run road detection on every n-th frame only (class-map variants; the tracker carries the
         borders in between). ``lane_based`` runs on every frame.
-    cnn_inference : ``"dense"`` or ``"strided"``
+    cnn_inference : ``"dense"``, ``"dense-nearest"`` or ``"strided"``
+        ``"dense"``: full-resolution dense inference with the lower pyramid levels upscaled linearly;
+        ``"dense-nearest"``: the same with nearest upscaling (exactly the patch-wise network, as
+        trained); ``"strided"``: the fast approximate mode (:mod:`roadpred.perception.dense`,
+        :mod:`roadpred.perception.strided`).
     lane_config : object, optional
         Passed to the lane-marking detector as its ``config``.
     """
@@ -173,7 +179,7 @@ class PipelineConfig:
     def __post_init__(self) -> None:
         object.__setattr__(self, "variant", ALIASES.get(self.variant, self.variant))
         choices = {"variant": VARIANTS, "pose_source": ("matched", "reference"), "tracking_frame": ("map", "odometry"),
-                   "fusion_scheme": SCHEMES, "cnn_inference": ("dense", "strided")}
+                   "fusion_scheme": SCHEMES, "cnn_inference": CNN_INFERENCE}
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise ValueError(f"PipelineConfig.{name} must be one of {allowed}, got {getattr(self, name)!r}")
@@ -204,7 +210,7 @@ class ClassMapModel(Protocol):
     input_size: tuple[int, int]
     net: object
 
-    def logits(self, image: np.ndarray, *, resize: bool = False): ...
+    def logits(self, image: np.ndarray, *, resize: bool = False, upscale: str = "linear"): ...
 
 
 class LaneResultLike(Protocol):
@@ -250,9 +256,14 @@ def scaled_camera(camera: CameraModel, width_px: int, height_px: int) -> CameraM
 
 
 def cnn_class_map(model: ClassMapModel, image: np.ndarray, inference: str = "dense") -> np.ndarray:
-    """Class map (h, w) uint8 at the model's input size ``(w, h)`` from an NIR image (H, W) uint8."""
+    """Class map (h, w) uint8 at the model's input size ``(w, h)`` from an NIR image (H, W) uint8.
+
+    ``inference``: one of :data:`CNN_INFERENCE` (:class:`PipelineConfig`, ``cnn_inference``).
+    """
     import torch
 
+    if inference not in CNN_INFERENCE:
+        raise ValueError(f"inference must be one of {', '.join(CNN_INFERENCE)}, got {inference!r}")
     if inference == "strided":
         from roadpred.perception.strided import strided_logits
 
@@ -260,7 +271,7 @@ def cnn_class_map(model: ClassMapModel, image: np.ndarray, inference: str = "den
         with torch.inference_mode():
             logits = strided_logits(model.net, x)
     else:
-        logits = model.logits(image, resize=True)
+        logits = model.logits(image, resize=True, upscale="nearest" if inference == "dense-nearest" else "linear")
     return logits[0].argmax(dim=0).to(torch.uint8).numpy()
 
 

@@ -165,6 +165,28 @@ def test_black_image_through_a_cnn_is_flagged(dataset, info):
         assert e.centre.valid[:50].all()
 
 
+def test_cnn_inference_modes_select_the_upscaling():
+    import torch
+
+    from roadpred.perception.dense import dense_logits
+    from roadpred.perception.modelfile import RoadModel
+    from roadpred.perception.network import build_network
+    from roadpred.pipeline import cnn_class_map
+
+    net = build_network("topo-3-1-16", generator=0).eval()
+    model = RoadModel(net=net, input_size=(80, 60), card={})
+    image = np.random.default_rng(1).integers(0, 256, size=(120, 160), dtype=np.uint8)
+    x = model.prepare(image, resize=True)
+    with torch.inference_mode():
+        for mode, upscale in (("dense", "linear"), ("dense-nearest", "nearest")):
+            expected = dense_logits(net, x, upscale=upscale)[0].argmax(0).to(torch.uint8).numpy()
+            assert np.array_equal(cnn_class_map(model, image, mode), expected), mode
+    with pytest.raises(ValueError, match="inference must be one of dense, dense-nearest, strided"):
+        cnn_class_map(model, image, "sparse")
+    with pytest.raises(ValueError, match="cnn_inference"):
+        PipelineConfig(variant="cnn", cnn_inference="sparse")
+
+
 # ------------------------------------------------------------------------------ (4) determinism
 def test_same_inputs_give_identical_outputs(dataset, info):
     def once():

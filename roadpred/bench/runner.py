@@ -92,7 +92,8 @@ def pitch_error(delta_deg: float) -> CameraTransform:
 
 def _config(variant: str, suite: Suite) -> PipelineConfig:
     base, _ = parse_variant(variant)
-    return PipelineConfig(variant=base, seed=suite.seed, detect_every=suite.detect_every)
+    return PipelineConfig(variant=base, seed=suite.seed, detect_every=suite.detect_every,
+                          cnn_inference=suite.cnn_inference)
 
 
 def _camera_dict(cam: CameraModel) -> dict:

@@ -10,6 +10,9 @@ A suite file is TOML::
     distance_bins_m = [[0, 30], [30, 60], [60, 100]]   # look-ahead bins [m], increasing, within 0..100
     detect_every = 1                  # road detection on every n-th frame (class-map variants), >= 1
     resolution = "640x480 camera"     # free text: the resolution the run was made at (shown in the report)
+    cnn_inference = "dense"           # cnn variants: "dense" (default; lower pyramid levels upscaled
+                                      # linearly), "dense-nearest" (exactly the patch-wise network) or
+                                      # "strided" (the fast approximate mode)
 
     [[scene]]
     path = "scenes/tiny_A.toml"       # relative to the suite file
@@ -38,12 +41,12 @@ from pathlib import Path
 
 from roadpred.bench.plugins import check_spec, is_plugin, load_method
 from roadpred.errors import ConfigError, RoadpredError
-from roadpred.pipeline import parse_variant
+from roadpred.pipeline import CNN_INFERENCE, parse_variant
 from roadpred.scene import read_toml
 
 BUILTIN_VARIANTS = ("no_optical_map", "labels", "lane_based", "cnn:<model file or topology>",
                     "python:<package.module>:<Name>")
-SUITE_KEYS = ("name", "seed", "variants", "frames", "distance_bins_m", "detect_every", "resolution")
+SUITE_KEYS = ("name", "seed", "variants", "frames", "distance_bins_m", "detect_every", "resolution", "cnn_inference")
 SCENE_KEYS = ("path", "sequence", "seed")
 TOP_KEYS = ("suite", "scene")
 _TOPOLOGY = re.compile(r"^topo-\d+-\d+-\d+$")
@@ -82,6 +85,7 @@ class Suite:
     distance_bins_m: tuple[tuple[float, float], ...] = ((0.0, 30.0), (30.0, 60.0), (60.0, 100.0))
     detect_every: int = 1
     resolution: str = ""
+    cnn_inference: str = "dense"
 
     @property
     def needs_images(self) -> bool:
@@ -103,7 +107,7 @@ class Suite:
         return {"name": self.name, "source": str(self.source), "seed": self.seed, "variants": list(self.variants),
                 "frames": "all" if self.frames is None else self.frames,
                 "distance_bins_m": [list(b) for b in self.distance_bins_m], "detect_every": self.detect_every,
-                "resolution": self.resolution,
+                "resolution": self.resolution, "cnn_inference": self.cnn_inference,
                 "scenes": [{"path": rel(s.path), "sequence": s.key, "seed": s.seed} for s in self.scenes]}
 
 
@@ -181,6 +185,10 @@ def suite_from_dict(data: dict, source: Path) -> Suite:
     resolution = head.get("resolution", "")
     if not isinstance(resolution, str):
         raise ConfigError(f"{source}: suite.resolution = {resolution!r}: expected a string")
+    cnn_inference = head.get("cnn_inference", "dense")
+    if cnn_inference not in CNN_INFERENCE:
+        raise ConfigError(f"{source}: suite.cnn_inference = {cnn_inference!r}: expected one of "
+                          f"{', '.join(CNN_INFERENCE)}")
     rows = data.get("scene")
     if not isinstance(rows, list) or not rows:
         raise ConfigError(f"{source}: expected at least one [[scene]] table with a path")
@@ -208,7 +216,7 @@ def suite_from_dict(data: dict, source: Path) -> Suite:
                  seed=_int(head.get("seed", 0), "suite.seed", source, 0), frames=frames,
                  distance_bins_m=_bins(head.get("distance_bins_m", [[0, 30], [30, 60], [60, 100]]), source),
                  detect_every=_int(head.get("detect_every", 1), "suite.detect_every", source, 1),
-                 resolution=resolution)
+                 resolution=resolution, cnn_inference=cnn_inference)
 
 
 def load_suite(path: str | Path) -> Suite:

@@ -9,9 +9,22 @@ the strided patch network is applied to whole images without losing resolution b
    block processes independently -- so the subsampling of the strided pooling is kept;
 3. **defragmentation** after the last block: the fragmentations are undone in reverse order,
    interleaving the sub-maps back into one map at the resolution of the pyramid level;
-4. **upscaling** of lower levels to level-0 resolution by nearest neighbour (level-0 pixel
-   ``(r, c)`` takes level-``l`` pixel ``(r // 2**l, c // 2**l)``, the same alignment as the
-   patch-wise path) and cropping to ``H x W``;
+4. **upscaling** of lower levels to level-0 resolution and cropping to ``H x W``, by one of two
+   modes (``upscale``):
+
+   - ``"nearest"`` (exact): level-0 pixel ``(r, c)`` takes level-``l`` pixel ``(r // 2**l,
+     c // 2**l)``, the same alignment as the patch-wise path (and training);
+   - ``"linear"``: the level's output is interpolated linearly in rows and columns between the
+     centres of those blocks (level-``l`` pixel ``u`` stands for level-0 pixels ``u 2^l .. u 2^l +
+     2^l - 1``, centre ``u 2^l + (2^l - 1) / 2``; clamped at the image edges). A coarse level then
+     no longer paints its ``2^l x 2^l`` blocks onto the class boundaries: with nearest upscaling a
+     road border crosses the image as a staircase of 4-pixel steps (level 2 of a 3-level model),
+     and its position jumps with the block grid. The block average of a linear level map is kept;
+     level 0 is unchanged. Measured on the bench's 300-frame quick sequences with the shipped model
+     (ego-lane centre 0-30 m against the trajectory, same pipeline otherwise): A 0.129 -> 0.121,
+     C 0.199 -> 0.185, E 0.417 -> 0.328 m (E's left border 0-10 m 0.50 -> 0.36 m). The pipeline,
+     ``roadpred evaluate`` and the bench use ``"linear"``; training (validation, bias tuning) and
+     the Table I study use the exact ``"nearest"``, so their committed results reproduce.
 5. the **fully connected layer as a 1x1 convolution** over the concatenated features of all levels.
 
 Before the first block each normalized level is reflect-padded by the patch margins
@@ -122,7 +135,39 @@ def dense_branch_features(blocks: nn.ModuleList, x: torch.Tensor) -> torch.Tenso
     return x
 
 
-def dense_logits(net: MultiScaleCNN, image: torch.Tensor) -> torch.Tensor:
+UPSCALE_MODES = ("nearest", "linear")
+
+
+def _linear_taps(n_out: int, n_in: int, level: int, device) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Indices ``i0, i1`` (n_out,) and weight ``w`` of ``i1`` for linear upscaling of a level-``l`` axis.
+
+    Level-``l`` pixel ``u`` stands for the level-0 pixels ``u 2^l .. u 2^l + 2^l - 1`` (the nearest
+    alignment), so its centre is ``u 2^l + (2^l - 1) / 2``; level-0 pixel ``r`` sits at the fractional
+    level coordinate ``(r - (2^l - 1) / 2) / 2^l``, clamped to the level's extent.
+    """
+    scale = 2**level
+    t = (torch.arange(n_out, device=device, dtype=torch.float64) - 0.5 * (scale - 1)) / scale
+    t = t.clamp(0.0, n_in - 1)
+    i0 = t.floor().long()
+    i1 = torch.clamp(i0 + 1, max=n_in - 1)
+    return i0, i1, (t - i0).float()
+
+
+def _upscale(level_logits: torch.Tensor, height: int, width: int, level: int, mode: str) -> torch.Tensor:
+    """Level-``l`` logits (B, 6, h_l, w_l) at level-0 resolution (B, 6, H, W)."""
+    device = level_logits.device
+    if mode == "nearest" or level == 0:
+        rows = torch.arange(height, device=device) // 2**level
+        cols = torch.arange(width, device=device) // 2**level
+        return level_logits.index_select(-2, rows).index_select(-1, cols)
+    r0, r1, wr = _linear_taps(height, level_logits.shape[-2], level, device)
+    c0, c1, wc = _linear_taps(width, level_logits.shape[-1], level, device)
+    wr, wc = wr.to(level_logits.dtype), wc.to(level_logits.dtype)
+    x = level_logits.index_select(-2, r0) * (1 - wr)[:, None] + level_logits.index_select(-2, r1) * wr[:, None]
+    return x.index_select(-1, c0) * (1 - wc) + x.index_select(-1, c1) * wc
+
+
+def dense_logits(net: MultiScaleCNN, image: torch.Tensor, *, upscale: str = "nearest") -> torch.Tensor:
     """Class logits for every pixel of whole images (dense application of the patch network).
 
     Wrap the call in ``torch.inference_mode()`` when no gradients are needed.
@@ -133,13 +178,18 @@ def dense_logits(net: MultiScaleCNN, image: torch.Tensor) -> torch.Tensor:
     image : (B, 1, H, W) float
         Intensities in [0, 1], same dtype as the network.
 
+    upscale : ``"nearest"`` or ``"linear"``
+        How lower pyramid levels reach level-0 resolution (module docstring, step 4).
+
     Returns
     -------
     (B, 6, H, W) float
-        Logits; ``[b, :, r, c]`` equals :func:`~roadpred.perception.network.patch_logits` at pixel
-        ``(r, c)`` of image ``b``.
+        Logits; with ``upscale="nearest"``, ``[b, :, r, c]`` equals
+        :func:`~roadpred.perception.network.patch_logits` at pixel ``(r, c)`` of image ``b``.
     """
     check_image(image)
+    if upscale not in UPSCALE_MODES:
+        raise ValueError(f"upscale must be one of {', '.join(UPSCALE_MODES)}, got {upscale!r}")
     topology = net.topology
     height, width = image.shape[-2:]
     levels = normalized_pyramid(image, topology.n_levels)
@@ -153,8 +203,6 @@ def dense_logits(net: MultiScaleCNN, image: torch.Tensor) -> torch.Tensor:
         features = dense_branch_features(blocks, level_input)
         h_l, w_l = level_image.shape[-2:]
         level_logits = F.conv2d(features[..., :h_l, :w_l], weight[:, level])
-        # Nearest-neighbour upscaling to level 0 and cropping to H x W in one gather.
-        rows = torch.arange(height, device=image.device) // 2**level
-        cols = torch.arange(width, device=image.device) // 2**level
-        logits = logits + level_logits.index_select(-2, rows).index_select(-1, cols)
+        # Upscaling to level 0 and cropping to H x W in one gather.
+        logits = logits + _upscale(level_logits, height, width, level, upscale)
     return logits

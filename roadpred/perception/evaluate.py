@@ -1,7 +1,8 @@
 """``roadpred evaluate``: score a model on a data set with the measures of the paper's Table I.
 
-Every frame is labelled densely (or, with ``--strided``, by the fast approximate mode) at the model's input resolution (:func:`dense_logits`, argmax of the
-logits); the confusion matrix over all frames gives MCC, ACC, IU_global, IU_road, IU_veh and IU per
+Every frame is labelled densely (or, with ``--strided``, by the fast approximate mode) at the model's input
+resolution (:func:`dense_logits`, argmax of the logits; ``--upscale linear``, the default, as the pipeline
+uses it, or ``nearest``, exactly the patch-wise network); the confusion matrix over all frames gives MCC, ACC, IU_global, IU_road, IU_veh and IU per
 class (:mod:`roadpred.perception.metrics`), with the fraction of ignored (255) pixels beside them.
 Frames are also scored per scene name (e.g. ``A_regular`` or ``train_mix.snow``), which is the
 per-weather breakdown.
@@ -32,15 +33,22 @@ from roadpred.perception.network import MultiScaleCNN
 from roadpred.perception.strided import strided_logits
 
 
-def frame_logits(net: MultiScaleCNN, dataset: RoadpredDataset, index: int, *, strided: bool = False) -> torch.Tensor:
-    """``(6, H, W)`` float32 logits of one frame (no gradients): dense, or the strided fast mode."""
+def frame_logits(net: MultiScaleCNN, dataset: RoadpredDataset, index: int, *, strided: bool = False,
+                 upscale: str = "nearest") -> torch.Tensor:
+    """``(6, H, W)`` float32 logits of one frame (no gradients): dense, or the strided fast mode.
+
+    ``upscale`` (dense only): ``"nearest"`` (exact patch-wise network; training's validation uses it)
+    or ``"linear"`` (:mod:`roadpred.perception.dense`).
+    """
     image = dataset[index]["image"][None]
     with torch.inference_mode():
-        return (strided_logits if strided else dense_logits)(net, image)[0]
+        if strided:
+            return strided_logits(net, image)[0]
+        return dense_logits(net, image, upscale=upscale)[0]
 
 
 def dataset_confusion(
-    net: MultiScaleCNN, dataset: RoadpredDataset, *, strided: bool = False
+    net: MultiScaleCNN, dataset: RoadpredDataset, *, strided: bool = False, upscale: str = "nearest"
 ) -> dict[str, tuple[np.ndarray, int]]:
     """Confusion matrices per scene name, plus ``"all"`` (``strided``: the fast approximate mode).
 
@@ -52,7 +60,7 @@ def dataset_confusion(
     out: dict[str, tuple[np.ndarray, int]] = {"all": (np.zeros((N_CLASSES, N_CLASSES), np.int64), 0)}
     for i, frame in enumerate(dataset.frames):
         truth = dataset.load_label(i)
-        pred = frame_logits(net, dataset, i, strided=strided).argmax(0).numpy()
+        pred = frame_logits(net, dataset, i, strided=strided, upscale=upscale).argmax(0).numpy()
         cm, ignored = confusion_matrix(truth, pred), count_ignored(truth)
         for key in ("all", frame.scene):
             total, n_ign = out.get(key, (np.zeros_like(cm), 0))
@@ -86,11 +94,14 @@ def collect_logits(
     return np.concatenate(logits).astype(np.float32), np.concatenate(truth)
 
 
-def evaluate(model: RoadModel | MultiScaleCNN, dataset: RoadpredDataset, *, strided: bool = False) -> dict:
+def evaluate(model: RoadModel | MultiScaleCNN, dataset: RoadpredDataset, *, strided: bool = False,
+             upscale: str = "nearest") -> dict:
     """Table I metrics of a model on a data set (at the data set's resolution).
 
     ``strided`` scores the fast approximate mode (:mod:`roadpred.perception.strided`) instead of the
-    full-resolution dense inference.
+    full-resolution dense inference; ``upscale`` is the dense inference's upscaling of the lower
+    pyramid levels (``"nearest"``: exact, as in training and the Table I study; ``"linear"``: what
+    the pipeline uses; ``roadpred evaluate`` defaults to it).
 
     Returns
     -------
@@ -108,13 +119,15 @@ def evaluate(model: RoadModel | MultiScaleCNN, dataset: RoadpredDataset, *, stri
     was_training = net.training
     net.eval()
     try:
-        groups = dataset_confusion(net, dataset, strided=strided)
+        groups = dataset_confusion(net, dataset, strided=strided, upscale=upscale)
     finally:
         net.train(was_training)
     cm, ignored = groups.pop("all")
     result = segmentation_metrics(cm, ignored)
     result["n_frames"] = len(dataset)
     result["inference"] = "strided" if strided else "dense"
+    if not strided:
+        result["upscale"] = upscale
     result["resolution"] = {"width_px": dataset.resolution[0], "height_px": dataset.resolution[1]}
     result["per_scene"] = {scene: segmentation_metrics(c, n) for scene, (c, n) in sorted(groups.items())}
     return result
@@ -141,6 +154,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="resize frames to the model's input size instead of refusing another size")
     p.add_argument("--strided", action="store_true",
                    help="score the strided fast mode (ordinary pooling, upsampled logits) instead of dense inference")
+    p.add_argument("--upscale", choices=("linear", "nearest"), default="linear",
+                   help="dense inference: upscaling of the lower pyramid levels (default linear, as the pipeline; "
+                   "nearest = exactly the patch-wise network, as in training and the Table I study)")
     p.add_argument("--out", type=Path, required=True, metavar="FILE.json")
     p.add_argument("--threads", type=int, default=None, metavar="N",
                    help="torch CPU threads (default torch's choice; 1 is much faster on a busy shared machine)")
@@ -160,7 +176,7 @@ def run(args: argparse.Namespace) -> tuple[dict, str]:
             f"{native.resolution[0]}x{native.resolution[1]}; add --resize or use a matching model"
         )
     dataset = RoadpredDataset(args.data, split=args.split, resolution=model.input_size)
-    result = evaluate(model, dataset, strided=args.strided)
+    result = evaluate(model, dataset, strided=args.strided, upscale=getattr(args, "upscale", "linear"))
     result["model"] = {"path": str(args.model) if args.model else "default", "topology": model.name,
                        "card": model.card}
     result["data"] = {"folders": [str(d) for d in args.data], "split": args.split, "seeds": dataset.seeds}

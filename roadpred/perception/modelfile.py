@@ -99,11 +99,16 @@ class RoadModel:
             )
         return image.float()
 
-    def logits(self, image: np.ndarray | torch.Tensor, *, resize: bool = False) -> torch.Tensor:
-        """Dense class logits ``(B, 6, H, W)`` at :attr:`input_size` (no gradients)."""
+    def logits(self, image: np.ndarray | torch.Tensor, *, resize: bool = False, upscale: str = "linear"
+               ) -> torch.Tensor:
+        """Dense class logits ``(B, 6, H, W)`` at :attr:`input_size` (no gradients).
+
+        ``upscale``: how the lower pyramid levels reach full resolution (``"linear"``, the default for
+        inference, or the exact patch-wise ``"nearest"``; :mod:`roadpred.perception.dense`).
+        """
         x = self.prepare(image, resize=resize)
         with torch.inference_mode():
-            return dense_logits(self.net, x)
+            return dense_logits(self.net, x, upscale=upscale)
 
 
 def save_model(path: Path | str, net: MultiScaleCNN, *, input_size: tuple[int, int], card: dict) -> None:

@@ -98,6 +98,7 @@ def _suite(tmp_path: Path, head: str, scenes: str | None = None) -> Path:
     ('variants = ["labels"]\ndistance_bins_m = [[30, 0]]', None, "distance_bins_m"),
     ('variants = ["python:my.mod"]', None, "expected python:<package.module>:<Name>"),
     ('variants = ["cnn"]', None, "needs a model"),
+    ('variants = ["labels"]\ncnn_inference = "sparse"', None, "expected one of dense, dense-nearest, strided"),
 ])
 def test_bad_suite_gives_one_line(tmp_path, head, scenes, expected) -> None:
     with pytest.raises(ConfigError) as err:
@@ -105,6 +106,16 @@ def test_bad_suite_gives_one_line(tmp_path, head, scenes, expected) -> None:
     message = str(err.value)
     assert expected in message and "\n" not in message
     assert str(tmp_path / "suite.toml") in message
+
+
+def test_cnn_inference_reaches_the_pipeline(tmp_path) -> None:
+    from roadpred.bench.runner import _config
+
+    for mode in ("dense", "dense-nearest", "strided"):
+        suite = load_suite(_suite(tmp_path, f'variants = ["labels"]\ncnn_inference = "{mode}"'))
+        assert suite.cnn_inference == mode and suite.to_dict()["cnn_inference"] == mode
+        assert _config("cnn:models/default.pt", suite).cnn_inference == mode
+    assert load_suite(_suite(tmp_path, 'variants = ["labels"]')).cnn_inference == "dense"
 
 
 def test_missing_or_wrong_model_is_refused_before_work(tmp_path) -> None:

@@ -170,6 +170,51 @@ def test_dense_equals_patchwise(name: str, n_pool: int, shape: tuple[int, int]) 
     torch.testing.assert_close(dense[batch, :, rows, cols], patch, atol=1e-4, rtol=0.0)
 
 
+# --- linear upscaling of the lower levels -----------------------------------------------------------
+
+
+def test_linear_upscale_interpolates_between_block_centres() -> None:
+    """A level map linear in (u, v) becomes linear in (r, c) at level 0, through the block centres."""
+    from roadpred.perception.dense import _upscale
+
+    for level in (1, 2, 3):
+        h_l, w_l = 6, 7
+        u = torch.arange(h_l, dtype=torch.float64)[:, None]
+        v = torch.arange(w_l, dtype=torch.float64)[None, :]
+        level_map = (2.0 * u - 0.5 * v + 1.0).expand(1, 6, h_l, w_l).contiguous()
+        scale = 2**level
+        out = _upscale(level_map, h_l * scale, w_l * scale, level, "linear")
+        r = torch.arange(h_l * scale, dtype=torch.float64)[:, None]
+        c = torch.arange(w_l * scale, dtype=torch.float64)[None, :]
+        tr = ((r - (scale - 1) / 2) / scale).clamp(0, h_l - 1)
+        tc = ((c - (scale - 1) / 2) / scale).clamp(0, w_l - 1)
+        torch.testing.assert_close(out[0, 0], 2.0 * tr - 0.5 * tc + 1.0, atol=1e-12, rtol=0.0)
+        # the block average of the interior blocks is the block's own value (nothing shifts)
+        blocks = out[0, 0].reshape(h_l, scale, w_l, scale).mean(dim=(1, 3))
+        torch.testing.assert_close(blocks[1:-1, 1:-1], level_map[0, 0, 1:-1, 1:-1], atol=1e-12, rtol=0.0)
+        nearest = _upscale(level_map, h_l * scale, w_l * scale, level, "nearest")
+        assert torch.equal(nearest[0, 0, ::scale, ::scale], level_map[0, 0])
+
+
+def test_linear_upscale_keeps_level_zero_and_single_level_networks_exact() -> None:
+    image = _image((1, 1, 40, 48), seed=5)
+    single = build_network("topo-1-3-16", generator=7)
+    multi = build_network("topo-3-3-16", generator=7)
+    with torch.inference_mode():
+        assert torch.equal(dense_logits(single, image, upscale="linear"), dense_logits(single, image))
+        lin, near = dense_logits(multi, image, upscale="linear"), dense_logits(multi, image, upscale="nearest")
+    assert lin.shape == near.shape == (1, N_CLASSES, 40, 48)
+    assert not torch.equal(lin, near)  # the lower levels are interpolated
+    # the same per-level contributions, only redistributed within about a block: close on average
+    assert (lin - near).abs().mean() < 0.5 * near.abs().mean()
+
+
+def test_unknown_upscale_mode_is_refused() -> None:
+    net = build_network("topo-2-1-16", generator=0)
+    with pytest.raises(ValueError, match="upscale must be one of nearest, linear"):
+        dense_logits(net, _image((1, 1, 16, 16), seed=0), upscale="cubic")
+
+
 # --- shapes, dtypes, bad input --------------------------------------------------------------------
 
 

@@ -213,6 +213,10 @@ def test_train_and_evaluate_commands(tiny_data, tmp_path, capsys):
         assert key in result
     assert result["n_frames"] == 4 and result["resolution"] == {"width_px": 80, "height_px": 60}
     assert "| topo-1-1-16 |" in (tmp_path / "table.md").read_text() and "tiny" in result["per_scene"]
+    assert result["inference"] == "dense" and result["upscale"] == "linear"  # the pipeline's inference
+    rc = evaluate_cli.main(["--data", str(tiny_data[2]), "--model", str(model), "--resize", "--upscale", "nearest",
+                            "--out", str(out)])
+    assert rc == 0 and json.loads(out.read_text())["upscale"] == "nearest"
     rc = evaluate_cli.main(["--data", str(tiny_data[2]), "--model", str(model), "--resize", "--strided",
                             "--out", str(out)])
     assert rc == 0 and json.loads(out.read_text())["inference"] == "strided"
