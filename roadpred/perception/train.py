@@ -471,6 +471,28 @@ def run_all(args: argparse.Namespace, on_result: Callable[[int, dict], None] | N
                            workers=args.workers, address=args.address, on_result=on_result)
 
 
+def check_model_out(out: Path) -> Path:
+    """Refuse, before any training, an ``--out`` that cannot take the model file (one-line error).
+
+    The model file and its card ``<out>.json`` are written at the end of a run that may take hours: a
+    folder given as ``--out``, or a folder that cannot be written, would lose that work.
+    """
+    out = Path(out)
+    if out.is_dir():
+        raise DataError(f"--out {out}: is a folder; give the model file to write, e.g. {out / 'model.pt'}")
+    if out.with_suffix(".json").is_dir():
+        raise DataError(f"--out {out}: its card {out.with_suffix('.json')} would replace a folder")
+    parent = out.parent
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+        probe = parent / f".{out.name}.write-test"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise DataError(f"--out {out}: its folder is not writable ({exc.strerror or exc})") from None
+    return out
+
+
 def run(args: argparse.Namespace, on_step: Callable[[int, float], None] | None = None) -> dict:
     """Execute parsed arguments: train, write the model file and ``<out>.json`` (its card); returns the card."""
     if getattr(args, "threads", None) is not None:  # the command-line edge sets torch's thread count
@@ -484,6 +506,7 @@ def run(args: argparse.Namespace, on_step: Callable[[int, float], None] | None =
         raise DataError(str(exc)) from None
     if args.resume and args.checkpoint is None:
         raise DataError("--resume needs --checkpoint")
+    check_model_out(args.out)
     train_data = RoadpredDataset(args.data, split="train", resolution=args.resolution)
     if args.val_data:
         val_data = RoadpredDataset(args.val_data, split="all", resolution=train_data.resolution)

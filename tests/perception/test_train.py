@@ -222,6 +222,24 @@ def test_train_and_evaluate_commands(tiny_data, tmp_path, capsys):
     assert rc == 0 and json.loads(out.read_text())["inference"] == "strided"
 
 
+def test_out_that_cannot_take_the_model_is_refused_before_training(tiny_data, tmp_path, capsys):
+    """A folder as --out (or an unwritable one) used to fail only when saving, after the whole training."""
+    common = ["--data", *map(str, tiny_data), "--resolution", "80x60", "--topology", "topo-1-1-16",
+              "--steps", "3", "--lr", "0.01", "--crop", "16", "--crops-per-step", "2", "--samples-per-class", "16"]
+    folder = tmp_path / "models"
+    folder.mkdir()
+    rc = train_cli.main([*common, "--out", str(folder)])
+    err = capsys.readouterr().err
+    assert rc == 2 and "is a folder" in err and str(folder / "model.pt") in err and len(err.strip().splitlines()) == 1
+    assert "step " not in err and list(folder.iterdir()) == []  # refused before any step
+    blocker = tmp_path / "file"
+    blocker.write_text("keep")
+    rc = train_cli.main([*common, "--out", str(blocker / "m.pt")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "not writable" in err and len(err.strip().splitlines()) == 1
+    assert blocker.read_text() == "keep"
+
+
 def test_adjust_biases_leaves_classes_missing_from_validation_alone():
     rng = np.random.default_rng(1)
     logits = rng.normal(size=(5000, 6))
