@@ -203,6 +203,6 @@ def dense_logits(net: MultiScaleCNN, image: torch.Tensor, *, upscale: str = "nea
         features = dense_branch_features(blocks, level_input)
         h_l, w_l = level_image.shape[-2:]
         level_logits = F.conv2d(features[..., :h_l, :w_l], weight[:, level])
-        # Upscaling to level 0 and cropping to H x W in one gather.
+        # Upscaling to level 0 and cropping to H x W (gathers along rows and columns).
         logits = logits + _upscale(level_logits, height, width, level, upscale)
     return logits

@@ -20,7 +20,7 @@ import torch
 from roadpred.errors import RoadpredError
 from roadpred.io import write_json_atomic
 from roadpred.perception.data import DataError, RoadpredDataset
-from roadpred.perception.dense import dense_logits
+from roadpred.perception.dense import UPSCALE_MODES, dense_logits
 from roadpred.perception.metrics import (
     N_CLASSES,
     confusion_matrix,
@@ -154,7 +154,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="resize frames to the model's input size instead of refusing another size")
     p.add_argument("--strided", action="store_true",
                    help="score the strided fast mode (ordinary pooling, upsampled logits) instead of dense inference")
-    p.add_argument("--upscale", choices=("linear", "nearest"), default="linear",
+    p.add_argument("--upscale", choices=UPSCALE_MODES, default="linear",
                    help="dense inference: upscaling of the lower pyramid levels (default linear, as the pipeline; "
                    "nearest = exactly the patch-wise network, as in training and the Table I study)")
     p.add_argument("--out", type=Path, required=True, metavar="FILE.json")
