@@ -9,8 +9,9 @@ Per camera frame (:meth:`RoadCoursePipeline.step`, a :class:`~roadpred.recording
 
    - ``none`` (alias ``no_optical_map``): no camera; the road course is the digital map's;
    - ``labels``: the frame's exact label image is the class map (an upper bound);
-   - ``cnn``: the argmax of a :class:`~roadpred.perception.modelfile.RoadModel`'s logits (dense or
-     strided inference) at the model's input size; the camera model is scaled to that size;
+   - ``cnn``: the argmax of a :class:`~roadpred.perception.modelfile.RoadModel`'s logits (dense
+     inference with the lower pyramid levels upscaled linearly, the exact nearest variant, or the
+     strided mode: ``cnn_inference``) at the model's input size; the camera model is scaled to that size;
    - ``lane_based``: a lane-marking detector (``roadpred.perception.lanes.LaneMarkingDetector``,
      imported when first used) gives an optical map directly, or fails (no optical map this frame);
 
