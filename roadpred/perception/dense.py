@@ -20,7 +20,7 @@ the strided patch network is applied to whole images without losing resolution b
      no longer paints its ``2^l x 2^l`` blocks onto the class boundaries: with nearest upscaling a
      road border crosses the image as a staircase of 4-pixel steps (level 2 of a 3-level model),
      and its position jumps with the block grid. The block average of a linear level map is kept;
-     level 0 is unchanged. Measured on the bench's 300-frame quick sequences with the shipped model
+     level 0 is unchanged. Measured on the bench's 300-frame quick sequences with the default model of the time (topo-3-3-16)
      (ego-lane centre 0-30 m against the trajectory, same pipeline otherwise): A 0.129 -> 0.121,
      C 0.199 -> 0.185, E 0.417 -> 0.328 m (E's left border 0-10 m 0.50 -> 0.36 m). The pipeline,
      ``roadpred evaluate`` and the bench use ``"linear"``; training (validation, bias tuning) and
