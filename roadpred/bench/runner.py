@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import os
 import sys
 import time
 from collections.abc import Callable
@@ -375,9 +376,36 @@ def load_sequence(out: Path, key: str, fingerprint: str) -> SequenceRun | None:
                        confusion=doc.get("confusion", {}))
 
 
+@dataclass(frozen=True)
+class _SequenceTask:
+    """One sequence for a worker process (:func:`_run_sequence_task`): everything picklable."""
+
+    entry: object
+    suite: Suite
+    models: dict
+    backend: str
+
+
+def _run_sequence_task(task: _SequenceTask) -> SequenceRun:
+    """Worker side of ``run_suite(..., workers > 1)``: load the suite's plugins here, run one sequence."""
+    return run_sequence(task.entry, task.suite, task.models, methods=load_methods(task.suite), backend=task.backend)
+
+
+def check_workers(workers: object) -> int:
+    """``workers`` if it is an integer >= 1, else a one-line RoadpredError."""
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise RoadpredError(f"--workers {workers!r}: expected an integer >= 1 (sequences run in parallel)")
+    return workers
+
+
+def default_workers() -> int:
+    """Worker processes ``roadpred bench`` uses by default: one per CPU (one thread each)."""
+    return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
+
+
 def run_suite(suite: Suite, out: Path, *, models: dict | None = None, model_override: Path | None = None,
               camera_transform: CameraTransform | None = None, show_progress: bool | None = None,
-              backend: str = "egl", resume: bool = False) -> dict:
+              backend: str = "egl", resume: bool = False, workers: int = 1) -> dict:
     """Run ``suite`` into ``out`` (module docstring); returns the results document.
 
     ``models`` (``{variant: RoadModel}``) skips :func:`~roadpred.bench.suite.preflight`'s loading;
@@ -385,29 +413,45 @@ def run_suite(suite: Suite, out: Path, *, models: dict | None = None, model_over
     ``out/sequences/``; with ``resume`` a saved sequence whose :func:`sequence_fingerprint` matches is
     reloaded instead of rerun (the results are identical either way). A ``camera_transform`` run
     never saves or resumes.
+
+    ``workers > 1`` runs the sequences in that many spawned worker processes
+    (:func:`roadpred.parallel.run_tasks`), each pinned to ``cpus // workers`` threads (torch, OpenCV,
+    llvmpipe) with its own renderer; progress then counts sequences, not frames. The results are the
+    same as with one process (tested); a ``camera_transform`` run always stays in this process.
     """
     from tqdm import tqdm
 
     out = Path(out)
+    check_workers(workers)
     loaded = preflight(suite, out, model_override) if models is None else models
     methods = load_methods(suite)
     t0 = time.perf_counter()
-    runs = []
     disable = not sys.stderr.isatty() if show_progress is None else not show_progress
     cache = camera_transform is None
     ids = model_ids(loaded, suite, model_override, from_files=models is None) if cache else {}
     ids |= {v: _source_sha(m) for v, m in methods.items()}
-    with tqdm(desc=f"bench {suite.name}", unit="frame", disable=disable) as bar:
+    fps = {entry.key: sequence_fingerprint(suite, entry, ids) if cache else "" for entry in suite.scenes}
+    done: dict[str, SequenceRun] = {}
+    if cache and resume:
         for entry in suite.scenes:
-            bar.set_postfix_str(entry.key)
-            fp = sequence_fingerprint(suite, entry, ids) if cache else ""
-            run = load_sequence(out, entry.key, fp) if (cache and resume) else None
-            if run is None:
+            run = load_sequence(out, entry.key, fps[entry.key])
+            if run is not None:
+                done[entry.key] = run
+    todo = [entry for entry in suite.scenes if entry.key not in done]
+    parallel = workers > 1 and len(todo) > 1 and camera_transform is None
+    if parallel:
+        _run_parallel(todo, suite, loaded, out, fps, done, backend=backend, workers=workers,
+                      disable_progress=disable, cache=cache)
+    else:
+        with tqdm(desc=f"bench {suite.name}", unit="frame", disable=disable) as bar:
+            for entry in todo:
+                bar.set_postfix_str(entry.key)
                 run = run_sequence(entry, suite, loaded, methods=methods, camera_transform=camera_transform,
                                    progress=bar, backend=backend)
                 if cache:
-                    save_sequence(out, run, fp)
-            runs.append(run)
+                    save_sequence(out, run, fps[entry.key])
+                done[entry.key] = run
+    runs = [done[entry.key] for entry in suite.scenes]
     results = results_document(suite, runs)
     write_json_atomic(out / "config.json", suite.to_dict() | {"camera_transform": camera_transform is not None})
     write_json_atomic(out / "curves.json", {
@@ -418,9 +462,41 @@ def run_suite(suite: Suite, out: Path, *, models: dict | None = None, model_over
         if r.overlay_image is not None and not cache:
             write_bytes_atomic(out / "overlays" / f"{r.key}.png", _png(r.overlay_image))
     write_json_atomic(out / "timings.json", {"total_s": round(time.perf_counter() - t0, 3),
+                                             "workers": min(workers, len(todo)) if parallel else 1,
                                              "sequences": {r.key: r.timings for r in runs}})
     write_json_atomic(out / "results.json", results)
     return results
+
+
+def _run_parallel(todo: list, suite: Suite, models: dict, out: Path, fps: dict, done: dict, *, backend: str,
+                  workers: int, disable_progress: bool, cache: bool) -> None:
+    """Run the ``todo`` sequences in worker processes; each is saved as soon as it finishes."""
+    from tqdm import tqdm
+
+    from roadpred.parallel import TaskError, run_tasks
+
+    cpus = default_workers()
+    workers = min(workers, len(todo))
+    tasks = [_SequenceTask(entry, suite, models, backend) for entry in todo]
+    failed: list[str] = []
+    with tqdm(desc=f"bench {suite.name} ({workers} workers)", unit="sequence", total=len(todo),
+              disable=disable_progress) as bar:
+
+        def finished(index: int, result) -> None:
+            key = todo[index].key
+            if isinstance(result, TaskError):
+                failed.append(f"sequence {key}: {result.kind}: {result.message}")
+            else:
+                if cache:
+                    save_sequence(out, result, fps[key])
+                done[key] = result
+            bar.set_postfix_str(key)
+            bar.update(1)
+
+        run_tasks(_run_sequence_task, tasks, backend="processes", workers=workers,
+                  threads_per_worker=max(1, cpus // workers), on_result=finished)
+    if failed:
+        raise RoadpredError("; ".join(failed))
 
 
 # --------------------------------------------------------------------------------------------- CLI
@@ -456,6 +532,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="reuse the sequences DIR already holds from an identical run (same suite, scenes, code)")
     p.add_argument("--no-report", action="store_true", help="skip report.md and its figures")
     p.add_argument("--backend", choices=("egl", "osmesa"), default="egl", help="GL backend of the renderer")
+    p.add_argument("--workers", type=int, default=None, metavar="K",
+                   help="sequences run in parallel in K processes, each with CPUs / K threads (default: one per "
+                   f"CPU, here {default_workers()}); 1 runs them one after another in this process")
     return p
 
 
@@ -468,7 +547,9 @@ def main(argv=None) -> int:
         suite = with_methods(load_suite(args.suite), args.method)
         out = args.out if args.out is not None else Path("reports") / suite.name
         baseline = gate.load_baseline(args.check) if args.check is not None else None
-        results = run_suite(suite, out, model_override=args.model, backend=args.backend, resume=args.resume)
+        workers = check_workers(args.workers) if args.workers is not None else default_workers()
+        results = run_suite(suite, out, model_override=args.model, backend=args.backend, resume=args.resume,
+                            workers=workers)
         if not args.no_report:
             from roadpred.bench.report import write_report
 
@@ -492,5 +573,5 @@ if __name__ == "__main__":  # pragma: no cover
     raise SystemExit(main())
 
 
-__all__ = ["SequenceRun", "build_parser", "with_methods", "load_sequence", "main", "pitch_error", "results_document", "run_sequence",
+__all__ = ["SequenceRun", "build_parser", "check_workers", "default_workers", "with_methods", "load_sequence", "main", "pitch_error", "results_document", "run_sequence",
            "run_suite", "save_sequence", "sequence_fingerprint", "summary_table"]

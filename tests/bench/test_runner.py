@@ -45,11 +45,38 @@ def test_tiny_suite_matches_its_baseline(tiny_run) -> None:
     assert "timings" not in json.dumps(results)
 
 
-def test_tiny_suite_is_deterministic(tiny_run, tmp_path) -> None:
+def test_tiny_suite_is_deterministic_in_parallel_workers_too(tiny_run, tmp_path) -> None:
+    """A second run, its two sequences in two spawned worker processes: byte-identical outputs."""
     out, _ = tiny_run
-    run_suite(load_suite(TINY), tmp_path, show_progress=False)
+    run_suite(load_suite(TINY), tmp_path, show_progress=False, workers=2)
     assert (tmp_path / "results.json").read_bytes() == (out / "results.json").read_bytes()
     assert (tmp_path / "curves.json").read_bytes() == (out / "curves.json").read_bytes()
+    assert sorted(p.name for p in (tmp_path / "sequences").glob("*.json")) == ["A.json", "D.json"]
+
+
+def test_cnn_variant_in_worker_processes_matches_one_process(tmp_path) -> None:
+    """The CNN (one torch thread per worker) gives the same class maps and courses as in this process."""
+    pytest.importorskip("torch")
+    from roadpred.perception.modelfile import save_model
+    from roadpred.perception.network import build_network
+
+    model = tmp_path / "untrained.pt"
+    save_model(model, build_network("topo-2-1-16", generator=3), input_size=(160, 120), card={})
+    scenes = "".join(f'[[scene]]\npath = "{(ROOT / "bench" / "scenes" / n).as_posix()}"\nsequence = "{k}"\n'
+                     for k, n in (("A", "tiny_A.toml"), ("D", "tiny_D.toml")))
+    path = _suite(tmp_path, f'variants = ["no_optical_map", "cnn:{model.as_posix()}"]\nframes = 11', scenes)
+    one = run_suite(load_suite(path), tmp_path / "one", show_progress=False, workers=1)
+    two = run_suite(load_suite(path), tmp_path / "two", show_progress=False, workers=2)
+    assert set(one["road_course"]) == {"A", "D"}
+    assert (tmp_path / "one" / "results.json").read_bytes() == (tmp_path / "two" / "results.json").read_bytes()
+    assert one == two
+
+
+def test_bad_workers_is_one_line(tmp_path, capsys) -> None:
+    assert bench_main(["--suite", str(TINY), "--out", str(tmp_path / "o"), "--workers", "0"]) == 2
+    err = capsys.readouterr().err
+    assert "--workers 0: expected an integer >= 1" in err and err.count("\n") == 1
+    assert not (tmp_path / "o").exists()
 
 
 def test_resume_reuses_finished_sequences(tiny_run, tmp_path) -> None:

@@ -1,0 +1,85 @@
+"""Time the bench with its sequences one after another in one process against parallel worker processes.
+
+Usage::
+
+    .venv/bin/python bench/perf_workers.py [--suite bench/quick.toml] [--sequences A B] [--frames 100] \\
+        [--workers 2] [--markdown reports/quick/perf_workers.md]
+
+Runs a cut of ``--suite`` (the named sequences, ``--frames`` camera frames each, every variant) twice
+in this one invocation, on the same machine, back to back: ``run_suite(..., workers=1)`` (this process,
+torch's default thread count) and ``run_suite(..., workers=K)`` (K spawned workers, CPUs / K threads
+each), into temporary folders. Reports both wall times, their ratio, the per-frame render and CNN times
+each run recorded, and whether the two ``results.json`` are byte-identical (they must be).
+
+Why this exists: on this 2-core machine the dense CNN gains only ~1.3x from a second torch thread and
+the llvmpipe rasterizer little more, so two sequences side by side, one thread each, use the cores
+better than one sequence on two threads. With 5 equal sequences and 2 workers the last round runs one
+sequence alone, so the whole quick suite gains less than this 2-sequence cut.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+from roadpred.bench.runner import default_workers, run_suite
+from roadpred.bench.suite import load_suite
+
+
+def _stage_ms(timings: dict) -> tuple[float, float]:
+    """Mean render and CNN-detection ms per frame over the sequences of one timings.json."""
+    seqs = timings["sequences"].values()
+    render = [s["render_ms_per_frame"] for s in seqs]
+    cnn = [v["detection"] for s in seqs for k, v in s["stage_ms_per_frame"].items() if k.startswith("cnn:")]
+    return sum(render) / len(render), (sum(cnn) / len(cnn) if cnn else float("nan"))
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--suite", type=Path, default=Path("bench/quick.toml"))
+    p.add_argument("--sequences", nargs="+", default=["A", "B"])
+    p.add_argument("--frames", type=int, default=100)
+    p.add_argument("--workers", type=int, default=default_workers())
+    p.add_argument("--markdown", type=Path, default=None)
+    args = p.parse_args(argv)
+    suite = load_suite(args.suite)
+    scenes = tuple(e for e in suite.scenes if e.key in args.sequences)
+    if len(scenes) != len(args.sequences):
+        raise SystemExit(f"--sequences {args.sequences}: the suite has {[e.key for e in suite.scenes]}")
+    suite = replace(suite, scenes=scenes, frames=args.frames)
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for workers in (1, args.workers):
+            out = Path(tmp) / f"w{workers}"
+            start = time.perf_counter()
+            run_suite(suite, out, show_progress=False, workers=workers)
+            wall = time.perf_counter() - start
+            render, cnn = _stage_ms(json.loads((out / "timings.json").read_text()))
+            rows.append({"workers": workers, "wall_s": wall, "render_ms": render, "cnn_ms": cnn,
+                         "results": (out / "results.json").read_bytes()})
+    one, many = rows
+    identical = one["results"] == many["results"]
+    lines = [f"`bench/perf_workers.py`: {args.suite}, sequences {' '.join(args.sequences)}, {args.frames} frames each, "
+             f"all its variants; {os.cpu_count()} CPUs ({platform.machine()}), one invocation, runs back to back.", "",
+             "| workers | threads each | wall s | render ms/frame | CNN ms/frame |", "| --- | --- | --- | --- | --- |"]
+    for r in rows:
+        threads = "torch default" if r["workers"] == 1 else str(max(1, default_workers() // r["workers"]))
+        lines.append(f"| {r['workers']} | {threads} | {r['wall_s']:.1f} | {r['render_ms']:.0f} | {r['cnn_ms']:.0f} |")
+    lines += ["", f"Speed-up {one['wall_s'] / many['wall_s']:.2f}x; results.json byte-identical: "
+              f"{'yes' if identical else 'NO'}."]
+    text = "\n".join(lines) + "\n"
+    print(text, end="")
+    if args.markdown is not None:
+        args.markdown.parent.mkdir(parents=True, exist_ok=True)
+        args.markdown.write_text(text, encoding="utf-8")
+    return 0 if identical else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
