@@ -223,6 +223,9 @@ def test_shipped_suites_load_and_full_names_all_twenty_topologies(tmp_path, monk
     assert quick.frames >= 300 and full.frames is None  # None: every frame
     assert {f"cnn:{n}" for n in all_topology_names()} <= set(full.variants)
     assert {"no_optical_map", "labels", "lane_based"} <= set(full.variants)
+    timing = load_suite(ROOT / "bench" / "full_timing.toml")  # the full suite's timing cut
+    assert timing.variants == full.variants and timing.frames == 10
+    assert [e.key for e in timing.scenes] == ["A", "B"] and timing.scenes == full.scenes[:2]
     monkeypatch.chdir(ROOT)
     if (ROOT / "models" / "topo-1-1-16.pt").exists():
         pytest.skip("models/topo-*.pt trained here (roadpred train --all --out models/)")
