@@ -223,6 +223,10 @@ def test_shipped_suites_load_and_full_names_all_twenty_topologies(tmp_path, monk
     assert quick.frames >= 300 and full.frames is None  # None: every frame
     assert {f"cnn:{n}" for n in all_topology_names()} <= set(full.variants)
     assert {"no_optical_map", "labels", "lane_based"} <= set(full.variants)
+    reseeded = load_suite(ROOT / "bench" / "quick_reseeded.toml")  # quick on other worlds
+    assert reseeded.variants == quick.variants and reseeded.frames == quick.frames
+    assert [(e.path, e.key) for e in reseeded.scenes] == [(e.path, e.key) for e in quick.scenes]
+    assert [e.seed for e in reseeded.scenes] == [777001, 777002, 777003, 777004, 777005]
     timing = load_suite(ROOT / "bench" / "full_timing.toml")  # the full suite's timing cut
     assert timing.variants == full.variants and timing.frames == 10
     assert [e.key for e in timing.scenes] == ["A", "B"] and timing.scenes == full.scenes[:2]
