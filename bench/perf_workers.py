@@ -30,6 +30,7 @@ from pathlib import Path
 
 from roadpred.bench.runner import default_workers, run_suite
 from roadpred.bench.suite import load_suite
+from roadpred.parallel import usable_cpus
 
 
 def _stage_ms(timings: dict) -> tuple[float, float]:
@@ -69,7 +70,7 @@ def main(argv: list[str] | None = None) -> int:
              f"all its variants; {os.cpu_count()} CPUs ({platform.machine()}), one invocation, runs back to back.", "",
              "| workers | threads each | wall s | render ms/frame | CNN ms/frame |", "| --- | --- | --- | --- | --- |"]
     for r in rows:
-        threads = "torch default" if r["workers"] == 1 else str(max(1, default_workers() // r["workers"]))
+        threads = "torch default" if r["workers"] == 1 else str(max(1, usable_cpus() // r["workers"]))
         lines.append(f"| {r['workers']} | {threads} | {r['wall_s']:.1f} | {r['render_ms']:.0f} | {r['cnn_ms']:.0f} |")
     lines += ["", f"Speed-up {one['wall_s'] / many['wall_s']:.2f}x; results.json byte-identical: "
               f"{'yes' if identical else 'NO'}."]

@@ -68,6 +68,13 @@ def check_backend(backend: str) -> str:
     return backend
 
 
+def usable_cpus() -> int:
+    """CPUs this process may run on (its affinity mask where the OS has one, else the CPU count), >= 1."""
+    if hasattr(os, "sched_getaffinity"):
+        return max(1, len(os.sched_getaffinity(0)))
+    return max(1, os.cpu_count() or 1)
+
+
 def thread_env(threads: int) -> dict[str, str]:
     """The environment that pins a worker to ``threads`` threads (:data:`THREAD_ENV`)."""
     return dict.fromkeys(THREAD_ENV, str(int(threads)))
@@ -353,4 +360,4 @@ def _run_ray(fn, tasks, done, workers, address, threads, max_tasks) -> None:
 
 
 __all__ = ["BACKENDS", "CONNECT_TIMEOUT_S", "THREAD_ENV", "TaskError", "check_address", "check_backend",
-           "run_tasks", "thread_env"]
+           "run_tasks", "thread_env", "usable_cpus"]

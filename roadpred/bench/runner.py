@@ -28,7 +28,6 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
-import os
 import sys
 import time
 from collections.abc import Callable
@@ -399,8 +398,10 @@ def check_workers(workers: object) -> int:
 
 
 def default_workers() -> int:
-    """Worker processes ``roadpred bench`` uses by default: one per CPU (one thread each)."""
-    return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
+    """Worker processes ``roadpred bench`` uses by default: one per usable CPU (one thread each)."""
+    from roadpred.parallel import usable_cpus
+
+    return usable_cpus()
 
 
 def run_suite(suite: Suite, out: Path, *, models: dict | None = None, model_override: Path | None = None,
@@ -473,9 +474,9 @@ def _run_parallel(todo: list, suite: Suite, models: dict, out: Path, fps: dict, 
     """Run the ``todo`` sequences in worker processes; each is saved as soon as it finishes."""
     from tqdm import tqdm
 
-    from roadpred.parallel import TaskError, run_tasks
+    from roadpred.parallel import TaskError, run_tasks, usable_cpus
 
-    cpus = default_workers()
+    cpus = usable_cpus()
     workers = min(workers, len(todo))
     tasks = [_SequenceTask(entry, suite, models, backend) for entry in todo]
     failed: list[str] = []
