@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import platform
 import tempfile
 import time
@@ -67,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
     one, many = rows
     identical = one["results"] == many["results"]
     lines = [f"`bench/perf_workers.py`: {args.suite}, sequences {' '.join(args.sequences)}, {args.frames} frames each, "
-             f"all its variants; {os.cpu_count()} CPUs ({platform.machine()}), one invocation, runs back to back.", "",
+             f"all its variants; {usable_cpus()} CPUs ({platform.machine()}), one invocation, runs back to back.", "",
              "| workers | threads each | wall s | render ms/frame | CNN ms/frame |", "| --- | --- | --- | --- | --- |"]
     for r in rows:
         threads = "torch default" if r["workers"] == 1 else str(max(1, usable_cpus() // r["workers"]))

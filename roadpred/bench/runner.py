@@ -439,10 +439,10 @@ def run_suite(suite: Suite, out: Path, *, models: dict | None = None, model_over
             if run is not None:
                 done[entry.key] = run
     todo = [entry for entry in suite.scenes if entry.key not in done]
-    parallel = workers > 1 and len(todo) > 1 and camera_transform is None
-    if parallel:
-        _run_parallel(todo, suite, loaded, out, fps, done, backend=backend, workers=workers,
-                      disable_progress=disable, cache=cache)
+    used_workers = 1
+    if workers > 1 and len(todo) > 1 and camera_transform is None:
+        used_workers = _run_parallel(todo, suite, loaded, out, fps, done, backend=backend, workers=workers,
+                                     disable_progress=disable, cache=cache)
     else:
         with tqdm(desc=f"bench {suite.name}", unit="frame", disable=disable) as bar:
             for entry in todo:
@@ -463,15 +463,17 @@ def run_suite(suite: Suite, out: Path, *, models: dict | None = None, model_over
         if r.overlay_image is not None and not cache:
             write_bytes_atomic(out / "overlays" / f"{r.key}.png", _png(r.overlay_image))
     write_json_atomic(out / "timings.json", {"total_s": round(time.perf_counter() - t0, 3),
-                                             "workers": min(workers, len(todo)) if parallel else 1,
+                                             "workers": used_workers,
                                              "sequences": {r.key: r.timings for r in runs}})
     write_json_atomic(out / "results.json", results)
     return results
 
 
 def _run_parallel(todo: list, suite: Suite, models: dict, out: Path, fps: dict, done: dict, *, backend: str,
-                  workers: int, disable_progress: bool, cache: bool) -> None:
-    """Run the ``todo`` sequences in worker processes; each is saved as soon as it finishes."""
+                  workers: int, disable_progress: bool, cache: bool) -> int:
+    """Run the ``todo`` sequences in worker processes; each is saved as soon as it finishes.
+
+    Returns the number of workers used (at most one per sequence)."""
     from tqdm import tqdm
 
     from roadpred.parallel import TaskError, run_tasks, usable_cpus
@@ -498,6 +500,7 @@ def _run_parallel(todo: list, suite: Suite, models: dict, out: Path, fps: dict, 
                   threads_per_worker=max(1, cpus // workers), on_result=finished)
     if failed:
         raise RoadpredError("; ".join(failed))
+    return workers
 
 
 # --------------------------------------------------------------------------------------------- CLI

@@ -52,6 +52,8 @@ def test_tiny_suite_is_deterministic_in_parallel_workers_too(tiny_run, tmp_path)
     assert (tmp_path / "results.json").read_bytes() == (out / "results.json").read_bytes()
     assert (tmp_path / "curves.json").read_bytes() == (out / "curves.json").read_bytes()
     assert sorted(p.name for p in (tmp_path / "sequences").glob("*.json")) == ["A.json", "D.json"]
+    assert json.loads((tmp_path / "timings.json").read_text())["workers"] == 2
+    assert json.loads((out / "timings.json").read_text())["workers"] == 1
 
 
 def test_cnn_variant_in_worker_processes_matches_one_process(tmp_path) -> None:
