@@ -3,18 +3,20 @@
 Usage::
 
     .venv/bin/python bench/perf_workers.py [--suite bench/quick.toml] [--sequences A B] [--frames 100] \\
-        [--workers 2] [--markdown reports/quick/perf_workers.md]
+        [--workers 2 [K ...]] [--markdown reports/quick/perf_workers.md]
 
 Runs a cut of ``--suite`` (the named sequences, ``--frames`` camera frames each, every variant) twice
-in this one invocation, on the same machine, back to back: ``run_suite(..., workers=1)`` (this process,
-torch's default thread count) and ``run_suite(..., workers=K)`` (K spawned workers, CPUs / K threads
-each), into temporary folders. Reports both wall times, their ratio, the per-frame render and CNN times
-each run recorded, and whether the two ``results.json`` are byte-identical (they must be).
+or more in this one invocation, on the same machine, back to back: ``run_suite(..., workers=1)`` (this
+process, torch's default thread count), then ``run_suite(..., workers=K)`` for each K given (K spawned
+workers, max(1, CPUs // K) threads each), into temporary folders. Reports the wall times, each one's
+speed-up over the one-process run, the per-frame render and CNN times each run recorded, and whether
+all ``results.json`` are byte-identical (they must be).
 
 Why this exists: on this 2-core machine the dense CNN gains only ~1.3x from a second torch thread and
 the llvmpipe rasterizer little more, so two sequences side by side, one thread each, use the cores
 better than one sequence on two threads. With 5 equal sequences and 2 workers the last round runs one
-sequence alone, so the whole quick suite gains less than this 2-sequence cut.
+sequence alone while the other core idles; more workers than CPUs (time-shared cores) remove that
+round: ``--sequences A B C D E --workers 2 5`` measures it.
 """
 
 from __future__ import annotations
@@ -45,7 +47,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--suite", type=Path, default=Path("bench/quick.toml"))
     p.add_argument("--sequences", nargs="+", default=["A", "B"])
     p.add_argument("--frames", type=int, default=100)
-    p.add_argument("--workers", type=int, default=default_workers())
+    p.add_argument("--workers", type=int, nargs="+", default=[default_workers()])
     p.add_argument("--markdown", type=Path, default=None)
     args = p.parse_args(argv)
     suite = load_suite(args.suite)
@@ -55,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
     suite = replace(suite, scenes=scenes, frames=args.frames)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        for workers in (1, args.workers):
+        for workers in (1, *args.workers):
             out = Path(tmp) / f"w{workers}"
             start = time.perf_counter()
             run_suite(suite, out, show_progress=False, workers=workers)
@@ -63,16 +65,17 @@ def main(argv: list[str] | None = None) -> int:
             render, cnn = _stage_ms(json.loads((out / "timings.json").read_text()))
             rows.append({"workers": workers, "wall_s": wall, "render_ms": render, "cnn_ms": cnn,
                          "results": (out / "results.json").read_bytes()})
-    one, many = rows
-    identical = one["results"] == many["results"]
+    one = rows[0]
+    identical = all(r["results"] == one["results"] for r in rows)
     lines = [f"`bench/perf_workers.py`: {args.suite}, sequences {' '.join(args.sequences)}, {args.frames} frames each, "
              f"all its variants; {usable_cpus()} CPUs ({platform.machine()}), one invocation, runs back to back.", "",
-             "| workers | threads each | wall s | render ms/frame | CNN ms/frame |", "| --- | --- | --- | --- | --- |"]
+             "| workers | threads each | wall s | speed-up | render ms/frame | CNN ms/frame |",
+             "| --- | --- | --- | --- | --- | --- |"]
     for r in rows:
         threads = "torch default" if r["workers"] == 1 else str(max(1, usable_cpus() // r["workers"]))
-        lines.append(f"| {r['workers']} | {threads} | {r['wall_s']:.1f} | {r['render_ms']:.0f} | {r['cnn_ms']:.0f} |")
-    lines += ["", f"Speed-up {one['wall_s'] / many['wall_s']:.2f}x; results.json byte-identical: "
-              f"{'yes' if identical else 'NO'}."]
+        lines.append(f"| {r['workers']} | {threads} | {r['wall_s']:.1f} | {one['wall_s'] / r['wall_s']:.2f}x "
+                     f"| {r['render_ms']:.0f} | {r['cnn_ms']:.0f} |")
+    lines += ["", f"results.json byte-identical in all runs: {'yes' if identical else 'NO'}."]
     text = "\n".join(lines) + "\n"
     print(text, end="")
     if args.markdown is not None:

@@ -397,11 +397,38 @@ def check_workers(workers: object) -> int:
     return workers
 
 
-def default_workers() -> int:
-    """Worker processes ``roadpred bench`` uses by default: one per usable CPU (one thread each)."""
+def rounds_makespan(sequences: int, workers: int, cpus: int) -> float:
+    """Wall time of ``sequences`` equal sequences on ``workers`` one-thread workers sharing ``cpus`` cores.
+
+    In units of one sequence's time alone on a core: the sequences go out in rounds of ``workers``; a
+    round of ``k`` takes ``max(1, k / cpus)`` (more workers than cores share them). A model, not a
+    measurement: it leaves out set-up and contention (``bench/perf_workers.py`` measures those).
+    """
+    total, left = 0.0, sequences
+    while left > 0:
+        k = min(workers, left)
+        total += max(1.0, k / cpus)
+        left -= k
+    return total
+
+
+def default_workers(sequences: int | None = None) -> int:
+    """Worker processes ``roadpred bench`` uses by default.
+
+    One per usable CPU; with the number of ``sequences`` known, the count in ``[cpus, min(sequences,
+    2 x cpus)]`` with the shortest :func:`rounds_makespan`, the fewest on a tie. Five sequences on two
+    cores get three workers: two workers would run the fifth sequence alone while one core idles
+    (model: 3 rounds against 2.5). Never more than ``sequences``.
+    """
     from roadpred.parallel import usable_cpus
 
-    return usable_cpus()
+    cpus = usable_cpus()
+    if sequences is None:
+        return cpus
+    if sequences <= cpus:
+        return max(1, sequences)
+    candidates = range(cpus, min(sequences, 2 * cpus) + 1)
+    return min(candidates, key=lambda w: (rounds_makespan(sequences, w, cpus), w))
 
 
 def run_suite(suite: Suite, out: Path, *, models: dict | None = None, model_override: Path | None = None,
@@ -416,7 +443,7 @@ def run_suite(suite: Suite, out: Path, *, models: dict | None = None, model_over
     never saves or resumes.
 
     ``workers > 1`` runs the sequences in that many spawned worker processes
-    (:func:`roadpred.parallel.run_tasks`), each pinned to ``cpus // workers`` threads (torch, OpenCV,
+    (:func:`roadpred.parallel.run_tasks`), each pinned to ``max(1, cpus // workers)`` threads (torch, OpenCV,
     llvmpipe) with its own renderer; progress then counts sequences, not frames. The results are the
     same as with one process (tested); a ``camera_transform`` run always stays in this process.
     """
@@ -537,8 +564,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-report", action="store_true", help="skip report.md and its figures")
     p.add_argument("--backend", choices=("egl", "osmesa"), default="egl", help="GL backend of the renderer")
     p.add_argument("--workers", type=int, default=None, metavar="K",
-                   help="sequences run in parallel in K processes, each with CPUs / K threads (default: one per "
-                   f"CPU, here {default_workers()}); 1 runs them one after another in this process")
+                   help="sequences run in parallel in K processes, each with max(1, CPUs / K) threads (default: "
+                   f"one per CPU, here {default_workers()}, or a few more when that leaves no core idle in the last "
+                   "round: 3 for 5 sequences on 2 CPUs); 1 runs them one after another in this process")
     return p
 
 
@@ -551,7 +579,7 @@ def main(argv=None) -> int:
         suite = with_methods(load_suite(args.suite), args.method)
         out = args.out if args.out is not None else Path("reports") / suite.name
         baseline = gate.load_baseline(args.check) if args.check is not None else None
-        workers = check_workers(args.workers) if args.workers is not None else default_workers()
+        workers = check_workers(args.workers) if args.workers is not None else default_workers(len(suite.scenes))
         results = run_suite(suite, out, model_override=args.model, backend=args.backend, resume=args.resume,
                             workers=workers)
         if not args.no_report:
@@ -577,5 +605,5 @@ if __name__ == "__main__":  # pragma: no cover
     raise SystemExit(main())
 
 
-__all__ = ["SequenceRun", "build_parser", "check_workers", "default_workers", "with_methods", "load_sequence", "main", "pitch_error", "results_document", "run_sequence",
+__all__ = ["SequenceRun", "build_parser", "check_workers", "default_workers", "rounds_makespan", "with_methods", "load_sequence", "main", "pitch_error", "results_document", "run_sequence",
            "run_suite", "save_sequence", "sequence_fingerprint", "summary_table"]
