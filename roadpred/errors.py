@@ -14,3 +14,14 @@ class RoadpredError(Exception):
 
 class ConfigError(RoadpredError, ValueError):
     """A scene, mix or suite file that cannot be used as written."""
+
+
+def positive_int(label: str, value: object, why: str = "") -> int:
+    """``value`` if it is an integer >= 1 (not a bool), else a one-line RoadpredError.
+
+    ``label`` names the setting as the user wrote it (``"--workers"``, ``"workers ="``); ``why``, if
+    given, is added in brackets: ``--workers 0: expected an integer >= 1 (sequences run in parallel)``.
+    """
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise RoadpredError(f"{label} {value!r}: expected an integer >= 1" + (f" ({why})" if why else ""))
+    return value

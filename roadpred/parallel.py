@@ -41,7 +41,7 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from roadpred.errors import RoadpredError
+from roadpred.errors import RoadpredError, positive_int
 
 BACKENDS = ("sequential", "processes", "ray")
 #: environment variables that pin a worker's thread pools (llvmpipe: LP_NUM_THREADS)
@@ -108,8 +108,7 @@ def _call(fn: Callable, task: Any, index: int, threads: int | None) -> tuple[boo
 def _check_args(workers: int, threads_per_worker: int, max_tasks_per_worker: int) -> None:
     for name, value in (("workers", workers), ("threads_per_worker", threads_per_worker),
                         ("max_tasks_per_worker", max_tasks_per_worker)):
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-            raise RoadpredError(f"{name} = {value!r}: expected an integer >= 1")
+        positive_int(f"{name} =", value)
 
 
 def run_tasks(fn: Callable[[Any], Any], tasks: Sequence[Any], *, backend: str = "sequential", workers: int = 1,

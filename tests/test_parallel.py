@@ -86,3 +86,12 @@ def test_unreachable_address_is_refused_before_any_task():
     assert "\n" not in str(err.value) and calls == []
     with pytest.raises(RoadpredError, match="expected host:port"):
         check_address("nonsense")
+
+
+@pytest.mark.parametrize("value", [0, -3, 1.5, "2", True, None])
+def test_positive_int_refuses_what_is_not_a_count(value):
+    from roadpred.errors import positive_int
+
+    with pytest.raises(RoadpredError, match=r"^--workers .*: expected an integer >= 1 \(sequences\)$"):
+        positive_int("--workers", value, "sequences")
+    assert positive_int("workers =", 3) == 3

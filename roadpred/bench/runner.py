@@ -41,7 +41,7 @@ from roadpred.bench.metrics import bin_key, frame_errors, method_summary
 from roadpred.bench.plugins import as_course, is_plugin, needs_images
 from roadpred.bench.sources import frames_from_suite, sequence_info_from_suite
 from roadpred.bench.suite import Suite, check_variant, load_methods, load_suite, preflight, variant_base
-from roadpred.errors import RoadpredError
+from roadpred.errors import RoadpredError, positive_int
 from roadpred.io import write_bytes_atomic, write_json_atomic
 from roadpred.perception.metrics import N_CLASSES
 from roadpred.pipeline import STAGES, PipelineConfig, RoadCoursePipeline, parse_variant
@@ -391,10 +391,8 @@ def _run_sequence_task(task: _SequenceTask) -> SequenceRun:
 
 
 def check_workers(workers: object) -> int:
-    """``workers`` if it is an integer >= 1, else a one-line RoadpredError."""
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise RoadpredError(f"--workers {workers!r}: expected an integer >= 1 (sequences run in parallel)")
-    return workers
+    """``workers`` if it is an integer >= 1, else a one-line RoadpredError naming ``--workers``."""
+    return positive_int("--workers", workers, "sequences run in parallel")
 
 
 def rounds_makespan(sequences: int, workers: int, cpus: int) -> float:

@@ -49,7 +49,7 @@ from roadpred.bench.metrics import bin_key
 from roadpred.bench.sweepfile import Sweep, load_sweep
 from roadpred.errors import RoadpredError
 from roadpred.io import write_bytes_atomic, write_json_atomic
-from roadpred.parallel import BACKENDS, TaskError, check_address, check_backend, run_tasks
+from roadpred.parallel import BACKENDS, TaskError, check_address, check_backend, run_tasks, usable_cpus
 
 META_COLUMNS = ("task", "point", "varied")
 RESULT_COLUMNS = ("pipeline", "seed", "status", "frames", "failure_rate")
@@ -364,8 +364,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("sweep", type=Path, metavar="SWEEP.toml", help="sweep file (e.g. bench/sweeps/weather.toml)")
     p.add_argument("--backend", default="processes", metavar="|".join(BACKENDS),
                    help="sequential (debugging), processes (local pool; default) or ray")
-    p.add_argument("--workers", type=_positive, default=os.cpu_count() or 1, metavar="K",
-                   help="parallel workers (default: the CPU count); with --address the most tasks in flight")
+    p.add_argument("--workers", type=_positive, default=usable_cpus(), metavar="K",
+                   help="parallel workers (default: the CPUs this process may use); with --address the most tasks in flight")
     p.add_argument("--threads-per-worker", type=_positive, default=1, metavar="T",
                    help="threads per worker: torch, BLAS, OpenCV, llvmpipe (default 1)")
     p.add_argument("--max-tasks-per-worker", type=_positive, default=1, metavar="N",
