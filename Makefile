@@ -32,7 +32,7 @@ test-slow: setup
 	$(BIN)/python -m pytest -q -m slow
 
 # The main job: previews of A-E, then the quick bench suite with the shipped default model
-# (models/default.pt) into reports/quick (about 7 minutes here).
+# (models/default.pt) into reports/quick (8-10 minutes here, by the shared host's speed).
 SUITE ?= bench/quick.toml
 bench: setup
 	$(BIN)/roadpred preview --all-sequences --out reports/preview
