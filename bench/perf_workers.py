@@ -29,9 +29,9 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from roadpred.bench.runner import default_workers, run_suite
+from roadpred.bench.runner import run_suite
 from roadpred.bench.suite import load_suite
-from roadpred.parallel import usable_cpus
+from roadpred.parallel import default_workers, usable_cpus
 
 
 def _stage_ms(timings: dict) -> tuple[float, float]:

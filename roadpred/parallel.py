@@ -105,6 +105,38 @@ def _call(fn: Callable, task: Any, index: int, threads: int | None) -> tuple[boo
         return False, TaskError(index, type(exc).__name__, _one_line(exc))
 
 
+def rounds_makespan(tasks: int, workers: int, cpus: int) -> float:
+    """Wall time of ``tasks`` equal tasks on ``workers`` one-thread workers sharing ``cpus`` cores.
+
+    In units of one task's time alone on a core: the tasks go out in rounds of ``workers``; a round of
+    ``k`` takes ``max(1, k / cpus)`` (more workers than cores share them). A model, not a measurement:
+    it leaves out set-up and contention (``bench/perf_workers.py`` measures those for the bench).
+    """
+    total, left = 0.0, tasks
+    while left > 0:
+        k = min(workers, left)
+        total += max(1.0, k / cpus)
+        left -= k
+    return total
+
+
+def default_workers(tasks: int | None = None) -> int:
+    """Worker processes for ``tasks`` equal one-thread tasks (``roadpred bench``'s default: its sequences).
+
+    One per usable CPU; with the number of ``tasks`` known, the count in ``[cpus, min(tasks, 2 x cpus)]``
+    with the shortest :func:`rounds_makespan`, the fewest on a tie. Five tasks on two cores get three
+    workers: two would run the fifth task alone while one core idles (model: 3 rounds against 2.5).
+    Never more than ``tasks``.
+    """
+    cpus = usable_cpus()
+    if tasks is None:
+        return cpus
+    if tasks <= cpus:
+        return max(1, tasks)
+    candidates = range(cpus, min(tasks, 2 * cpus) + 1)
+    return min(candidates, key=lambda w: (rounds_makespan(tasks, w, cpus), w))
+
+
 def _check_args(workers: int, threads_per_worker: int, max_tasks_per_worker: int) -> None:
     for name, value in (("workers", workers), ("threads_per_worker", threads_per_worker),
                         ("max_tasks_per_worker", max_tasks_per_worker)):
@@ -359,4 +391,4 @@ def _run_ray(fn, tasks, done, workers, address, threads, max_tasks) -> None:
 
 
 __all__ = ["BACKENDS", "CONNECT_TIMEOUT_S", "THREAD_ENV", "TaskError", "check_address", "check_backend",
-           "run_tasks", "thread_env", "usable_cpus"]
+           "default_workers", "rounds_makespan", "run_tasks", "thread_env", "usable_cpus"]

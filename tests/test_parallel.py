@@ -9,7 +9,7 @@ import socket
 import pytest
 
 from roadpred.errors import RoadpredError
-from roadpred.parallel import BACKENDS, TaskError, check_address, run_tasks
+from roadpred.parallel import BACKENDS, TaskError, check_address, default_workers, rounds_makespan, run_tasks
 
 
 def square_or_fail(x: int) -> int:
@@ -95,3 +95,21 @@ def test_positive_int_refuses_what_is_not_a_count(value):
     with pytest.raises(RoadpredError, match=r"^--workers .*: expected an integer >= 1 \(sequences\)$"):
         positive_int("--workers", value, "sequences")
     assert positive_int("workers =", 3) == 3
+
+
+def test_rounds_makespan_counts_shared_cores() -> None:
+    assert rounds_makespan(5, 2, 2) == 3.0  # A B | C D | E alone, one core idle
+    assert rounds_makespan(5, 3, 2) == 2.5  # A B C on two cores (1.5), then D E
+    assert rounds_makespan(5, 5, 2) == 2.5
+    assert rounds_makespan(4, 4, 2) == 2.0
+    assert rounds_makespan(1, 1, 2) == 1.0
+
+
+@pytest.mark.parametrize(("cpus", "sequences", "expected"), [
+    (2, None, 2), (2, 1, 1), (2, 2, 2), (2, 3, 3), (2, 5, 3), (2, 10, 2), (2, 6, 2), (4, 5, 5), (1, 5, 1),
+])
+def test_default_workers_leaves_no_core_idle_in_the_last_round(monkeypatch, cpus, sequences, expected) -> None:
+    import roadpred.parallel
+
+    monkeypatch.setattr(roadpred.parallel, "usable_cpus", lambda: cpus)
+    assert default_workers(sequences) == expected

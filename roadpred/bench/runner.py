@@ -43,6 +43,7 @@ from roadpred.bench.sources import frames_from_suite, sequence_info_from_suite
 from roadpred.bench.suite import Suite, check_variant, load_methods, load_suite, preflight, variant_base
 from roadpred.errors import RoadpredError, positive_int
 from roadpred.io import write_bytes_atomic, write_json_atomic
+from roadpred.parallel import default_workers
 from roadpred.perception.metrics import N_CLASSES
 from roadpred.pipeline import STAGES, PipelineConfig, RoadCoursePipeline, parse_variant
 from roadpred.sensors.camera import CameraModel
@@ -395,40 +396,6 @@ def check_workers(workers: object) -> int:
     return positive_int("--workers", workers, "sequences run in parallel")
 
 
-def rounds_makespan(sequences: int, workers: int, cpus: int) -> float:
-    """Wall time of ``sequences`` equal sequences on ``workers`` one-thread workers sharing ``cpus`` cores.
-
-    In units of one sequence's time alone on a core: the sequences go out in rounds of ``workers``; a
-    round of ``k`` takes ``max(1, k / cpus)`` (more workers than cores share them). A model, not a
-    measurement: it leaves out set-up and contention (``bench/perf_workers.py`` measures those).
-    """
-    total, left = 0.0, sequences
-    while left > 0:
-        k = min(workers, left)
-        total += max(1.0, k / cpus)
-        left -= k
-    return total
-
-
-def default_workers(sequences: int | None = None) -> int:
-    """Worker processes ``roadpred bench`` uses by default.
-
-    One per usable CPU; with the number of ``sequences`` known, the count in ``[cpus, min(sequences,
-    2 x cpus)]`` with the shortest :func:`rounds_makespan`, the fewest on a tie. Five sequences on two
-    cores get three workers: two workers would run the fifth sequence alone while one core idles
-    (model: 3 rounds against 2.5). Never more than ``sequences``.
-    """
-    from roadpred.parallel import usable_cpus
-
-    cpus = usable_cpus()
-    if sequences is None:
-        return cpus
-    if sequences <= cpus:
-        return max(1, sequences)
-    candidates = range(cpus, min(sequences, 2 * cpus) + 1)
-    return min(candidates, key=lambda w: (rounds_makespan(sequences, w, cpus), w))
-
-
 def run_suite(suite: Suite, out: Path, *, models: dict | None = None, model_override: Path | None = None,
               camera_transform: CameraTransform | None = None, show_progress: bool | None = None,
               backend: str = "egl", resume: bool = False, workers: int = 1) -> dict:
@@ -603,5 +570,5 @@ if __name__ == "__main__":  # pragma: no cover
     raise SystemExit(main())
 
 
-__all__ = ["SequenceRun", "build_parser", "check_workers", "default_workers", "rounds_makespan", "with_methods", "load_sequence", "main", "pitch_error", "results_document", "run_sequence",
+__all__ = ["SequenceRun", "build_parser", "check_workers", "with_methods", "load_sequence", "main", "pitch_error", "results_document", "run_sequence",
            "run_suite", "save_sequence", "sequence_fingerprint", "summary_table"]

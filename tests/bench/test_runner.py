@@ -81,27 +81,6 @@ def test_bad_workers_is_one_line(tmp_path, capsys) -> None:
     assert not (tmp_path / "o").exists()
 
 
-def test_rounds_makespan_counts_shared_cores() -> None:
-    from roadpred.bench.runner import rounds_makespan
-
-    assert rounds_makespan(5, 2, 2) == 3.0  # A B | C D | E alone, one core idle
-    assert rounds_makespan(5, 3, 2) == 2.5  # A B C on two cores (1.5), then D E
-    assert rounds_makespan(5, 5, 2) == 2.5
-    assert rounds_makespan(4, 4, 2) == 2.0
-    assert rounds_makespan(1, 1, 2) == 1.0
-
-
-@pytest.mark.parametrize(("cpus", "sequences", "expected"), [
-    (2, None, 2), (2, 1, 1), (2, 2, 2), (2, 3, 3), (2, 5, 3), (2, 10, 2), (2, 6, 2), (4, 5, 5), (1, 5, 1),
-])
-def test_default_workers_leaves_no_core_idle_in_the_last_round(monkeypatch, cpus, sequences, expected) -> None:
-    import roadpred.parallel
-    from roadpred.bench.runner import default_workers
-
-    monkeypatch.setattr(roadpred.parallel, "usable_cpus", lambda: cpus)
-    assert default_workers(sequences) == expected
-
-
 def test_resume_reuses_finished_sequences(tiny_run, tmp_path) -> None:
     import shutil
 
