@@ -3,7 +3,7 @@
 Usage::
 
     .venv/bin/python bench/perf_workers.py [--suite bench/quick.toml] [--sequences A B] [--frames 100] \\
-        [--workers 2 [K ...]] [--markdown reports/quick/perf_workers.md]
+        [--workers K [K ...]] [--markdown reports/quick/perf_workers.md]
 
 Runs a cut of ``--suite`` (the named sequences, ``--frames`` camera frames each, every variant) twice
 or more in this one invocation, on the same machine, back to back: ``run_suite(..., workers=1)`` (this
@@ -47,9 +47,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--suite", type=Path, default=Path("bench/quick.toml"))
     p.add_argument("--sequences", nargs="+", default=["A", "B"])
     p.add_argument("--frames", type=int, default=100)
-    p.add_argument("--workers", type=int, nargs="+", default=[default_workers()])
+    p.add_argument("--workers", type=int, nargs="+", default=None,
+                   help="worker counts to time (default: the bench's own default for these sequences)")
     p.add_argument("--markdown", type=Path, default=None)
     args = p.parse_args(argv)
+    if args.workers is None:
+        args.workers = [default_workers(len(args.sequences))]
     suite = load_suite(args.suite)
     scenes = tuple(e for e in suite.scenes if e.key in args.sequences)
     if len(scenes) != len(args.sequences):
