@@ -144,6 +144,8 @@ def _free_port() -> int:
     ((), ("--backend", "dask"), "allowed: sequential, processes, ray"),
     ((), ("--backend", "ray", "--address", "127.0.0.1:{port}"), "no Ray cluster answers"),
     ((), ("--address", "127.0.0.1:{port}"), "only --backend ray"),
+    ((), ("--workers", "0"), "--workers 0: expected an integer >= 1"),
+    ((), ("--max-tasks-per-worker", "-2"), "--max-tasks-per-worker -2: expected an integer >= 1"),
 ])
 def test_bad_input_is_one_line_before_any_task(tmp_path, capsys, edit, extra, message):
     text = SWEEP.replace(*edit) if edit else SWEEP

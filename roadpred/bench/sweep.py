@@ -47,7 +47,7 @@ from typing import Any
 from roadpred import __version__
 from roadpred.bench.metrics import bin_key
 from roadpred.bench.sweepfile import Sweep, load_sweep
-from roadpred.errors import RoadpredError
+from roadpred.errors import RoadpredError, positive_int
 from roadpred.io import write_bytes_atomic, write_json_atomic
 from roadpred.parallel import BACKENDS, TaskError, check_address, check_backend, run_tasks, usable_cpus
 
@@ -346,16 +346,6 @@ def previous_runs(out: Path) -> list[dict]:
 
 
 # ------------------------------------------------------------------------------------------------ CLI
-def _positive(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected an integer >= 1") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{value}: expected an integer >= 1")
-    return value
-
-
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="roadpred sweep",
@@ -364,11 +354,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("sweep", type=Path, metavar="SWEEP.toml", help="sweep file (e.g. bench/sweeps/weather.toml)")
     p.add_argument("--backend", default="processes", metavar="|".join(BACKENDS),
                    help="sequential (debugging), processes (local pool; default) or ray")
-    p.add_argument("--workers", type=_positive, default=usable_cpus(), metavar="K",
+    p.add_argument("--workers", type=int, default=usable_cpus(), metavar="K",
                    help="parallel workers (default: the CPUs this process may use); with --address the most tasks in flight")
-    p.add_argument("--threads-per-worker", type=_positive, default=1, metavar="T",
+    p.add_argument("--threads-per-worker", type=int, default=1, metavar="T",
                    help="threads per worker: torch, BLAS, OpenCV, llvmpipe (default 1)")
-    p.add_argument("--max-tasks-per-worker", type=_positive, default=1, metavar="N",
+    p.add_argument("--max-tasks-per-worker", type=int, default=1, metavar="N",
                    help="tasks a worker process runs before a fresh one replaces it (default 1)")
     p.add_argument("--address", default=None, metavar="ADDR",
                    help="ray: join this cluster (host:port, ray://host:port, auto); default: a local instance")
@@ -385,6 +375,8 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         check_backend(args.backend)
+        for flag in ("workers", "threads_per_worker", "max_tasks_per_worker"):
+            positive_int("--" + flag.replace("_", "-"), getattr(args, flag))
         sweep = load_sweep(args.sweep)
         out = args.out if args.out is not None else Path("reports") / "sweeps" / sweep.name
         timings = run_sweep(sweep, out, backend=args.backend, workers=args.workers, address=args.address,
