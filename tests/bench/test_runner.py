@@ -222,7 +222,10 @@ def test_shipped_suites_load_and_full_names_all_twenty_topologies(tmp_path, monk
     quick, full = load_suite(ROOT / "bench" / "quick.toml"), load_suite(ROOT / "bench" / "full.toml")
     keys = ["A", "B", "C", "D", "E"]
     assert [e.key for e in quick.scenes] == keys and [e.key for e in full.scenes] == keys
-    assert quick.frames >= 300 and full.frames is None  # None: every frame
+    assert quick.frames is None and full.frames is None  # None: every frame (whole sequences)
+    reference = json.loads((ROOT / "reports" / "quick" / "results.json").read_text(encoding="utf-8"))
+    assert reference["suite"] == "quick" and sorted(reference["road_course"]) == keys
+    assert all(run["frames"] >= 300 for seq in reference["road_course"].values() for run in seq.values())
     assert {f"cnn:{n}" for n in all_topology_names()} <= set(full.variants)
     assert {"no_optical_map", "labels", "lane_based"} <= set(full.variants)
     reseeded = load_suite(ROOT / "bench" / "quick_reseeded.toml")  # quick on other worlds
