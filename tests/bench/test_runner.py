@@ -232,6 +232,12 @@ def test_shipped_suites_load_and_full_names_all_twenty_topologies(tmp_path, monk
     assert reseeded.variants == quick.variants and reseeded.frames == quick.frames
     assert [(e.path, e.key) for e in reseeded.scenes] == [(e.path, e.key) for e in quick.scenes]
     assert [e.seed for e in reseeded.scenes] == [777001, 777002, 777003, 777004, 777005]
+    second = load_suite(ROOT / "bench" / "quick_reseeded_b.toml")  # a second set of other worlds
+    assert (second.variants, second.frames, second.detect_every) == (quick.variants, quick.frames, quick.detect_every)
+    assert [e.seed for e in second.scenes] == [888001, 888002, 888003, 888004, 888005]
+    ten_hz = load_suite(ROOT / "bench" / "quick_whole_10hz.toml")  # quick with detection on every frame
+    assert quick.detect_every == 2 and ten_hz.detect_every == 1
+    assert ten_hz.scenes == quick.scenes and ten_hz.variants == quick.variants and ten_hz.frames is None
     timing = load_suite(ROOT / "bench" / "full_timing.toml")  # the full suite's timing cut
     assert timing.variants == full.variants and timing.frames == 10
     assert [e.key for e in timing.scenes] == ["A", "B"] and timing.scenes == full.scenes[:2]
