@@ -3,10 +3,10 @@
 Usage::
 
     .venv/bin/python bench/map_shape_conflict.py [--scenes A B C D E] [--noise-m 2.0 1.0 0.5 0.25]
-                                                 [--window-m 30] [--json OUT.json]
+                                                 [--window-m 30] [--offset-sigma-m S] [--json OUT.json]
 
 The map database's shape points (``roadpred/sensors/mapdb.py``, the scene's own map stream; only
-``noise_m`` replaced) are interpolated by the digital map's Hermite spline, as the pipeline does. Against
+``noise_m`` replaced, and ``offset_sigma_m`` with ``--offset-sigma-m``) are interpolated by the digital map's Hermite spline, as the pipeline does. Against
 the true centreline (ground truth: bench only), per scene and shape-point noise:
 
 * ``kappa signal``: std of the true curvature along the drive, smoothed over 30 m [1/m] -- the only
