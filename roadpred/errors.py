@@ -25,3 +25,21 @@ def positive_int(label: str, value: object, why: str = "") -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < 1:
         raise RoadpredError(f"{label} {value!r}: expected an integer >= 1" + (f" ({why})" if why else ""))
     return value
+
+
+#: what a name that becomes a file or folder name may look like (scene, suite, sweep, method keys)
+PATH_NAME_RULE = "letters, digits, '_', '-' and '.', not starting with '.' or '-', at most 100 characters"
+
+
+def check_path_name(label: str, name: object) -> str:
+    """``name`` if it is safe as one file or folder name, else a one-line RoadpredError.
+
+    One rule for every name that becomes a path (:data:`PATH_NAME_RULE`): no ``.`` or ``..``, no path
+    separators, no leading dot (hidden files) or dash (read as an option), nothing but ``[A-Za-z0-9_.-]``.
+    ``label`` names the setting as the user wrote it (``"[scene] name"``, ``"suite name"``).
+    """
+    import re
+
+    if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,99}", name):
+        raise RoadpredError(f"{label} {name!r}: not usable as a file name; allowed: {PATH_NAME_RULE}")
+    return name
