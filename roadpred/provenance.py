@@ -51,12 +51,10 @@ def _versions() -> dict[str, str]:
     return out
 
 
-@functools.lru_cache(maxsize=1)
-def code_fingerprint() -> str:
-    """sha256 (hex) over the package's sources, the lock (in a checkout) and the numeric libraries' versions.
-
-    Computed once per process (the sources do not change under a running process)."""
-    root = _package_root()
+def fingerprint_of(root: Path) -> str:
+    """sha256 (hex) of the package tree at ``root`` (its ``*.py`` files), ``root/../requirements.lock`` if
+    present, and the numeric libraries' versions: what :func:`code_fingerprint` computes for this package."""
+    root = Path(root)
     h = hashlib.sha256()
     for rel in source_files(root):
         data = (root / rel).read_bytes()
@@ -65,6 +63,13 @@ def code_fingerprint() -> str:
     h.update(b"lock\0" + (hashlib.sha256(lock.read_bytes()).digest() if lock.is_file() else b"none"))
     h.update(json.dumps(_versions(), sort_keys=True).encode())
     return h.hexdigest()
+
+
+@functools.lru_cache(maxsize=1)
+def code_fingerprint() -> str:
+    """:func:`fingerprint_of` the installed ``roadpred`` package, computed once per process (the sources
+    do not change under a running process)."""
+    return fingerprint_of(_package_root())
 
 
 def content_checksum(doc: dict) -> str:
@@ -89,4 +94,4 @@ def checksum_ok(doc: object) -> bool:
 
 
 __all__ = ["CHECKSUM_KEY", "NUMERIC_DISTRIBUTIONS", "checksum_ok", "code_fingerprint", "content_checksum",
-           "source_files", "with_checksum"]
+           "fingerprint_of", "source_files", "with_checksum"]

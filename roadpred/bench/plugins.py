@@ -13,7 +13,10 @@ hands a method the truth.
 is exactly the built-in variants': where the method's course is invalid the digital map's course
 from the bench's own localization (the ``no_optical_map`` course) counts instead, failures give the
 failure rate. The module must be importable (installed, or under the current directory, which
-:func:`load_method` puts on ``sys.path``). ``examples/yaw_rate_course.py`` is a worked example.
+:func:`load_method` appends to the *end* of ``sys.path``, so a stray file there such as ``pyrender.py``
+never shadows an installed package). A method that raises (at import, when built, in ``reset`` or
+``step``) stops the run with one line naming the variant, the frame and the error.
+``examples/yaw_rate_course.py`` is a worked example.
 """
 
 from __future__ import annotations
@@ -27,7 +30,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from roadpred.errors import ConfigError
+from roadpred.errors import ConfigError, RoadpredError, one_line
 from roadpred.recording import FrameInput, SequenceInfo
 
 SPEC = re.compile(r"^python:([A-Za-z_][\w]*(?:\.[A-Za-z_][\w]*)*):([A-Za-z_]\w*)$")
@@ -74,23 +77,36 @@ def load_method(spec: str, source: Path | str = "<suite>") -> RoadCourseMethod:
     """Import and build the method of ``spec``; one-line ConfigError when it cannot be used."""
     module_name, attr = check_spec(spec, source)
     cwd = str(Path.cwd())
-    if cwd not in sys.path:
-        sys.path.insert(0, cwd)
+    if cwd not in sys.path and "" not in sys.path:
+        sys.path.append(cwd)  # last: installed packages always win over files in the working folder
     try:
         module = importlib.import_module(module_name)
     except ImportError as exc:
         raise ConfigError(f"{source}: variant {spec!r}: cannot import {module_name} ({exc})") from None
+    except Exception as exc:  # noqa: BLE001 - a user's module that fails at import (SyntaxError, raise): one line
+        where = f" (line {exc.lineno})" if isinstance(exc, SyntaxError) and exc.lineno else ""
+        raise ConfigError(f"{source}: variant {spec!r}: importing {module_name} failed{where} "
+                          f"({type(exc).__name__}: {one_line(exc)})") from None
     factory = getattr(module, attr, None)
     if factory is None or not callable(factory):
         raise ConfigError(f"{source}: variant {spec!r}: {module_name} has no class or factory {attr!r}")
     try:
         method = factory()
     except Exception as exc:  # a user's constructor: report it in one line
-        raise ConfigError(f"{source}: variant {spec!r}: {attr}() failed ({type(exc).__name__}: {exc})") from None
+        raise ConfigError(f"{source}: variant {spec!r}: {attr}() failed ({type(exc).__name__}: {one_line(exc)})") from None
     if not isinstance(method, RoadCourseMethod):
         raise ConfigError(f"{source}: variant {spec!r}: {attr}() has no reset(info, lookahead_m) and "
                           "step(frame) methods (see roadpred.bench.plugins)")
     return method
+
+
+def call_method(variant: str, what: str, fn, *args):
+    """``fn(*args)`` of a user's method; any exception becomes one RoadpredError line naming ``variant``
+    and ``what`` (``"step() on frame 12 of A"``), instead of a traceback."""
+    try:
+        return fn(*args)
+    except Exception as exc:  # noqa: BLE001 - a user's code: report it in one line, stop the run
+        raise RoadpredError(f"variant {variant}: {what} raised {type(exc).__name__}: {one_line(exc)}") from None
 
 
 def needs_images(method: object) -> bool:

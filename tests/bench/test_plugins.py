@@ -99,3 +99,70 @@ def test_method_option_refuses_bad_methods_in_one_line(tmp_path, monkeypatch, ca
     assert main(args) == 2
     err = capsys.readouterr().err
     assert expected in err and err.count("\n") == 1
+
+
+def _plugin_dir(tmp_path: Path, source: str, name: str = "userplug") -> Path:
+    folder = tmp_path / "work"
+    folder.mkdir(exist_ok=True)
+    (folder / f"{name}.py").write_text(source)
+    return folder
+
+
+def test_working_folder_never_shadows_installed_packages(tmp_path, monkeypatch) -> None:
+    """A stray ``json.py`` in the working folder must not be imported in place of the standard library
+    when a plugin from that folder is loaded (the folder goes to the end of sys.path, not the front)."""
+    import sys
+
+    folder = _plugin_dir(tmp_path, "import json\n\nclass M:\n    needs_images = False\n"
+                         "    def reset(self, info, lookahead_m):\n        pass\n"
+                         "    def step(self, frame):\n        return None\n"
+                         "    SOURCE = json.__file__\n")
+    (folder / "pyrender.py").write_text("raise SystemExit('stray pyrender.py was imported')\n")
+    (folder / "cv2.py").write_text("raise SystemExit('stray cv2.py was imported')\n")
+    monkeypatch.chdir(folder)
+    monkeypatch.setattr(sys, "path", [p for p in sys.path if p not in ("", str(folder))])
+    method = load_method("python:userplug:M", "suite.toml")
+    assert sys.path.index(str(folder)) == len(sys.path) - 1
+    assert Path(type(method).SOURCE).parent != folder
+    import importlib
+
+    monkeypatch.delitem(sys.modules, "cv2", raising=False)
+    assert Path(importlib.import_module("cv2").__file__).parent != folder
+
+
+@pytest.mark.parametrize(("source", "expected"), [
+    ("def broken(:\n", "importing userplug failed (line 1) (SyntaxError"),
+    ("raise RuntimeError('no licence file')\n", "importing userplug failed (RuntimeError: no licence file)"),
+    ("class M:\n    def __init__(self):\n        raise KeyError('x')\n", "M() failed (KeyError"),
+])
+def test_plugin_failing_at_import_or_build_is_one_line(tmp_path, monkeypatch, source, expected) -> None:
+    import sys
+
+    monkeypatch.chdir(_plugin_dir(tmp_path, source))
+    monkeypatch.delitem(sys.modules, "userplug", raising=False)
+    monkeypatch.setattr(sys, "path", list(sys.path))
+    with pytest.raises(ConfigError, match=re.escape(expected)) as err:
+        load_method("python:userplug:M", "suite.toml")
+    assert "\n" not in str(err.value)
+
+
+def test_plugin_raising_on_a_frame_is_one_line_naming_frame(tmp_path, monkeypatch, capsys) -> None:
+    """With --workers 1 the method runs in this process: its exception on frame 3 becomes one line, exit 2."""
+    import sys
+
+    from roadpred.cli import main
+
+    source = ("import numpy as np\n\nclass M:\n    needs_images = False\n"
+              "    def reset(self, info, lookahead_m):\n        self.n = 0\n        self.m = len(lookahead_m)\n"
+              "    def step(self, frame):\n        self.n += 1\n"
+              "        if self.n == 4:\n            raise ZeroDivisionError('boom on purpose')\n"
+              "        return np.zeros(self.m), np.ones(self.m, bool)\n")
+    folder = _plugin_dir(tmp_path, source, "raiseplug")
+    suite = _suite(tmp_path, ["python:raiseplug:M"])
+    monkeypatch.chdir(folder)
+    monkeypatch.delitem(sys.modules, "raiseplug", raising=False)
+    monkeypatch.setattr(sys, "path", list(sys.path))
+    code = main(["bench", "--suite", str(suite), "--out", str(tmp_path / "out"), "--workers", "1", "--no-report"])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and "Traceback" not in err
+    assert "python:raiseplug:M: step() on frame 3 of A raised ZeroDivisionError: boom on purpose" in err
