@@ -7,11 +7,15 @@ nothing already written is lost (outputs are written to temporary names and rena
 from __future__ import annotations
 
 import argparse
+import contextlib
+import signal
 import sys
+import threading
+from collections.abc import Iterator
 from pathlib import Path
 
 from roadpred import __version__
-from roadpred.errors import RoadpredError
+from roadpred.errors import RoadpredError, Terminated, check_path_name, describe_os_error, one_line
 
 #: the five evaluation sequences of the paper, as shipped scene files
 SEQUENCES = ("A_regular", "B_wet", "C_rain", "D_snow", "E_bad_markings")
@@ -102,6 +106,8 @@ def build_parser() -> argparse.ArgumentParser:
         ("evaluate", "roadpred.perception.evaluate", "MCC, ACC and IU (the paper's Table I columns) of a model on a data set"),
         ("bench", "roadpred.bench.runner", "run a bench suite: Table II analog, figures, AR overlays, regression gate"),
         ("sweep", "roadpred.bench.sweep", "scenario sweep (weather, markings, traffic, map/GPS) on processes or Ray"),
+        ("gate", "roadpred.bench.gate", "regression gate: compare a results.json with a baseline (exit 1 naming "
+         "each regression)"),
     ):
         sub.add_parser(name, help=text, add_help=False, description=f"{text}; see `roadpred {name} --help`")
         DELEGATED[name] = module
@@ -127,6 +133,7 @@ def _cmd_generate(args: argparse.Namespace) -> int:
 
 def _cmd_preview(args: argparse.Namespace) -> int:
     from roadpred.bench.preview import contact_sheet, png, render_frames
+    from roadpred.bench.suite import check_out_dir
     from roadpred.io import write_atomic, write_bytes_atomic, write_json_atomic
     from roadpred.scene import load_scene
     from roadpred.world.plot import plot_world
@@ -141,16 +148,20 @@ def _cmd_preview(args: argparse.Namespace) -> int:
     names = [s.name for s in scenes]
     if len(set(names)) != len(names):
         raise RoadpredError(f"preview: scene names must be distinct, got {', '.join(names)}")
-    sheet_rows = []
-    for scene in scenes:
-        world = build_world(scene, args.seed)
+    check_out_dir(args.out)
+    # every world is built and every frame id checked before anything is written: a bad id in the
+    # last scene must not leave the earlier scenes' files replaced
+    worlds = [build_world(scene, args.seed) for scene in scenes]
+    for scene, world in zip(scenes, worlds, strict=True):
         bad = [f for f in args.frame_ids if f >= world.n_frames]
         if bad:
             raise RoadpredError(
                 f"--frame-ids {','.join(map(str, bad))}: out of range for {scene.name}, which has frames "
                 f"0..{world.n_frames - 1}"
             )
-        out = args.out if len(scenes) == 1 else args.out / scene.name
+    sheet_rows = []
+    for scene, world in zip(scenes, worlds, strict=True):
+        out = args.out if len(scenes) == 1 else check_out_dir(args.out / check_path_name("[scene] name", scene.name))
         summary = world.summary()
         summary["frames"] = {
             str(f): {"t_s": round(float(world.frame_times_s[f]), 6),
@@ -173,26 +184,79 @@ def _cmd_preview(args: argparse.Namespace) -> int:
     return 0
 
 
+@contextlib.contextmanager
+def _signals() -> Iterator[None]:
+    """While a command runs: SIGTERM and SIGHUP raise :class:`~roadpred.errors.Terminated` (so every
+    ``finally`` stops workers and removes temporary files), and SIGXFSZ is ignored so that a file-size
+    limit makes the write fail with ``OSError`` (one line) instead of killing the process mid-file.
+    Only in the main thread (signal handlers cannot be set elsewhere); restored afterwards."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def terminate(signum, _frame):
+        signal.signal(signum, signal.SIG_IGN)  # a second signal must not interrupt the clean-up
+        raise Terminated(signum)
+
+    wanted = {signal.SIGTERM: terminate}
+    if hasattr(signal, "SIGHUP"):
+        wanted[signal.SIGHUP] = terminate
+    if hasattr(signal, "SIGXFSZ"):
+        wanted[signal.SIGXFSZ] = signal.SIG_IGN
+    saved = {sig: signal.signal(sig, handler) for sig, handler in wanted.items()}
+    try:
+        yield
+    finally:
+        for sig, handler in saved.items():
+            signal.signal(sig, handler)
+
+
+def _fail(message: str, code: int = 2) -> int:
+    sys.stderr.write(f"roadpred: error: {message}\n")
+    return code
+
+
+def run_guarded(command) -> int:
+    """Run ``command()`` (returns an exit status) as the command line does: the one entry point that
+    turns every user-facing failure into one line on stderr and an exit status, never a traceback.
+
+    * :class:`~roadpred.errors.RoadpredError` (bad file, key, value, flag): its line, exit 2;
+    * ``OSError`` (missing or unreadable file, read-only or full disk, file-size limit, a folder where a
+      file belongs): the path and the reason, exit 2;
+    * ``UnicodeDecodeError`` (a binary or non-UTF-8 input file that slipped through): exit 2;
+    * Ctrl-C: ``roadpred: interrupted``, exit 130; SIGTERM / SIGHUP: ``roadpred: terminated``, exit
+      128 + signal. Finished records stay on disk for ``--resume`` (every file is written under a
+      temporary name and renamed).
+    """
+    with _signals():
+        try:
+            return int(command() or 0)
+        except RoadpredError as exc:
+            return _fail(one_line(exc))
+        except Terminated as exc:
+            sys.stderr.write(f"roadpred: terminated by signal {exc.signum}; finished records are kept "
+                             "(rerun with --resume)\n")
+            return 128 + exc.signum
+        except KeyboardInterrupt:
+            sys.stderr.write("roadpred: interrupted; finished records are kept (rerun with --resume)\n")
+            return 130
+        except UnicodeDecodeError as exc:
+            return _fail(f"an input file is not UTF-8 text ({one_line(exc)})")
+        except OSError as exc:
+            return _fail(describe_os_error(exc))
+
+
 def main(argv: list[str] | None = None) -> int:
+    """``roadpred COMMAND ...``: 0 ok, 1 a regression (bench --check, gate), 2 a user error (one line),
+    130 interrupted, 128 + N terminated by signal N."""
     parser = build_parser()
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv and argv[0] in DELEGATED:
         import importlib
 
-        try:
-            return int(importlib.import_module(DELEGATED[argv[0]]).main(argv[1:]) or 0)
-        except RoadpredError as exc:
-            print(f"roadpred: error: {exc}", file=sys.stderr)
-            return 2
+        return run_guarded(lambda: importlib.import_module(DELEGATED[argv[0]]).main(argv[1:]))
     args = parser.parse_args(argv)
-    try:
-        return int(args.func(args) or 0)
-    except RoadpredError as exc:
-        print(f"roadpred: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("roadpred: interrupted", file=sys.stderr)
-        return 130
+    return run_guarded(lambda: args.func(args))
 
 
 if __name__ == "__main__":

@@ -28,6 +28,7 @@ def positive_int(label: str, value: object, why: str = "") -> int:
 
 
 #: what a name that becomes a file or folder name may look like (scene, suite, sweep, method keys)
+PATH_NAME_PATTERN = r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,99}"
 PATH_NAME_RULE = "letters, digits, '_', '-' and '.', not starting with '.' or '-', at most 100 characters"
 
 
@@ -40,6 +41,29 @@ def check_path_name(label: str, name: object) -> str:
     """
     import re
 
-    if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,99}", name):
+    if not isinstance(name, str) or not re.fullmatch(PATH_NAME_PATTERN, name):
         raise RoadpredError(f"{label} {name!r}: not usable as a file name; allowed: {PATH_NAME_RULE}")
     return name
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (or SIGHUP) reached the command line: raised so that every ``finally`` runs (workers are
+    stopped, temporary files removed) before the process exits with ``128 + signum``."""
+
+    def __init__(self, signum: int):
+        super().__init__(f"signal {signum}")
+        self.signum = signum
+
+
+def one_line(exc: BaseException) -> str:
+    """An exception's message on one line (its class name when it has none)."""
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
+def describe_os_error(exc: OSError) -> str:
+    """``PATH: reason`` for an OSError (``PATH -> PATH2: reason`` for a rename), one line."""
+    reason = exc.strerror or one_line(exc)
+    if exc.filename is None:
+        return reason
+    where = str(exc.filename) + (f" -> {exc.filename2}" if exc.filename2 is not None else "")
+    return f"{where}: {reason}"

@@ -38,7 +38,7 @@ import numpy as np
 
 from roadpred import __version__
 from roadpred.bench.metrics import bin_key, frame_errors, method_summary
-from roadpred.bench.plugins import as_course, is_plugin, needs_images
+from roadpred.bench.plugins import as_course, call_method, is_plugin, needs_images
 from roadpred.bench.sources import frames_from_suite, sequence_info_from_suite
 from roadpred.bench.suite import Suite, check_variant, load_methods, load_suite, preflight, variant_base
 from roadpred.errors import RoadpredError, positive_int
@@ -46,6 +46,7 @@ from roadpred.io import write_bytes_atomic, write_json_atomic
 from roadpred.parallel import default_workers
 from roadpred.perception.metrics import N_CLASSES
 from roadpred.pipeline import STAGES, PipelineConfig, RoadCoursePipeline, parse_variant
+from roadpred.provenance import checksum_ok, code_fingerprint, with_checksum
 from roadpred.sensors.camera import CameraModel
 
 CameraTransform = Callable[[CameraModel], CameraModel]
@@ -135,8 +136,8 @@ def run_sequence(entry, suite: Suite, models: dict, *, methods: dict | None = No
     sharing = {v for v, p in pipelines.items() if p.config.pose_source == "matched" and p.config.seed == first.seed
                and p.config.localization == first.localization}
     x = next(iter(pipelines.values())).config.lookahead_m
-    for m in methods.values():
-        m.reset(info, x.copy())
+    for v, m in methods.items():
+        call_method(v, f"reset() of {entry.key}", m.reset, info, x.copy())
     plugin_images = any(needs_images(m) for m in methods.values())
     setup_s = time.perf_counter() - t_start
 
@@ -193,8 +194,10 @@ def run_sequence(entry, suite: Suite, models: dict, *, methods: dict | None = No
                         stage_ms[v][s] += est.diagnostics.timings_ms[s]
             for v, method in methods.items():
                 t0 = time.perf_counter()
-                mc = as_course(method.step(replace(frame, image=frame.image if needs_images(method) else None,
-                                                   class_map=None, reference_pose=None)), len(x))
+                given = replace(frame, image=frame.image if needs_images(method) else None, class_map=None,
+                                reference_pose=None)
+                mc = call_method(v, f"step() on frame {frame.index} of {entry.key}",
+                                 lambda f, m=method: as_course(m.step(f), len(x)), given)
                 stage_ms[v]["method"] += 1e3 * (time.perf_counter() - t0)
                 outputs[v] = (mc.lateral_m, mc.valid, *outputs[fallback][2:4], mc.failed)
             for v in suite.variants:
@@ -331,10 +334,11 @@ def _source_sha(method: object) -> str:
 
 
 def sequence_fingerprint(suite: Suite, entry, models: dict) -> str:
-    """sha256 over what decides a sequence's results: code version, suite settings, the scene file's
-    bytes, the entry, and the cnn models' ids (:func:`model_ids`), for ``--resume``."""
+    """sha256 over what decides a sequence's results: the code (:func:`roadpred.provenance.code_fingerprint`:
+    every package source file, the lock, the numeric libraries), the suite settings, the scene file's
+    bytes, the entry, and the cnn models' and plugins' ids (:func:`model_ids`), for ``--resume``."""
     head = {k: v for k, v in suite.to_dict().items() if k not in ("scenes", "source", "name", "resolution")}
-    doc = {"version": __version__, "suite": head, "key": entry.key, "seed": entry.seed,
+    doc = {"code": code_fingerprint(), "suite": head, "key": entry.key, "seed": entry.seed,
            "scene_sha256": hashlib.sha256(Path(entry.path).read_bytes()).hexdigest(),
            "models": models}
     return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
@@ -345,14 +349,20 @@ def save_sequence(out: Path, run: SequenceRun, fingerprint: str) -> None:
     doc = {"fingerprint": fingerprint, "key": run.key, "scene": run.scene, "frames": run.frames,
            "world_seed": run.world_seed, "summaries": run.summaries, "lookahead_m": run.lookahead_m.tolist(),
            "curves_m": {v: _curve_list(c) for v, c in run.curves_m.items()}, "overlay": run.overlay,
-           "timings": run.timings, "confusion": run.confusion}
+           "timings": run.timings, "confusion": run.confusion, "overlay_png_sha256": None}
     if run.overlay_image is not None:
-        write_bytes_atomic(out / "overlays" / f"{run.key}.png", _png(run.overlay_image))
-    write_json_atomic(out / "sequences" / f"{run.key}.json", doc)
+        data = _png(run.overlay_image)
+        doc["overlay_png_sha256"] = hashlib.sha256(data).hexdigest()
+        write_bytes_atomic(out / "overlays" / f"{run.key}.png", data)
+    write_json_atomic(out / "sequences" / f"{run.key}.json", with_checksum(doc))
 
 
 def load_sequence(out: Path, key: str, fingerprint: str) -> SequenceRun | None:
-    """The saved run of ``key`` if its fingerprint matches (else None: it reruns)."""
+    """The saved run of ``key`` if its fingerprint matches and its content is intact (else None: it reruns).
+
+    A record is reused only if its own checksum (:func:`roadpred.provenance.checksum_ok`) matches its
+    content and its overlay image matches the sha256 it names: an edited or forged figure is recomputed.
+    """
     import cv2
 
     path = out / "sequences" / f"{key}.json"
@@ -360,11 +370,18 @@ def load_sequence(out: Path, key: str, fingerprint: str) -> SequenceRun | None:
         doc = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return None
-    if not isinstance(doc, dict) or doc.get("fingerprint") != fingerprint:
+    if not checksum_ok(doc) or doc.get("fingerprint") != fingerprint or doc.get("key") != key:
         return None
     image = None
-    if (out / "overlays" / f"{key}.png").is_file():
-        image = cv2.imread(str(out / "overlays" / f"{key}.png"), cv2.IMREAD_GRAYSCALE)
+    png_sha = doc.get("overlay_png_sha256")
+    if png_sha is not None:
+        try:
+            data = (out / "overlays" / f"{key}.png").read_bytes()
+        except OSError:
+            return None
+        if hashlib.sha256(data).hexdigest() != png_sha:
+            return None
+        image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_GRAYSCALE)
         if image is None:
             return None
     return SequenceRun(key=doc["key"], scene=doc["scene"], frames=doc["frames"], world_seed=doc["world_seed"],

@@ -40,7 +40,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from roadpred.bench.plugins import check_spec, is_plugin, load_method
-from roadpred.errors import ConfigError, RoadpredError
+from roadpred.errors import PATH_NAME_PATTERN, PATH_NAME_RULE, ConfigError, RoadpredError
 from roadpred.pipeline import CNN_INFERENCE, parse_variant
 from roadpred.scene import read_toml
 
@@ -50,7 +50,9 @@ SUITE_KEYS = ("name", "seed", "variants", "frames", "distance_bins_m", "detect_e
 SCENE_KEYS = ("path", "sequence", "seed")
 TOP_KEYS = ("suite", "scene")
 _TOPOLOGY = re.compile(r"^topo-\d+-\d+-\d+$")
-_KEY = re.compile(r"^[A-Za-z0-9_.-]+$")
+#: names that become file or folder names (suite name -> reports/<name>, sequence key -> sequences/<key>.json):
+#: the rule of :func:`roadpred.errors.check_path_name` (no ``.``, ``..``, separators or leading dot/dash)
+_KEY = re.compile(f"^{PATH_NAME_PATTERN}$")
 
 
 @dataclass(frozen=True)
@@ -173,7 +175,7 @@ def suite_from_dict(data: dict, source: Path) -> Suite:
     _unknown(head, SUITE_KEYS, "suite.", source)
     name = head.get("name")
     if not isinstance(name, str) or not _KEY.match(name):
-        raise ConfigError(f"{source}: suite.name = {name!r}: expected a name of letters, digits, '_', '-', '.'")
+        raise ConfigError(f"{source}: suite.name = {name!r}: not usable as a folder name; allowed: {PATH_NAME_RULE}")
     variants = head.get("variants")
     if not isinstance(variants, list) or not variants:
         raise ConfigError(f"{source}: suite.variants: expected a non-empty list of {', '.join(BUILTIN_VARIANTS)}")
@@ -205,7 +207,8 @@ def suite_from_dict(data: dict, source: Path) -> Suite:
         scene = load_scene(path)
         key = row.get("sequence", scene.name)
         if not isinstance(key, str) or not _KEY.match(key):
-            raise ConfigError(f"{source}: scene[{i}].sequence = {key!r}: expected a short key such as 'A'")
+            raise ConfigError(f"{source}: scene[{i}].sequence = {key!r}: expected a short key such as 'A' "
+                              f"({PATH_NAME_RULE})")
         if key in keys:
             raise ConfigError(f"{source}: scene[{i}]: sequence key {key!r} used twice")
         keys.add(key)

@@ -17,7 +17,10 @@ Outputs in ``DIR``:
   each finished task the whole file is rewritten under a temporary name and renamed (rows in task
   order), so an interruption at any moment leaves the complete previous table; CSV (standard
   library, diffable, readable by every tool) rather than Parquet, whose files cannot be appended to;
-* ``sweep.json`` - the plan and its fingerprint (``--resume`` refuses a folder of another sweep);
+* ``rows.sha256.json`` - each row's sha256: ``--resume`` recomputes a row that was edited;
+* ``sweep.json`` - the plan and its fingerprint, which includes the code's
+  (:func:`roadpred.provenance.code_fingerprint`): ``--resume`` refuses a folder of another sweep, or of
+  this one made by other code;
 * ``timings.json`` - ``{"runs": [...]}``: each invocation's backend, workers, wall time, tasks run,
   skipped and failed (a resumed sweep appends its run);
 * ``report.md`` + ``figures/`` (:mod:`roadpred.bench.sweep_report`).
@@ -50,6 +53,7 @@ from roadpred.bench.sweepfile import Sweep, load_sweep
 from roadpred.errors import RoadpredError, positive_int
 from roadpred.io import write_bytes_atomic, write_json_atomic
 from roadpred.parallel import BACKENDS, TaskError, check_address, check_backend, run_tasks, usable_cpus
+from roadpred.provenance import code_fingerprint
 
 META_COLUMNS = ("task", "point", "varied")
 RESULT_COLUMNS = ("pipeline", "seed", "status", "frames", "failure_rate")
@@ -57,6 +61,8 @@ ERROR_COLUMNS = ("error_kind", "error_message")
 #: columns that differ between otherwise identical runs (left out when rows are compared)
 TIMING_COLUMNS = ("wall_s", "setup_s", "render_ms_per_frame", "pipeline_ms_per_frame", "worker")
 ROWS = "rows.csv"
+#: per-row checksums of rows.csv (``--resume`` keeps only rows that match)
+ROW_SUMS = "rows.sha256.json"
 
 
 @dataclass(frozen=True)
@@ -228,11 +234,30 @@ def read_rows(path: Path) -> tuple[list[str], list[dict[str, str]]]:
         return list(reader.fieldnames or []), list(reader)
 
 
+def row_sha(row: dict[str, str]) -> str:
+    """sha256 of one row's cells (canonical JSON): what ``rows.sha256.json`` records per row."""
+    return hashlib.sha256(json.dumps(row, sort_keys=True).encode("utf-8")).hexdigest()
+
+
+def verified_rows(out: Path, rows: list[dict[str, str]]) -> list[dict[str, str]]:
+    """The rows of ``rows.csv`` whose checksum in ``rows.sha256.json`` matches: an edited or forged row
+    (or one written just before an interruption, without its checksum) is dropped and recomputed."""
+    try:
+        sums = json.loads((out / ROW_SUMS).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        sums = {}
+    if not isinstance(sums, dict):
+        sums = {}
+    return [r for r in rows if sums.get(f"{r.get('task')}\t{r.get('pipeline')}") == row_sha(r)]
+
+
 class RowStore:
-    """The rows of a sweep, rewritten atomically to ``DIR/rows.csv`` after every finished task."""
+    """The rows of a sweep, rewritten atomically to ``DIR/rows.csv`` after every finished task, with each
+    row's checksum in ``DIR/rows.sha256.json`` (written after the rows)."""
 
     def __init__(self, out: Path, sweep: Sweep, tasks: list[SweepTask], rows: list[dict[str, str]]):
         self.path = out / ROWS
+        self.sums_path = out / ROW_SUMS
         self.header = columns(sweep)
         self.order = {(t.key, p): (i, j) for i, t in enumerate(tasks) for j, p in enumerate(t.pipelines)}
         self.rows = {(r["task"], r["pipeline"]): r for r in rows if (r["task"], r["pipeline"]) in self.order}
@@ -241,6 +266,7 @@ class RowStore:
         self.rows.update({(r["task"], r["pipeline"]): r for r in rows})
         ordered = [self.rows[k] for k in sorted(self.rows, key=self.order.__getitem__)]
         write_bytes_atomic(self.path, rows_csv(self.header, ordered))
+        write_json_atomic(self.sums_path, {f"{t}\t{p}": row_sha(r) for (t, p), r in self.rows.items()})
 
     def finished(self, task: SweepTask) -> bool:
         return all((task.key, p) in self.rows for p in task.pipelines)
@@ -251,7 +277,8 @@ def open_store(out: Path, sweep: Sweep, tasks: list[SweepTask], resume: bool, re
     from roadpred.bench.suite import check_out_dir
 
     check_out_dir(out)
-    fp = sweep.fingerprint()
+    code = code_fingerprint()
+    fp = hashlib.sha256(f"{sweep.fingerprint()}:{code}".encode()).hexdigest()
     meta, rows_path = out / "sweep.json", out / ROWS
     rows: list[dict[str, str]] = []
     if meta.exists() or rows_path.exists():
@@ -261,6 +288,10 @@ def open_store(out: Path, sweep: Sweep, tasks: list[SweepTask], resume: bool, re
             stored = None
         if not isinstance(stored, dict) or stored.get("fingerprint") is None:
             raise RoadpredError(f"--out {out}: holds a {ROWS} of no known sweep; choose another folder")
+        if stored["fingerprint"] != fp and stored.get("code_fingerprint") not in (None, code):
+            raise RoadpredError(f"--out {out}: holds results made by other roadpred code (code fingerprint "
+                                f"{str(stored.get('code_fingerprint'))[:12]}, now {code[:12]}); they would be stale: "
+                                "choose another folder")
         if stored["fingerprint"] != fp:
             raise RoadpredError(f"--out {out}: holds the results of another sweep ({stored.get('plan', {}).get('name')},"
                                 " or this one with other settings, scene or models); choose another folder")
@@ -270,9 +301,11 @@ def open_store(out: Path, sweep: Sweep, tasks: list[SweepTask], resume: bool, re
             header, rows = read_rows(rows_path)
             if header != columns(sweep):
                 raise RoadpredError(f"--out {out}/{ROWS}: unexpected columns; choose another folder")
+            rows = verified_rows(out, rows)
             if retry_errors:
                 rows = [r for r in rows if r["status"] != "error"]
-    write_json_atomic(meta, {"fingerprint": fp, "roadpred_version": __version__, "plan": sweep.to_dict(),
+    write_json_atomic(meta, {"fingerprint": fp, "code_fingerprint": code, "roadpred_version": __version__,
+                             "plan": sweep.to_dict(),
                              "columns": columns(sweep), "tasks": len(tasks)})
     return RowStore(out, sweep, tasks, rows)
 

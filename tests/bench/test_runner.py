@@ -95,6 +95,39 @@ def test_resume_reuses_finished_sequences(tiny_run, tmp_path) -> None:
     assert timings["A"].get("resumed") is True and "resumed" not in timings["D"]
 
 
+def test_resume_recomputes_a_forged_record(tiny_run, tmp_path) -> None:
+    """A figure edited in sequences/A.json with its fingerprint kept must not reach results.json."""
+    import shutil
+
+    out, _ = tiny_run
+    shutil.copytree(out, tmp_path / "r")
+    path = tmp_path / "r" / "sequences" / "A.json"
+    saved = json.loads(path.read_text())
+    saved["summaries"]["labels"]["error_m"]["0-30"] = 0.001  # forged, fingerprint untouched
+    path.write_text(json.dumps(saved))
+    run_suite(load_suite(TINY), tmp_path / "r", show_progress=False, resume=True)
+    assert (tmp_path / "r" / "results.json").read_bytes() == (out / "results.json").read_bytes()
+    timings = json.loads((tmp_path / "r" / "timings.json").read_text())["sequences"]
+    assert "resumed" not in timings["A"] and timings["D"].get("resumed") is True
+
+
+def test_resume_reruns_everything_after_a_code_change(tiny_run, tmp_path, monkeypatch) -> None:
+    """The resume fingerprint follows the code, not the package version (which never changes)."""
+    import shutil
+
+    from roadpred.bench import runner
+
+    out, _ = tiny_run
+    shutil.copytree(out, tmp_path / "r")
+    monkeypatch.setattr(runner, "code_fingerprint", lambda: "0" * 64)  # as after an edit of any module
+    run_suite(load_suite(TINY), tmp_path / "r", show_progress=False, resume=True)
+    timings = json.loads((tmp_path / "r" / "timings.json").read_text())["sequences"]
+    assert not any(t.get("resumed") for t in timings.values())
+    for key in ("A", "D"):
+        doc = json.loads((tmp_path / "r" / "sequences" / f"{key}.json").read_text())
+        assert doc["fingerprint"] != json.loads((out / "sequences" / f"{key}.json").read_text())["fingerprint"]
+
+
 def test_injected_pitch_error_fails_the_gate(tmp_path) -> None:
     results = run_suite(load_suite(TINY), tmp_path, camera_transform=pitch_error(0.5), show_progress=False)
     regressions = gate.check(results, gate.load_baseline(BASELINE))
