@@ -24,15 +24,22 @@ the ground-truth road course (left/right border, ego-lane centre at 0..100 m; Na
 Reward: ``-|offset from the ego-lane centre| [m] * dt`` (lane keeping); an episode terminates at the
 end of the road or when the ego leaves the road, and is truncated when the recorded traffic ends.
 Other road users replay their highway-env trajectories and do not react to the agent.
+
+A ``step()`` after the episode ended does not drive on past the road's end: it warns once per episode
+(``gymnasium.logger.warn``: call ``reset()``) and returns the episode's last observation and info
+again with reward 0 and the last ``terminated`` / ``truncated`` flags. ``close()`` frees the
+environment's own GL context (others in the process keep working), may be called any number of times
+and never raises; ``reset()`` after ``close()`` opens a new context.
 """
 
 from __future__ import annotations
 
+import copy
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-from gymnasium import spaces
+from gymnasium import logger, spaces
 
 from roadpred.geo import local_to_utm
 from roadpred.rng import component_seeds
@@ -77,6 +84,8 @@ class RuralNightEnv(gym.Env):
         self._gl = None
         self._nir = None
         self.world: World | None = None
+        self._final: tuple | None = None  # (obs, terminated, truncated, info) once the episode ended
+        self._warned_final = False
 
     # ----------------------------------------------------------------------------------------- reset
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -107,6 +116,8 @@ class RuralNightEnv(gym.Env):
         self._last_fix = None
         self._outage_until = -1.0
         self._odo_rows = np.zeros((self.substeps, 6), np.float32)
+        self._final = None
+        self._warned_final = False
         if self.camera_on:
             self._start_renderer()
         self._gps_update(force=True)
@@ -125,10 +136,12 @@ class RuralNightEnv(gym.Env):
     # ------------------------------------------------------------------------------------------ step
     def step(self, action):
         if self.world is None:
-            raise RuntimeError("call reset() before step()")
+            raise RuntimeError("step() called before reset() or after close(); call reset() first")
         a = np.asarray(action, dtype=np.float64).reshape(-1)
         if a.shape != (2,) or not np.isfinite(a).all():
             raise ValueError(f"action must be 2 finite numbers (steering offset rad, accel offset m/s^2), got {action!r}")
+        if self._final is not None:
+            return self._step_after_end()
         a = np.clip(a, self.action_space.low, self.action_space.high)
         o = self.scene.odometry
         rows = []
@@ -157,7 +170,18 @@ class RuralNightEnv(gym.Env):
         terminated = bool(info["truth"]["s_road_m"] >= road_end or off_road)
         truncated = bool(self.t_s > float(self.world.ego.t_s[-1]))
         info["off_road"] = bool(off_road)
+        if terminated or truncated:
+            self._final = copy.deepcopy((obs, terminated, truncated, info))
         return obs, float(reward), terminated, truncated, info
+
+    def _step_after_end(self):
+        """The episode's last step again, reward 0, without moving on (warns once per episode)."""
+        if not self._warned_final:
+            self._warned_final = True
+            logger.warn(f"{ENV_ID}: step() called after the episode ended (terminated or truncated); "
+                        "call reset() to start a new episode. Returning the last observation with reward 0.")
+        obs, terminated, truncated, info = copy.deepcopy(self._final)
+        return obs, 0.0, terminated, truncated, info
 
     def _gps_update(self, force: bool = False) -> None:
         g = self.scene.gnss
@@ -240,7 +264,14 @@ class RuralNightEnv(gym.Env):
         return None
 
     def close(self):
-        if self._gl is not None:
-            self._gl.delete()
-            self._gl = None
-        self._nir = None
+        """Free this environment's GL context; safe to call again, before reset() or after check_env."""
+        gl = getattr(self, "_gl", None)
+        self._gl = self._nir = None
+        self.world = None
+        if gl is None:
+            return
+        try:
+            gl.delete()
+        except Exception as exc:  # noqa: BLE001 - close must not raise; the context is abandoned
+            logger.warn(f"{ENV_ID}: freeing the GL context on close() failed ({type(exc).__name__}: "
+                        f"{' '.join(str(exc).split())[:200]}); it is left to the process exit")

@@ -11,9 +11,11 @@ This module imports neither pyrender nor OpenGL at import time.
 
 from __future__ import annotations
 
+import ctypes
 import numbers
 import os
 import sys
+import threading
 from typing import TYPE_CHECKING
 
 from roadpred.errors import RoadpredError
@@ -90,18 +92,115 @@ def missing_backend_message(backend: str, cause: BaseException | None = None) ->
     return line
 
 
+# EGL displays are per device and shared by every context on it: pyrender's EGL platform calls
+# eglTerminate on delete, which kills every other renderer in the process (EGL_BAD_DISPLAY). The
+# renderers opened here count their users per display and terminate it only when the last one closes.
+_DISPLAY_USERS: dict[int, int] = {}
+_DISPLAY_LOCK = threading.Lock()
+_CLASSES: dict[str, type] = {}
+
+
+def _display_key(display) -> int:
+    return int(ctypes.cast(display, ctypes.c_void_p).value or 0)
+
+
+def _counted_egl_platform() -> type:
+    """pyrender's ``EGLPlatform`` with a per-display user count (built on first use: imports pyrender)."""
+    if "egl" in _CLASSES:
+        return _CLASSES["egl"]
+    from pyrender.platforms.egl import EGLPlatform
+
+    class CountedEGLPlatform(EGLPlatform):
+        counted = False  # this context is one of its display's users
+
+        def init_context(self):
+            with _DISPLAY_LOCK:
+                super().init_context()
+                key = _display_key(self._egl_display)
+                _DISPLAY_USERS[key] = _DISPLAY_USERS.get(key, 0) + 1
+                self.counted = True
+
+        def delete_context(self):
+            from OpenGL import EGL
+
+            with _DISPLAY_LOCK:
+                display, context = self._egl_display, self._egl_context
+                if display is None:
+                    return
+                self._egl_display = self._egl_context = None
+                key = _display_key(display)
+                users = _DISPLAY_USERS.pop(key, 0) - (1 if self.counted else 0)  # a failed init is no user
+                self.counted = False
+                if users > 0:
+                    _DISPLAY_USERS[key] = users
+                try:
+                    if context is not None:  # release it from this thread, then free it
+                        try:
+                            EGL.eglMakeCurrent(display, EGL.EGL_NO_SURFACE, EGL.EGL_NO_SURFACE, EGL.EGL_NO_CONTEXT)
+                        finally:
+                            EGL.eglDestroyContext(display, context)
+                finally:
+                    if users <= 0:
+                        EGL.eglTerminate(display)
+
+    _CLASSES["egl"] = CountedEGLPlatform
+    return CountedEGLPlatform
+
+
+def _renderer_class() -> type:
+    """``pyrender.OffscreenRenderer`` whose EGL display is shared safely and whose ``delete`` is idempotent."""
+    if "renderer" in _CLASSES:
+        return _CLASSES["renderer"]
+    import pyrender
+    from pyrender.renderer import Renderer
+
+    class SharedDisplayOffscreenRenderer(pyrender.OffscreenRenderer):
+        def _create(self):
+            if os.environ.get(_ENV) != "egl":
+                return super()._create()
+            from pyrender.platforms import egl
+
+            device = egl.get_device_by_index(int(os.environ.get("EGL_DEVICE_ID", "0")))
+            self._platform = _counted_egl_platform()(self.viewport_width, self.viewport_height, device=device)
+            self._platform.init_context()
+            self._platform.make_current()
+            self._renderer = Renderer(self.viewport_width, self.viewport_height)
+
+        def delete(self):
+            """Free the context (and the display when no other renderer uses it); a no-op once done."""
+            platform, renderer = self._platform, self._renderer
+            if platform is None:
+                return
+            self._platform = self._renderer = None
+            try:
+                if renderer is not None:
+                    platform.make_current()
+                    renderer.delete()
+            finally:
+                platform.delete_context()
+
+    _CLASSES["renderer"] = SharedDisplayOffscreenRenderer
+    return SharedDisplayOffscreenRenderer
+
+
 def _open_renderer(width_px: int, height_px: int) -> pyrender.OffscreenRenderer:
     """Import pyrender and open one offscreen context (the only place that touches pyrender here)."""
-    import pyrender
+    return _renderer_class()(width_px, height_px)
 
-    return pyrender.OffscreenRenderer(width_px, height_px)
+
+def egl_display_users() -> dict[int, int]:
+    """The open renderers of :func:`make_offscreen_renderer` per EGL display (diagnostics, tests)."""
+    with _DISPLAY_LOCK:
+        return dict(_DISPLAY_USERS)
 
 
 def make_offscreen_renderer(width_px: int, height_px: int, backend: str = "egl") -> pyrender.OffscreenRenderer:
     """Select ``backend`` (see :func:`use_backend`) and open a ``pyrender.OffscreenRenderer``.
 
     Open one renderer and reuse it for every frame: opening a context costs far more than a render.
-    Call ``renderer.delete()`` when done.
+    Call ``renderer.delete()`` when done; it may be called again (a no-op). Each renderer has its own
+    context; with EGL the display they share is terminated only when the last renderer is deleted, so
+    deleting one leaves the others working.
 
     Parameters
     ----------

@@ -1,4 +1,5 @@
-"""Tests for roadpred.sensors.gl: a headless render with spot-light shadows, backend choice, errors.
+"""Tests for roadpred.sensors.gl: a headless render with spot-light shadows, renderers sharing the EGL
+display, backend choice, errors.
 
 Rendering runs in a fresh subprocess: PyOpenGL fixes its platform when first imported, so the test must
 not depend on what other tests in this process have imported.
@@ -7,6 +8,7 @@ not depend on what other tests in this process have imported.
 from __future__ import annotations
 
 import itertools
+import json
 import os
 import subprocess
 import sys
@@ -115,6 +117,47 @@ FAKE_MISSING_EGL = textwrap.dedent(
 )
 
 
+SHARED_DISPLAY = textwrap.dedent(
+    """
+    import json
+    import numpy as np
+    from roadpred.sensors import gl
+    gl.use_backend("egl")
+    import pyrender
+    import trimesh
+
+    def scene():
+        s = pyrender.Scene(ambient_light=[1.0, 1.0, 1.0], bg_color=[0.0, 0.0, 0.0, 1.0])
+        s.add(pyrender.Mesh.from_trimesh(trimesh.creation.box(extents=[1.0, 1.0, 1.0])))
+        s.add(pyrender.PerspectiveCamera(yfov=1.0), pose=np.array(
+            [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 3.0], [0, 0, 0, 1]], float))
+        return s
+
+    out = {"users": []}
+    counts = getattr(gl, "egl_display_users", dict)
+    users = lambda: out["users"].append(sum(counts().values()))
+    a, b = gl.make_offscreen_renderer(32, 24), gl.make_offscreen_renderer(32, 24)
+    sa, sb = scene(), scene()
+    first = b.render(sb)[0]
+    a.render(sa)
+    users()
+    a.delete()
+    users()
+    again = b.render(sb)[0]  # the other renderer still works
+    out["b_same"] = bool(np.array_equal(first, again)) and int(first.max()) > 0
+    a.delete()  # a second delete is a no-op
+    b.delete()
+    users()
+    c = gl.make_offscreen_renderer(32, 24)  # a fresh one after all were closed
+    out["c_same"] = bool(np.array_equal(c.render(scene())[0], first))
+    users()
+    c.delete()
+    users()
+    print("RESULT " + json.dumps(out))
+    """
+)
+
+
 def _run_child(source: str, *args: str) -> subprocess.CompletedProcess:
     env = {k: v for k, v in os.environ.items() if k != "PYOPENGL_PLATFORM"}
     env["PYTHONPATH"] = os.pathsep.join([str(REPO), *filter(None, [env.get("PYTHONPATH")])])
@@ -192,6 +235,17 @@ def test_backend_is_chosen_before_import_and_cannot_change(rendered: dict[str, n
     assert rendered["imported_early"].size == 0  # importing roadpred.sensors.gl loads no GL
     conflict = str(rendered["conflict"])
     assert "already loaded with platform 'egl'" in conflict and "use_backend()" in conflict
+
+
+def test_renderers_share_the_egl_display_and_delete_independently() -> None:
+    # pyrender's EGL platform terminates the per-device display on delete, which broke every other
+    # renderer in the process (EGL_BAD_DISPLAY); the display is now terminated with its last user.
+    result = _run_child(SHARED_DISPLAY)
+    lines = [line for line in result.stdout.splitlines() if line.startswith("RESULT ")]
+    assert result.returncode == 0 and len(lines) == 1, result.stderr[-3000:]
+    out = json.loads(lines[0].removeprefix("RESULT "))
+    assert out["b_same"] and out["c_same"]
+    assert out["users"] == [2, 1, 0, 1, 0]
 
 
 def test_missing_egl_library_gives_one_line_naming_the_packages() -> None:
