@@ -21,9 +21,9 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 
+from roadpred.dataset.checks import DatasetFileError, decode_image, path_inside
 from roadpred.errors import RoadpredError
 from roadpred.sensors.camera import CameraModel
 from roadpred.sensors.records import MapDatabase, OdometryTrace, RadarMount, RadarScan
@@ -150,7 +150,13 @@ def _pick(items: list[dict], sequence: int | None, root: Path, what: str) -> dic
 def sequence_info_from_dataset(root: Path | str, sequence: int | None = None) -> SequenceInfo:
     """The :class:`SequenceInfo` of one sequence of a data set (``None``: the only one)."""
     root = Path(root)
-    camera = CameraModel.from_json((root / "calib.json").read_text(encoding="utf-8"), source=str(root / "calib.json"))
+    try:
+        calib_text = (root / "calib.json").read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise RecordingError(f"{root / 'calib.json'}: missing (not a roadpred data set folder?)") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise RecordingError(f"{root / 'calib.json'}: unreadable ({exc})") from None
+    camera = CameraModel.from_json(calib_text, source=str(root / "calib.json"))
     m = _pick(_read_json(root / "map.json").get("sequences", []), sequence, root, "map.json")
     s = _pick(_read_json(root / "manifest.json").get("sequences", []), int(m["sequence"]), root, "manifest.json")
     try:
@@ -190,9 +196,48 @@ def _radar(scans: list[dict]) -> tuple[RadarScan, ...]:
                            amplitude_db=np.asarray(s["amplitude_db"], dtype=float)) for s in scans)
 
 
-def _png(path: Path, flags: int) -> np.ndarray | None:
-    image = cv2.imread(str(path), flags) if path.is_file() else None
-    return None if image is None or image.dtype != np.uint8 or image.ndim != 2 else image
+def _png(root: Path, rel: object, kind: str, size: tuple[int, int], where: str) -> np.ndarray | None:
+    """A frame's NIR or label image (inside ``root``, of the camera's size; labels: class ids only).
+
+    A missing file gives None; one that is not an image of the layout is a one-line error."""
+    try:
+        path = path_inside(root, rel, where=f"{where} '{kind}'")
+        if not path.is_file():
+            return None
+        data = path.read_bytes()
+        return decode_image(data, root / str(rel), kind=kind, size=size)
+    except OSError as exc:
+        raise RecordingError(f"{root / str(rel)}: unreadable ({exc.strerror or exc})") from None
+    except DatasetFileError as exc:
+        raise RecordingError(str(exc)) from None
+
+
+def _record(line: str, n: int, source: Path) -> dict:
+    """One ``frames.jsonl`` line as a record with the keys a recording needs, or a one-line error."""
+    where = f"{source}: line {n}"
+    try:
+        rec = json.loads(line)
+    except json.JSONDecodeError as exc:
+        raise RecordingError(f"{where}: not valid JSON ({exc.msg})") from None
+    if not isinstance(rec, dict):
+        raise RecordingError(f"{where}: a record must be a JSON object, got {type(rec).__name__}")
+    for key in ("frame", "sequence"):
+        if isinstance(rec.get(key), bool) or not isinstance(rec.get(key), int):
+            raise RecordingError(f"{where}: '{key}' must be an integer, got {rec.get(key)!r}")
+    if not isinstance(rec.get("files", {}), dict):
+        raise RecordingError(f"{where}: 'files' must be a JSON object of paths, got {rec.get('files')!r}")
+    return rec
+
+
+def _frame_input(rec: dict, index: int, info: SequenceInfo, images: dict[str, np.ndarray | None],
+                 where: str) -> FrameInput:
+    try:
+        return FrameInput(index=index, t_s=float(rec["t_s"]), odometry=_odometry(rec["odometry"], info),
+                          gps=_gps(rec.get("gps")), radar=_radar(rec.get("radar", [])), image=images.get("nir"),
+                          class_map=images.get("label"))
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        detail = f"missing {exc}" if isinstance(exc, KeyError) else " ".join(str(exc).split())
+        raise RecordingError(f"{where}: bad sensor record ({detail})") from None
 
 
 def frames_from_dataset(root: Path | str, sequence: int | None = None, *, images: bool = True,
@@ -206,8 +251,11 @@ def frames_from_dataset(root: Path | str, sequence: int | None = None, *, images
     sequence : int, optional
         Which sequence (``None``: the only one).
     images, labels : bool
-        Load the NIR image / the label image (as ``class_map``) of each frame (a missing or unreadable
-        file gives None). Images are read lazily, one frame at a time.
+        Load the NIR image / the label image (as ``class_map``) of each frame (a missing file gives
+        None). Images are read lazily, one frame at a time. A path that leaves the folder, an image of
+        another size than ``calib.json``'s or bit depth, a label value that is no class id, or a record
+        that is not a JSON object with integer ``frame`` and ``sequence`` is a one-line
+        :class:`RecordingError` naming the file.
     limit : int, optional
         Stop after this many frames.
 
@@ -216,21 +264,24 @@ def frames_from_dataset(root: Path | str, sequence: int | None = None, *, images
     root = Path(root)
     info = sequence_info_from_dataset(root, sequence)
     seq = dataset_sequences(root)[0] if sequence is None else sequence
+    source = root / "frames.jsonl"
     try:
-        lines = (root / "frames.jsonl").read_text(encoding="utf-8").splitlines()
-    except OSError as exc:
-        raise RecordingError(f"{root}/frames.jsonl: unreadable ({exc})") from None
+        lines = source.read_text(encoding="utf-8").splitlines()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise RecordingError(f"{source}: unreadable ({exc})") from None
+    size = (info.camera.width_px, info.camera.height_px)
+    wanted = [k for k, on in (("nir", images), ("label", labels)) if on]
     index = 0
-    for line in lines:
-        rec = json.loads(line)
-        if int(rec["sequence"]) != seq:
+    for n, line in enumerate(lines, 1):
+        if not line.strip():
+            continue
+        rec = _record(line, n, source)
+        if rec["sequence"] != seq:
             continue
         if limit is not None and index >= limit:
             return
+        where = f"{source}: frame {rec['frame']}"
         files = rec.get("files", {})
-        image = _png(root / files["nir"], cv2.IMREAD_GRAYSCALE) if images and "nir" in files else None
-        label = _png(root / files["label"], cv2.IMREAD_UNCHANGED) if labels and "label" in files else None
-        yield FrameInput(index=index, t_s=float(rec["t_s"]), odometry=_odometry(rec["odometry"], info),
-                         gps=_gps(rec.get("gps")), radar=_radar(rec.get("radar", [])), image=image,
-                         class_map=label)
+        loaded = {k: _png(root, files[k], k, size, where) for k in wanted if k in files}
+        yield _frame_input(rec, index, info, loaded, where)
         index += 1

@@ -49,6 +49,7 @@ import torch
 import torch.nn.functional as F
 from torch.utils.data import Dataset
 
+from roadpred.dataset.checks import Checksums, DatasetFileError, decode_image, image_size, path_inside
 from roadpred.errors import RoadpredError
 from roadpred.perception.metrics import IGNORE_LABEL, N_CLASSES
 
@@ -82,8 +83,10 @@ class FrameRef:
         return (self.scene, self.seed)
 
 
-def read_frames(root: Path | str) -> tuple[list[FrameRef], dict, dict]:
-    """Parse a data-set folder.
+def read_frames(root: Path | str, *, verify: bool = False) -> tuple[list[FrameRef], dict, dict]:
+    """Parse a data-set folder (every path it names must stay inside it).
+
+    ``verify``: also check ``calib.json`` and ``frames.jsonl`` against the manifest's checksums.
 
     Returns
     -------
@@ -93,30 +96,70 @@ def read_frames(root: Path | str) -> tuple[list[FrameRef], dict, dict]:
     manifest : dict
         ``manifest.json`` without its ``files`` table (``fingerprint``, ``sequences``, ...).
     """
-    root = Path(root)
+    frames, calib, manifest, _ = _read_dataset(Path(root), verify=verify)
+    return frames, calib, manifest
+
+
+def _read_dataset(root: Path, *, verify: bool) -> tuple[list[FrameRef], dict, dict, Checksums]:
     for name in ("manifest.json", "calib.json", "frames.jsonl"):
         if not (root / name).is_file():
             raise DataError(f"{root}: no {name}; expected a data set written by `roadpred generate`")
+    manifest = _parse_json(_read_bytes(root / "manifest.json"), root / "manifest.json")
+    if not isinstance(manifest, dict):
+        raise DataError(f"{root / 'manifest.json'}: must hold a JSON object (a roadpred generate manifest)")
+    checksums = Checksums(root, manifest.pop("files", None), root / "manifest.json", verify=verify)
+    calib_bytes, lines_bytes = _read_bytes(root / "calib.json"), _read_bytes(root / "frames.jsonl")
+    checksums.check("calib.json", calib_bytes)
+    checksums.check("frames.jsonl", lines_bytes)
+    calib = _parse_json(calib_bytes, root / "calib.json")
+    image_size(calib, str(root / "calib.json"))
     try:
-        manifest = json.loads((root / "manifest.json").read_text(encoding="utf-8"))
-        calib = json.loads((root / "calib.json").read_text(encoding="utf-8"))
-        lines = (root / "frames.jsonl").read_text(encoding="utf-8").splitlines()
-        records = [json.loads(line) for line in lines if line.strip()]
-    except (OSError, json.JSONDecodeError) as exc:
-        raise DataError(f"{root}: unreadable data set ({exc})") from None
-    manifest.pop("files", None)
-    frames = []
-    for rec in records:
-        files = rec.get("files", {})
-        if "nir" not in files:
-            raise DataError(f"{root}/frames.jsonl: frame {rec.get('frame')} names no NIR image")
-        truth = rec.get("truth") or {}
-        frames.append(
-            FrameRef(root=root, frame=int(rec["frame"]), sequence=int(rec.get("sequence", 0)),
-                     scene=str(rec.get("scene", "")), seed=int(rec.get("seed", -1)), nir=files["nir"],
-                     label=files.get("label"), road_course=truth.get("road_course"))
-        )
-    return frames, calib, manifest
+        lines = lines_bytes.decode("utf-8").splitlines()
+    except UnicodeDecodeError as exc:
+        raise DataError(f"{root / 'frames.jsonl'}: not UTF-8 text ({exc.reason})") from None
+    frames = [_frame_ref(root, line, n) for n, line in enumerate(lines, 1) if line.strip()]
+    return frames, calib, manifest, checksums
+
+
+def _read_bytes(path: Path) -> bytes:
+    try:
+        return path.read_bytes()
+    except OSError as exc:
+        raise DataError(f"{path}: unreadable ({exc.strerror or exc})") from None
+
+
+def _parse_json(data: bytes, path: Path):
+    try:
+        return json.loads(data.decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise DataError(f"{path}: not valid JSON ({exc})") from None
+
+
+def _frame_ref(root: Path, line: str, n: int) -> FrameRef:
+    """One ``frames.jsonl`` line (number ``n``) as a :class:`FrameRef`, or a one-line error."""
+    where = f"{root / 'frames.jsonl'}: line {n}"
+    try:
+        rec = json.loads(line)
+    except json.JSONDecodeError as exc:
+        raise DataError(f"{where}: not valid JSON ({exc.msg})") from None
+    if not isinstance(rec, dict):
+        raise DataError(f"{where}: a record must be a JSON object, got {type(rec).__name__}")
+    for key, required in (("frame", True), ("sequence", False), ("seed", False)):
+        value = rec.get(key)
+        if (value is None and required) or (value is not None and (isinstance(value, bool) or not isinstance(value, int))):
+            raise DataError(f"{where}: '{key}' must be an integer, got {value!r}")
+    where = f"{root / 'frames.jsonl'}: frame {rec['frame']}"
+    files = rec.get("files", {})
+    if not isinstance(files, dict) or "nir" not in files:
+        raise DataError(f"{where} names no NIR image ('files': {{'nir': ...}})")
+    for key in ("nir", "label"):
+        if key in files:
+            path_inside(root, files[key], where=f"{where} '{key}'")
+    truth = rec.get("truth") or {}
+    road_course = truth.get("road_course") if isinstance(truth, dict) else None
+    return FrameRef(root=root, frame=rec["frame"], sequence=int(rec.get("sequence", 0)), scene=str(rec.get("scene", "")),
+                    seed=int(rec.get("seed", -1)), nir=files["nir"], label=files.get("label"),
+                    road_course=road_course if isinstance(road_course, dict) else None)
 
 
 def assign_splits(
@@ -171,15 +214,6 @@ def resize_calibration(calib: dict, width_px: int, height_px: int) -> dict:
     return out
 
 
-def _read_png(path: Path) -> np.ndarray:
-    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if image is None:
-        raise DataError(f"{path}: missing or unreadable image")
-    if image.dtype != np.uint8 or image.ndim != 2:
-        raise DataError(f"{path}: expected an 8-bit single-channel PNG, got {image.dtype} {image.shape}")
-    return image
-
-
 class RoadpredDataset(Dataset):
     """Frames of one or more ``roadpred generate`` folders, one split of them (see module docstring).
 
@@ -194,6 +228,9 @@ class RoadpredDataset(Dataset):
         Shares of drives for validation and evaluation (:func:`assign_splits`).
     require_labels : bool
         Refuse frames without a label image (default; training and evaluation need them).
+    verify : bool
+        Check every file against the manifest's sha256 when it is first read (default); False reads
+        the files unchecked (``--no-verify``). Paths, image sizes and label values are always checked.
 
     Attributes
     ----------
@@ -211,6 +248,7 @@ class RoadpredDataset(Dataset):
         *,
         fractions: tuple[float, float] = DEFAULT_FRACTIONS,
         require_labels: bool = True,
+        verify: bool = True,
     ) -> None:
         if split not in SPLITS:
             raise DataError(f"split {split!r}: expected one of {', '.join(SPLITS)}")
@@ -220,13 +258,18 @@ class RoadpredDataset(Dataset):
         all_frames: list[FrameRef] = []
         self.calibrations: dict[Path, dict] = {}
         self.manifests: dict[Path, dict] = {}
+        self.verify = verify
+        self._checksums: dict[Path, Checksums] = {}
         sizes = set()
         for root in roots:
-            frames, calib, manifest = read_frames(root)
+            try:
+                frames, calib, manifest, checksums = _read_dataset(Path(root), verify=verify)
+            except DatasetFileError as exc:
+                raise DataError(str(exc)) from None
             self.calibrations[Path(root)] = calib
             self.manifests[Path(root)] = manifest
-            size = calib.get("image_size", {})
-            sizes.add((size.get("width_px"), size.get("height_px")))
+            self._checksums[Path(root)] = checksums
+            sizes.add(image_size(calib, str(Path(root) / "calib.json")))
             all_frames.extend(frames)
         if resolution is None:
             if len(sizes) != 1:
@@ -268,7 +311,7 @@ class RoadpredDataset(Dataset):
     def load_image(self, index: int) -> np.ndarray:
         """``(H, W) uint8`` NIR image of item ``index`` at :attr:`resolution`."""
         f = self.frames[index]
-        image = _read_png(f.root / f.nir)
+        image = self._read(f, f.nir, "nir")
         if image.shape[::-1] != self.resolution:
             image = cv2.resize(image, self.resolution, interpolation=cv2.INTER_AREA)
         return image
@@ -278,10 +321,35 @@ class RoadpredDataset(Dataset):
         f = self.frames[index]
         if f.label is None:
             raise DataError(f"{f.root}: frame {f.frame} has no label image")
-        label = _read_png(f.root / f.label)
+        label = self._read(f, f.label, "label")
         if label.shape[::-1] != self.resolution:
             label = cv2.resize(label, self.resolution, interpolation=cv2.INTER_NEAREST)
         return label
+
+    def verify_files(self) -> int:
+        """Check every NIR and label file of this split against the manifest now (each is hashed once;
+        later reads skip it); returns the number of files checked (0 with ``verify=False``)."""
+        if not self.verify:
+            return 0
+        n = 0
+        for f in self.frames:
+            for kind, rel in (("nir", f.nir), ("label", f.label)):
+                if rel is not None:
+                    try:
+                        self._checksums[f.root].read(rel, where=f"{f.root / 'frames.jsonl'}: frame {f.frame} '{kind}'")
+                    except DatasetFileError as exc:
+                        raise DataError(str(exc)) from None
+                    n += 1
+        return n
+
+    def _read(self, f: FrameRef, rel: str, kind: str) -> np.ndarray:
+        """Decode one file of a frame: inside the folder, checksum (once), camera size, label values."""
+        native = image_size(self.calibrations[f.root], str(f.root / "calib.json"))
+        try:
+            data = self._checksums[f.root].read(rel, where=f"{f.root / 'frames.jsonl'}: frame {f.frame} '{kind}'")
+            return decode_image(data, f.root / rel, kind=kind, size=native)
+        except DatasetFileError as exc:
+            raise DataError(str(exc)) from None
 
     def load_labels(self) -> np.ndarray:
         """``(N, H, W) uint8`` labels of all items."""

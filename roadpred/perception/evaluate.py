@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from roadpred.errors import RoadpredError
-from roadpred.io import write_json_atomic
+from roadpred.io import write_atomic, write_json_atomic
 from roadpred.perception.data import DataError, RoadpredDataset
 from roadpred.perception.dense import UPSCALE_MODES, dense_logits
 from roadpred.perception.metrics import (
@@ -161,30 +161,59 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=int, default=None, metavar="N",
                    help="torch CPU threads (default torch's choice; 1 is much faster on a busy shared machine)")
     p.add_argument("--markdown", type=Path, default=None, metavar="FILE.md", help="also write the table here")
+    p.add_argument("--no-verify", action="store_true",
+                   help="do not check the data sets' files against their manifest sha256 checksums")
     return p
+
+
+def check_out_file(path: Path, option: str) -> Path:
+    """Refuse, before any evaluation, an output file that cannot be written (one-line error).
+
+    A folder in its place, or a folder that cannot be written, would otherwise be found only after
+    the whole evaluation.
+    """
+    path = Path(path)
+    if path.is_dir():
+        raise DataError(f"{option} {path}: is a folder; give the file to write, e.g. {path / 'metrics.json'}")
+    parent = path.parent
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+        probe = parent / f".{path.name}.write-test"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise DataError(f"{option} {path}: its folder is not writable ({exc.strerror or exc})") from None
+    return path
 
 
 def run(args: argparse.Namespace) -> tuple[dict, str]:
     """Execute parsed arguments; returns the metrics and the Markdown table (files are written)."""
     if getattr(args, "threads", None) is not None:  # the command-line edge sets torch's thread count
         torch.set_num_threads(max(1, args.threads))
+    check_out_file(args.out, "--out")
+    if args.markdown is not None:
+        check_out_file(args.markdown, "--markdown")
+    verify = not getattr(args, "no_verify", False)
+    if not verify:
+        sys.stderr.write("roadpred evaluate: --no-verify: the data sets' checksums are not checked\n")
     model = load_model(args.model)
-    native = None if args.resize else RoadpredDataset(args.data, split=args.split)
+    native = None if args.resize else RoadpredDataset(args.data, split=args.split, verify=verify)
     if native is not None and native.resolution != model.input_size:
         raise DataError(
             f"{model.name} expects {model.input_size[0]}x{model.input_size[1]} images, the data set has "
             f"{native.resolution[0]}x{native.resolution[1]}; add --resize or use a matching model"
         )
-    dataset = RoadpredDataset(args.data, split=args.split, resolution=model.input_size)
+    dataset = RoadpredDataset(args.data, split=args.split, resolution=model.input_size, verify=verify)
+    dataset.verify_files()
     result = evaluate(model, dataset, strided=args.strided, upscale=getattr(args, "upscale", "linear"))
     result["model"] = {"path": str(args.model) if args.model else "default", "topology": model.name,
                        "card": model.card}
-    result["data"] = {"folders": [str(d) for d in args.data], "split": args.split, "seeds": dataset.seeds}
+    result["data"] = {"folders": [str(d) for d in args.data], "split": args.split, "seeds": dataset.seeds,
+                      "verified": verify}
     table = results_table(model.name, result)
     write_json_atomic(args.out, result)
     if args.markdown is not None:
-        args.markdown.parent.mkdir(parents=True, exist_ok=True)
-        args.markdown.write_text(table, encoding="utf-8")
+        write_atomic(args.markdown, lambda p: p.write_text(table, encoding="utf-8"))
     return result, table
 
 

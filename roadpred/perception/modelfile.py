@@ -151,28 +151,49 @@ def load_model(path: Path | str | None = None, *, topology: str | None = None) -
         raise ModelError(f"{path}: not a roadpred model file (format {MODEL_FORMAT!r} expected)")
     if payload.get("version") != MODEL_VERSION:
         raise ModelError(f"{path}: model file version {payload.get('version')}, this code reads {MODEL_VERSION}")
-    if list(payload.get("classes", [])) != list(CLASS_NAMES):
+    if not isinstance(payload.get("classes"), list | tuple) or list(payload["classes"]) != list(CLASS_NAMES):
         raise ModelError(f"{path}: classes {payload.get('classes')} differ from this code's {list(CLASS_NAMES)}")
     if payload.get("normalization") != normalization_spec():
         raise ModelError(
             f"{path}: trained with normalization {payload.get('normalization')}, this code applies "
             f"{normalization_spec()}"
         )
-    name = payload.get("topology")
+    name, n_pool, state, card, input_size = _checked_fields(path, payload)
     if topology is not None and name != topology:
         raise ModelError(f"{path}: holds {name}, expected {topology}")
     try:
-        net = build_network(name, generator=0, n_pool=int(payload.get("n_pool", 2)))
+        net = build_network(name, generator=0, n_pool=n_pool)
     except ValueError as exc:
         raise ModelError(f"{path}: {exc}") from None
     try:
-        net.load_state_dict(payload["state_dict"], strict=True)
-    except (RuntimeError, KeyError) as exc:
-        raise ModelError(f"{path}: weights do not fit {name} (n_pool {net.topology.n_pool}): {exc}") from None
+        net.load_state_dict(state, strict=True)
+    except (RuntimeError, KeyError, TypeError, ValueError, AttributeError) as exc:
+        msg = " ".join(str(exc).split())
+        raise ModelError(f"{path}: weights do not fit {name} (n_pool {net.topology.n_pool}): {msg}") from None
+    net.eval()
+    return RoadModel(net=net, input_size=input_size, card=card)
+
+
+def _checked_fields(path: Path, payload: dict) -> tuple[str, int, dict, dict, tuple[int, int]]:
+    """``(topology, n_pool, state_dict, card, input_size)`` of a model file, each of the right type."""
+    name = payload.get("topology")
+    if not isinstance(name, str):
+        raise ModelError(f"{path}: 'topology' must be a name like 'topo-3-3-32', got {name!r}")
+    n_pool = payload.get("n_pool", 2)
+    if isinstance(n_pool, bool) or not isinstance(n_pool, int):
+        raise ModelError(f"{path}: 'n_pool' must be an integer (pooling layers per branch), got {n_pool!r}")
+    state = payload.get("state_dict")
+    if not isinstance(state, dict) or not all(isinstance(k, str) and isinstance(v, torch.Tensor)
+                                              for k, v in state.items()):
+        raise ModelError(f"{path}: 'state_dict' must map parameter names to tensors, got {type(state).__name__}")
+    card = payload.get("card", {})
+    if not isinstance(card, dict):
+        raise ModelError(f"{path}: 'card' must be a dict (the model card), got {type(card).__name__}")
     size = payload.get("input_size", {})
     try:
-        input_size = (int(size["width_px"]), int(size["height_px"]))
-    except (KeyError, TypeError, ValueError):
-        raise ModelError(f"{path}: no valid input_size {size!r}") from None
-    net.eval()
-    return RoadModel(net=net, input_size=input_size, card=dict(payload.get("card", {})))
+        input_size = (size["width_px"], size["height_px"])
+    except (KeyError, TypeError, IndexError):
+        raise ModelError(f"{path}: no valid input_size {size!r}; expected {{width_px, height_px}}") from None
+    if any(isinstance(v, bool) or not isinstance(v, int) or v < 1 for v in input_size):
+        raise ModelError(f"{path}: no valid input_size {size!r}; width_px and height_px must be integers >= 1")
+    return name, n_pool, state, dict(card), input_size

@@ -422,6 +422,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=int, default=None, metavar="N",
                    help="torch CPU threads (default torch's choice; 1 is much faster on a busy shared machine); "
                    "with --all per model (default 1)")
+    p.add_argument("--no-verify", action="store_true",
+                   help="do not check the data sets' files against their manifest sha256 checksums (not with --all)")
     s = p.add_argument_group("topology study (--all): every topology at an equal budget, the Table I analog")
     s.add_argument("--all", action="store_true",
                    help="train all 20 topologies (or --topologies), write OUTDIR/<topology>[-r<k>].pt, "
@@ -445,6 +447,8 @@ def run_all(args: argparse.Namespace, on_result: Callable[[int, dict], None] | N
     """Execute ``--all``: the topology study of :mod:`roadpred.perception.study`; returns (rows, failures)."""
     from roadpred.perception import study
 
+    if getattr(args, "no_verify", False):
+        raise DataError("--no-verify: not available with --all (the study always checks the data sets' checksums)")
     topologies = tuple(args.topologies) if args.topologies else study.default_topologies()
     try:
         deepest = max(topologies, key=lambda name: parse_topology(name, n_pool=args.n_pool).n_levels)
@@ -507,11 +511,16 @@ def run(args: argparse.Namespace, on_step: Callable[[int, float], None] | None =
     if args.resume and args.checkpoint is None:
         raise DataError("--resume needs --checkpoint")
     check_model_out(args.out)
-    train_data = RoadpredDataset(args.data, split="train", resolution=args.resolution)
+    verify = not getattr(args, "no_verify", False)
+    if not verify:
+        sys.stderr.write("roadpred train: --no-verify: the data sets' checksums are not checked\n")
+    train_data = RoadpredDataset(args.data, split="train", resolution=args.resolution, verify=verify)
     if args.val_data:
-        val_data = RoadpredDataset(args.val_data, split="all", resolution=train_data.resolution)
+        val_data = RoadpredDataset(args.val_data, split="all", resolution=train_data.resolution, verify=verify)
     else:
-        val_data = RoadpredDataset(args.data, split="val", resolution=train_data.resolution)
+        val_data = RoadpredDataset(args.data, split="val", resolution=train_data.resolution, verify=verify)
+    train_data.verify_files()  # all up front: a damaged file must not end a run after hours of training
+    val_data.verify_files()
     init, init_card = None, None
     if getattr(args, "init", None) is not None:
         from roadpred.perception.modelfile import load_model

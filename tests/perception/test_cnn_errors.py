@@ -12,6 +12,8 @@ import torch
 from roadpred.cli import main as roadpred_main
 from roadpred.perception.modelfile import ModelError, load_model
 
+from .tamper import resign
+
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
@@ -45,6 +47,7 @@ def test_wrong_image_files_are_one_line(tiny_data, tmp_path, capsys):
     shutil.copytree(tiny_data[0], rgb)
     first = sorted((rgb / "images").glob("*_nir.png"))[0]
     cv2.imwrite(str(first), np.zeros((120, 160, 3), np.uint8))  # a colour image where NIR is 8-bit grey
+    resign(rgb, str(first.relative_to(rgb)))  # only the format check can catch it
     _one_line_error(capsys, ["evaluate", "--data", str(rgb), "--resize", "--out", str(tmp_path / "e.json")],
                     "expected an 8-bit single-channel PNG")
 

@@ -24,6 +24,7 @@ from roadpred.perception.dense import dense_logits
 from roadpred.perception.network import build_network, patch_logits
 
 from .conftest import FRAMES, SEEDS, copy_with_seed
+from .tamper import resign
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -76,7 +77,7 @@ def test_assign_splits_rule():
 
 
 def test_evaluation_seeds_refused_for_training(tiny_data, tmp_path):
-    bad = copy_with_seed(tiny_data[0], tmp_path / "a_regular", 1001)
+    bad = resign(copy_with_seed(tiny_data[0], tmp_path / "a_regular", 1001), "frames.jsonl")
     for split in ("train", "val"):
         with pytest.raises(DataError, match="1001"):
             RoadpredDataset([bad], split=split, fractions=(0.0, 0.0))

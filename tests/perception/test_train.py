@@ -28,6 +28,7 @@ from roadpred.perception.train import (
 )
 
 from .conftest import copy_with_seed
+from .tamper import resign
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -125,7 +126,7 @@ def test_adjust_biases_recovers_a_shifted_bias():
 
 
 def test_training_refuses_evaluation_seeds(splits, tiny_data, tmp_path):
-    bad = RoadpredDataset([copy_with_seed(tiny_data[1], tmp_path / "b_wet", 1002)], split="all")
+    bad = RoadpredDataset([resign(copy_with_seed(tiny_data[1], tmp_path / "b_wet", 1002), "frames.jsonl")], split="all")
     with pytest.raises(DataError, match="1002"):
         train(TINY, splits[0], bad)
 
