@@ -24,11 +24,18 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from roadpred.errors import ConfigError
+from roadpred.errors import PATH_NAME_PATTERN, PATH_NAME_RULE, ConfigError
 
 #: Smallest curve radius a rural two-lane road is built with (German RAL design class EKL 4 allows
 #: ~80 m at 50-70 km/h); anything tighter is refused as "beyond what a rural road allows".
 MIN_RURAL_RADIUS_M = 80.0
+
+#: a name that becomes a file or folder name (roadpred.errors.check_path_name's rule)
+PathName = Annotated[str, Field(min_length=1, max_length=100, pattern=rf"^{PATH_NAME_PATTERN}$",
+                                description=PATH_NAME_RULE)]
+#: most simulation ticks one drive may take (road length / ego speed / tick): past this the drive
+#: and its dense traffic record grow beyond what one machine finishes in minutes
+MAX_DRIVE_TICKS = 250_000
 
 
 class _Section(BaseModel):
@@ -121,12 +128,58 @@ class RoadConfig(_Section):
             )
         if self.pieces is not None and len(self.pieces) == 0:
             raise ValueError("pieces must list at least one piece (or be left out for a generated road)")
+        if self.pieces is not None:
+            hit = layout_self_overlap(self.pieces, self.road_width_m)
+            if hit is not None:
+                raise ValueError(
+                    f"road pieces overlap themselves near s = {hit[1]:.0f} m: the centreline comes within "
+                    f"{self.road_width_m:g} m (the road width) of its part at s = {hit[0]:.0f} m; allowed: "
+                    "layouts whose parts stay at least one road width apart"
+                )
         return self
 
     @property
     def road_width_m(self) -> float:
         """Paved width between the two road borders [m]."""
         return 2.0 * (self.lane_width_m + self.shoulder_m)
+
+
+def layout_self_overlap(pieces: tuple[PieceConfig, ...], min_gap_m: float,
+                        step_m: float = 1.0) -> tuple[float, float] | None:
+    """First place where an explicit layout comes back within ``min_gap_m`` of itself, or None.
+
+    The centreline is integrated from the pieces' curvature (heading ``k0 s + dk s^2 / 2`` per piece,
+    positions by the midpoint rule every ``step_m``); two samples closer than ``min_gap_m`` [m] whose
+    stations differ by more than ``4 min_gap_m`` (a rural radius >= 80 m cannot bring those together)
+    are an overlap. Returns their stations ``(s_earlier, s_later)`` [m], the later one smallest.
+    """
+    from scipy.spatial import cKDTree
+
+    heading, k_prev, s0 = 0.0, 0.0, 0.0
+    s_parts, h_parts, ds_parts = [], [], []
+    for p in pieces:
+        k1 = p.end_curvature_1pm
+        k0 = k_prev if p.kind == "clothoid" else k1
+        n = max(1, int(math.ceil(p.length_m / step_m)))
+        step = p.length_m / n
+        u = (np.arange(n) + 0.5) * step  # sub-step midpoints
+        h_parts.append(heading + k0 * u + 0.5 * (k1 - k0) / p.length_m * u * u)
+        s_parts.append(s0 + u + 0.5 * step)  # station at each sub-step's end
+        ds_parts.append(np.full(n, step))
+        heading += 0.5 * (k0 + k1) * p.length_m
+        s0 += p.length_m
+        k_prev = k1
+    s, h, ds = np.concatenate(s_parts), np.concatenate(h_parts), np.concatenate(ds_parts)
+    xy = np.stack([np.cumsum(ds * np.cos(h)), np.cumsum(ds * np.sin(h))], axis=1)
+    pairs = cKDTree(xy).query_pairs(min_gap_m, output_type="ndarray")
+    if len(pairs) == 0:
+        return None
+    far = np.abs(s[pairs[:, 1]] - s[pairs[:, 0]]) > 4.0 * min_gap_m
+    if not far.any():
+        return None
+    i, j = pairs[far].min(axis=1), pairs[far].max(axis=1)
+    k = int(np.argmin(j))
+    return float(s[i[k]]), float(s[j[k]])
 
 
 class MarkingsConfig(_Section):
@@ -201,8 +254,8 @@ class EgoConfig(_Section):
     start_m: Annotated[float, Field(ge=0.0)] = 20.0
     #: road left ahead of the last frame [m], so look-ahead reaches 100 m
     end_margin_m: Annotated[float, Field(ge=0.0)] = 110.0
-    #: simulation tick for truth and traffic [s]
-    tick_s: Annotated[float, Field(gt=0.0, le=0.1)] = 0.02
+    #: simulation tick for truth and traffic [s] (rounded so that camera frames fall on ticks)
+    tick_s: Annotated[float, Field(ge=0.005, le=0.1)] = 0.02
 
 
 class CameraConfig(_Section):
@@ -335,8 +388,8 @@ class MapConfig(_Section):
 
 
 class SceneMeta(_Section):
-    #: scene name (letters, digits, _ . -); names outputs
-    name: Annotated[str, Field(min_length=1, max_length=80, pattern=r"^[A-Za-z0-9_.-]+$")]
+    #: scene name (letters, digits, _ . -, not starting with . or -); names outputs
+    name: Annotated[str, Field(min_length=1, max_length=80, pattern=rf"^{PATH_NAME_PATTERN}$")]
     #: world seed: every random draw of the scene derives from it (roadpred/rng.py)
     seed: Annotated[int, Field(ge=0, le=2**63 - 1)]
     #: free text
@@ -362,6 +415,17 @@ class SceneConfig(_Section):
     @property
     def name(self) -> str:
         return self.scene.name
+
+    @model_validator(mode="after")
+    def _check_drive_ticks(self) -> SceneConfig:
+        ticks = self.road.length_m / (self.ego.speed_kmh / 3.6) / self.ego.tick_s
+        if ticks > MAX_DRIVE_TICKS:
+            raise ValueError(
+                f"road.length_m = {self.road.length_m:g} at ego.speed_kmh = {self.ego.speed_kmh:g} with ego.tick_s = "
+                f"{self.ego.tick_s:g} is a drive of ~{ticks:,.0f} ticks; allowed: at most {MAX_DRIVE_TICKS:,} "
+                "(raise ego.tick_s or ego.speed_kmh, or shorten the road)"
+            )
+        return self
 
     @property
     def seed(self) -> int:
@@ -389,6 +453,10 @@ def _format_errors(err: ValidationError, source: str, model: type[BaseModel]) ->
             parts.append(f"unknown key '{loc}' (allowed here: {allowed})")
         elif e["type"] == "missing":
             parts.append(f"missing key '{loc}'")
+        elif e["type"] == "string_pattern_mismatch":
+            parts.append(f"{loc} = {e.get('input')!r}: not usable as a file name; allowed: {PATH_NAME_RULE}")
+        elif isinstance(e.get("input"), dict):  # a check across keys: the message names them
+            parts.append(f"{loc or 'scene'}: {e['msg'].removeprefix('Value error, ')}")
         else:
             msg = e["msg"].removeprefix("Value error, ")
             parts.append(f"{loc or 'value'} = {e.get('input')!r}: {msg}")
@@ -436,6 +504,8 @@ def read_toml(path: Path, kind: str = "file") -> dict[str, Any]:
         raise ConfigError(f"{path}: no such {kind}") from None
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read ({exc.strerror})") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not a text {kind} (byte {exc.start} is not UTF-8); expected a TOML file") from None
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -453,16 +523,17 @@ def load_scene(path: str | Path) -> SceneConfig:
 
 # ------------------------------------------------------------------------------------------------ mixes
 class VariantConfig(_Section):
-    name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_.-]+$")]
+    name: PathName
     #: scene file this variant starts from, relative to the mix file
     base: Annotated[str, Field(min_length=1)]
-    weight: Annotated[float, Field(gt=0.0)]
+    #: relative share of the variant's sequences (finite, > 0)
+    weight: Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
     #: tables merged over the base scene (same keys as a scene file, except [scene])
     override: dict[str, dict[str, Any]] = Field(default_factory=dict)
 
 
 class MixMeta(_Section):
-    name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_.-]+$")]
+    name: PathName
     description: str = ""
     seed_min: Annotated[int, Field(ge=0)]
     seed_max: Annotated[int, Field(ge=0)]

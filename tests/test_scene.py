@@ -125,3 +125,72 @@ def test_mix_variant_override_is_validated(tmp_path):
     )
     with pytest.raises(ConfigError, match=r"variant 'v'.*road.lane_width_m = 9.0"):
         load_mix(tmp_path / "mix.toml")
+
+
+def _one_line_error(data: dict, match: str) -> str:
+    with pytest.raises(ConfigError, match=match) as info:
+        scene_from_dict(data, source="s.toml")
+    msg = str(info.value)
+    assert msg.startswith("s.toml: ") and "\n" not in msg
+    return msg
+
+
+def test_a_tick_that_never_finishes_is_refused():
+    msg = _one_line_error({"scene": {"name": "t", "seed": 1}, "ego": {"tick_s": 1e-9}}, r"ego\.tick_s = 1e-09")
+    assert "0.005" in msg
+
+
+def test_a_drive_of_too_many_ticks_is_refused():
+    msg = _one_line_error({"scene": {"name": "t", "seed": 1}, "road": {"length_m": 20000.0},
+                           "ego": {"speed_kmh": 10.0, "tick_s": 0.005}}, "ticks; allowed: at most 250,000")
+    assert "road.length_m = 20000" in msg and "{" not in msg
+    scene_from_dict({"scene": {"name": "t", "seed": 1}, "road": {"length_m": 20000.0}})  # the default drive is fine
+
+
+def test_a_self_overlapping_layout_is_refused():
+    # 2000 m of radius 80 m is four full circles on top of each other
+    msg = _one_line_error({"scene": {"name": "t", "seed": 1},
+                           "road": {"pieces": [{"kind": "arc", "length_m": 2000.0, "radius_m": 80.0}]}},
+                          "road pieces overlap themselves near s = ")
+    s_near = float(msg.split("near s = ")[1].split(" m")[0])
+    assert abs(s_near - 2 * math.pi * 80.0) < 20.0  # where the first circle closes
+    # a hairpin-free S-bend and a long straight stay fine
+    scene_from_dict({"scene": {"name": "t", "seed": 1}, "road": {"pieces": [
+        {"kind": "arc", "length_m": 400.0, "radius_m": 80.0},
+        {"kind": "clothoid", "length_m": 60.0, "end_radius_m": math.inf},
+        {"kind": "straight", "length_m": 19000.0}]}})
+
+
+def test_a_layout_that_comes_back_beside_itself_is_refused():
+    # out, a U-turn of radius 80 m (road 7 m wide: the returning leg is 160 m away), then a second
+    # U-turn that brings the road back across its first leg
+    pieces = [{"kind": "straight", "length_m": 300.0}, {"kind": "clothoid", "length_m": 40.0, "end_radius_m": 80.0},
+              {"kind": "arc", "length_m": 220.0, "radius_m": 80.0},
+              {"kind": "arc", "length_m": 260.0, "radius_m": 80.0},
+              {"kind": "clothoid", "length_m": 40.0, "end_radius_m": math.inf},
+              {"kind": "straight", "length_m": 600.0}]
+    _one_line_error({"scene": {"name": "t", "seed": 1}, "road": {"pieces": pieces}}, "overlap themselves")
+
+
+@pytest.mark.parametrize("name", ["..", ".hidden", "-rf", "a/b", ""])
+def test_scene_names_follow_the_path_name_rule(name):
+    _one_line_error({"scene": {"name": name, "seed": 1}}, r"scene\.name")
+
+
+@pytest.mark.parametrize(("where", "value", "match"), [
+    ("weight", "inf", r"variant\.0\.weight = inf"), ("weight", "nan", r"variant\.0\.weight = nan"),
+    ("name", '".."', r"variant\.0\.name = '\.\.': not usable as a file name"),
+    ("mix_name", '"..x"', r"mix\.name = '\.\.x'"),
+])
+def test_mix_weights_and_names_are_refused(tmp_path, where, value, match):
+    (tmp_path / "base.toml").write_text('[scene]\nname = "b"\nseed = 500\n')
+    mix_name = value if where == "mix_name" else '"m"'
+    weight = value if where == "weight" else "1.0"
+    name = value if where == "name" else '"v"'
+    (tmp_path / "mix.toml").write_text(
+        f'[mix]\nname = {mix_name}\nseed_min = 0\nseed_max = 100\n'
+        f'[[variant]]\nname = {name}\nbase = "base.toml"\nweight = {weight}\n'
+    )
+    with pytest.raises(ConfigError, match=match) as info:
+        load_mix(tmp_path / "mix.toml")
+    assert "\n" not in str(info.value)

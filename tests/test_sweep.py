@@ -193,3 +193,53 @@ def test_report_has_a_figure_per_parameter(reference):
     assert "![weather.rain](figures/weather.rain.png)" in text and "## Failed tasks" in text
     png = reference / "figures" / "weather.rain.png"
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.parametrize(("spec", "message"), [
+    ("range = [0.0, 1.0]\nsteps = 100000000", "the sweep plans 200,000,000 tasks"),
+    ("range = [0.0, 1.0]\nsamples = 100000000", "allowed: at most 10,000"),
+])
+def test_a_huge_sweep_is_refused_before_allocation(tmp_path, spec, message):
+    import tracemalloc
+
+    from roadpred.errors import ConfigError
+
+    path = _sweep_file(tmp_path, text=SWEEP.replace("values = [0.0, 1.0, 2.0]", spec))
+    tracemalloc.start()
+    try:
+        with pytest.raises(ConfigError, match=message) as info:
+            load_sweep(path)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert "\n" not in str(info.value)
+    assert peak < 5_000_000, f"refusing took {peak} bytes: the values were drawn first"
+
+
+def test_a_huge_product_is_refused(tmp_path):
+    from roadpred.errors import ConfigError
+
+    text = SWEEP.replace("values = [0.0, 1.0, 2.0]", "range = [0.0, 1.0]\nsteps = 200") + \
+        '[vary."map.noise_m"]\nrange = [0, 8]\nsteps = 200\n'
+    text = text.replace("seeds = [1, 2]", 'seeds = [1, 2]\ncombine = "product"')
+    with pytest.raises(ConfigError, match=r"80,000 tasks \(\(200 x 200\) points x 2 seeds\)"):
+        load_sweep(_sweep_file(tmp_path, text=text))
+
+
+@pytest.mark.parametrize("spec", ["values = [0.0, nan]", "values = [inf]", "range = [0.0, inf]\nsteps = 3",
+                                  "range = [nan, 1.0]\nsamples = 3", "range = [-inf, 0.0]\nsamples = 3"])
+def test_nan_and_inf_are_refused(tmp_path, spec):
+    from roadpred.errors import ConfigError
+
+    path = _sweep_file(tmp_path, text=SWEEP.replace("values = [0.0, 1.0, 2.0]", spec))
+    with pytest.raises(ConfigError, match="nan|inf|finite") as info:
+        load_sweep(path)
+    assert "\n" not in str(info.value)
+
+
+def test_nan_in_set_is_refused(tmp_path):
+    from roadpred.errors import ConfigError
+
+    path = _sweep_file(tmp_path, text=SWEEP.replace('"camera.height_px" = 120', '"camera.height_px" = 120\n"map.noise_m" = nan'))
+    with pytest.raises(ConfigError, match="expected a finite number"):
+        load_sweep(path)

@@ -30,7 +30,8 @@ Parameters are the scene keys ``section.key`` of :class:`roadpred.scene.SceneCon
 but ``[scene]``, whose seed comes from ``seeds``, and ``road.pieces``); an unknown one is a one-line
 :class:`~roadpred.errors.ConfigError` naming the allowed keys. A value the scene refuses (out of range)
 is *not* refused here: that task's rows carry the validation error and the rest run. Integer keys get
-integer samples.
+integer samples. Values, ranges and [set] values must be finite (no nan or inf); a sweep of more than
+:data:`MAX_TASKS` tasks is refused, counted from the file before any value is drawn.
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ import copy
 import hashlib
 import itertools
 import json
+import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -59,6 +61,9 @@ COMBINE = ("each", "product")
 SECTIONS = tuple(k for k in SceneConfig.model_fields if k != "scene")
 #: ``varied`` of a product point: every parameter moves
 ALL = "*"
+#: most tasks one sweep may plan (points x seeds, x pipelines without share_simulation); counted
+#: from the file before any value is drawn
+MAX_TASKS = 10_000
 
 
 def allowed_keys(section: str) -> tuple[str, ...]:
@@ -93,6 +98,34 @@ def _scalar(v: object) -> bool:
 
 def _number(v: object) -> bool:
     return isinstance(v, int | float) and not isinstance(v, bool)
+
+
+def _not_finite(v: object) -> bool:
+    return isinstance(v, float) and not math.isfinite(v)
+
+
+def _declared_count(spec: object) -> int:
+    """How many values a [vary] table asks for, read without drawing them (1 where the table is
+    malformed: :func:`_parameter` then refuses it with its own message)."""
+    if not isinstance(spec, dict):
+        return 1
+    if isinstance(spec.get("values"), list):
+        return max(1, len(spec["values"]))
+    n = spec.get("samples", spec.get("steps"))
+    return n if isinstance(n, int) and not isinstance(n, bool) and n >= 1 else 1
+
+
+def check_task_count(vary: dict, combine: str, n_seeds: int, n_pipelines: int, share: bool, source: Path) -> int:
+    """The sweep's task count from its declared value counts; a one-line ConfigError past MAX_TASKS."""
+    counts = [_declared_count(spec) for spec in vary.values()]
+    points = sum(counts) if combine == "each" else math.prod(counts)
+    tasks = points * n_seeds * (1 if share else n_pipelines)
+    if tasks > MAX_TASKS:
+        how = " + ".join(map(str, counts)) if combine == "each" else " x ".join(map(str, counts))
+        per = f" x {n_seeds} seeds" + ("" if share else f" x {n_pipelines} pipelines")
+        raise ConfigError(f"{source}: the sweep plans {tasks:,} tasks (({how}) points{per}); allowed: at most "
+                          f"{MAX_TASKS:,} (fewer values, samples, steps or seeds)")
+    return tasks
 
 
 @dataclass(frozen=True)
@@ -201,6 +234,8 @@ def _parameter(key: str, spec: object, source: Path, rng: np.random.Generator) -
             raise ConfigError(f"{where}: values = {values!r}: expected a list of numbers, strings or booleans")
         if not values:
             raise ConfigError(f"{where}: values = []: empty; give at least one value")
+        if any(_not_finite(v) for v in values):
+            raise ConfigError(f"{where}: values = {values!r}: nan and inf are not values; give finite numbers")
         if len(set(map(repr, values))) != len(values):
             raise ConfigError(f"{where}: values = {values!r}: a value is listed twice")
         return Parameter(key, tuple(values))
@@ -210,6 +245,8 @@ def _parameter(key: str, spec: object, source: Path, rng: np.random.Generator) -
     if not isinstance(rng_, list) or len(rng_) != 2 or not all(_number(v) for v in rng_):
         raise ConfigError(f"{where}: range = {rng_!r}: expected [lo, hi], two numbers")
     lo, hi = float(rng_[0]), float(rng_[1])
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        raise ConfigError(f"{where}: range = {rng_!r}: expected finite numbers (no nan or inf)")
     if not lo < hi:
         raise ConfigError(f"{where}: range = {rng_!r}: empty range; expected lo < hi")
     if ("samples" in spec) == ("steps" in spec):
@@ -276,12 +313,13 @@ def sweep_from_dict(data: dict, source: Path) -> Sweep:
         raise ConfigError(f"{source}: [set] must be a table of dotted scene keys, e.g. \"road.length_m\" = 600.0")
     fixed = tuple((check_key(k, source), v) for k, v in fixed_t.items())
     for k, v in fixed:
-        if not _scalar(v):
-            raise ConfigError(f"{source}: set.{k!r} = {v!r}: expected a number, string or boolean")
+        if not _scalar(v) or _not_finite(v):
+            raise ConfigError(f"{source}: set.{k!r} = {v!r}: expected a finite number, string or boolean")
     vary = data.get("vary")
     if not isinstance(vary, dict) or not vary:
         raise ConfigError(f"{source}: expected at least one [vary.\"section.key\"] table (e.g. [vary.\"weather.rain\"])")
     sample_seed = _int(head.get("sample_seed", 0), "sweep.sample_seed", source, 0)
+    check_task_count(vary, combine, len(seeds), len(pipelines), share, source)  # before any value is drawn
     rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(sample_seed).spawn(len(vary))]
     params = tuple(_parameter(check_key(k, source), spec, source, r)
                    for (k, spec), r in zip(vary.items(), rngs, strict=True))
@@ -302,5 +340,5 @@ def load_sweep(path: str | Path) -> Sweep:
     return sweep_from_dict(read_toml(path, kind="sweep file"), path)
 
 
-__all__ = ["ALL", "COMBINE", "Parameter", "Point", "SECTIONS", "Sweep", "allowed_keys", "check_key", "load_sweep",
+__all__ = ["ALL", "COMBINE", "MAX_TASKS", "Parameter", "Point", "SECTIONS", "Sweep", "allowed_keys", "check_key", "check_task_count", "load_sweep",
            "sweep_from_dict"]

@@ -18,6 +18,9 @@ has no pedestrian model).
 
 from __future__ import annotations
 
+import bisect
+import heapq
+from array import array
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,6 +29,7 @@ from highway_env.road.road import Road as HeRoad
 from highway_env.road.road import RoadNetwork
 from highway_env.vehicle.behavior import IDMVehicle
 from highway_env.vehicle.kinematics import Vehicle
+from highway_env.vehicle.objects import Landmark
 from scipy.spatial import cKDTree
 
 from roadpred.scene import EgoConfig, TrafficConfig
@@ -43,7 +47,12 @@ MIN_SPAWN_GAP_M = 30.0
 
 
 class FastPolyLane(PolyLaneFixedWidth):
-    """highway-env polyline lane with a vectorized ``local_coordinates`` (same result, O(N) numpy)."""
+    """highway-env polyline lane with O(log N) lookups (same results as highway-env's O(N) loops).
+
+    ``local_coordinates``: nearest sample by KD-tree, then the segment projection (cached per
+    position). ``heading_at`` / ``position``: the sample index by bisection instead of highway-env's
+    ``argwhere`` over all samples (the same index, so bit-identical headings).
+    """
 
     def __init__(self, lane_points, width: float, speed_limit: float):
         super().__init__(lane_points, width=width, line_types=(LineType.CONTINUOUS, LineType.STRIPED),
@@ -55,6 +64,15 @@ class FastPolyLane(PolyLaneFixedWidth):
         self._s = np.asarray(self.curve.s_samples, dtype=float)[: len(poses)]
         self._tree = cKDTree(self._p)
         self._cache: dict[tuple[float, float], tuple[float, float]] = {}
+        samples = np.asarray(self.curve.s_samples)
+        n = len(samples)
+
+        def segment_index(lon: float) -> int:
+            """highway-env's ``_get_idx_segment_for_lon``: the last sample <= lon (clamped to 0..n-1)."""
+            k = int(np.searchsorted(samples, lon, side="right"))
+            return n - 1 if k >= n else max(0, k - 1)
+
+        self.curve._get_idx_segment_for_lon = segment_index  # instance override of the O(N) method
 
     def local_coordinates(self, position: np.ndarray) -> tuple[float, float]:
         key = (float(position[0]), float(position[1]))
@@ -71,6 +89,89 @@ class FastPolyLane(PolyLaneFixedWidth):
         lon = self._s[i] + dx * self._t[i, 0] + dy * self._t[i, 1]
         lat = dx * self._n[i, 0] + dy * self._n[i, 1]
         return float(lon), float(lat)
+
+
+class _IndexedRoad(HeRoad):
+    """highway-env road whose per-tick searches cost O(N log N) instead of O(N^2); same results.
+
+    * ``neighbour_vehicles`` during :meth:`act` (positions are fixed then): per lane, the vehicles on
+      it are sorted once by longitudinal position and every query bisects; ties are broken exactly as
+      highway-env's loop does (front: the last in list order, rear: the first).
+    * collisions in :meth:`step`: only pairs closer than the largest reach (diagonal + speed * dt)
+      can collide (highway-env's own pre-check), found with a KD-tree and handled in highway-env's
+      pair order.
+
+    ``stats`` counts the work: ``vehicle_steps`` (vehicles stepped, summed over ticks),
+    ``neighbour_entries`` (vehicles projected into a neighbour index) and ``collision_pairs``.
+    """
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._index: dict | None = None
+        self.stats = {"vehicle_steps": 0, "neighbour_entries": 0, "collision_pairs": 0}
+
+    def act(self) -> None:
+        self._index = {}
+        try:
+            super().act()
+        finally:
+            self._index = None
+
+    def _lane_index_of(self, lane_index) -> tuple[list[float], list[int], list]:
+        entry = self._index.get(lane_index)
+        if entry is None:
+            lane = self.network.get_lane(lane_index)
+            rows = []
+            for order, v in enumerate(self.vehicles + self.objects):
+                if isinstance(v, Landmark):
+                    continue
+                s_v, lat_v = lane.local_coordinates(v.position)
+                if lane.on_lane(v.position, s_v, lat_v, margin=1):
+                    rows.append((s_v, order, v))
+            rows.sort(key=lambda r: (r[0], r[1]))
+            self.stats["neighbour_entries"] += len(rows)
+            entry = self._index[lane_index] = ([r[0] for r in rows], [r[1] for r in rows], [r[2] for r in rows])
+        return entry
+
+    def neighbour_vehicles(self, vehicle, lane_index=None):
+        if self._index is None or self.neighbour_vehicles_connected_lanes:
+            return super().neighbour_vehicles(vehicle, lane_index)
+        lane_index = lane_index or vehicle.lane_index
+        if not lane_index:
+            return None, None
+        s = self.network.get_lane(lane_index).local_coordinates(vehicle.position)[0]
+        svals, _, objs = self._lane_index_of(lane_index)
+        j = bisect.bisect_left(svals, s)
+        v_front = None
+        k = j
+        while k < len(svals) and v_front is None:  # smallest s_v >= s; among equal ones the last
+            g = svals[k]
+            while k < len(svals) and svals[k] == g:
+                if objs[k] is not vehicle:
+                    v_front = objs[k]
+                k += 1
+        v_rear = None
+        if j > 0:  # largest s_v < s; among equal ones the first
+            k = j - 1
+            while k > 0 and svals[k - 1] == svals[j - 1]:
+                k -= 1
+            v_rear = objs[k]
+        return v_front, v_rear
+
+    def step(self, dt: float) -> None:
+        for vehicle in self.vehicles:
+            vehicle.step(dt)
+        vs = self.vehicles
+        self.stats["vehicle_steps"] += len(vs)
+        if len(vs) > 1:
+            pos = np.array([v.position for v in vs], dtype=float)
+            reach = max(v.diagonal for v in vs) + max(abs(v.speed) for v in vs) * dt
+            for i, j in sorted(cKDTree(pos).query_pairs(reach * (1.0 + 1e-6) + 1e-6)):
+                vs[i].handle_collisions(vs[j], dt)
+                self.stats["collision_pairs"] += 1
+        for vehicle in vs:
+            for other in self.objects:
+                vehicle.handle_collisions(other, dt)
 
 
 class _ScriptedEgo(Vehicle):
@@ -186,7 +287,9 @@ class TrafficTrace:
         return len(self.kind)
 
 
-def _lane_points(road: Road, curve: str, reverse: bool) -> tuple[list, np.ndarray, np.ndarray]:
+def _lane_points(road: Road, curve: str, reverse: bool) -> tuple[list, np.ndarray, np.ndarray, np.ndarray]:
+    """Lane polyline every metre: highway-env points (M,), lane arc length (M,) [m], |curvature| (M,)
+    [1/m] and the centreline station (M,) [m] of each point (decreasing for a reversed lane)."""
     c = road.centreline
     s = np.arange(0.0, c.length_m + 1e-9, 1.0)
     if s[-1] < c.length_m:
@@ -194,109 +297,234 @@ def _lane_points(road: Road, curve: str, reverse: bool) -> tuple[list, np.ndarra
     pts = road.curve_points(curve, s)
     kap = c.curvature(s)
     if reverse:
-        pts, kap = pts[::-1], kap[::-1]
+        pts, kap, s = pts[::-1], kap[::-1], s[::-1]
     pts_he = [(float(px), float(-py)) for px, py in pts]
     lane_s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
-    return pts_he, lane_s, np.abs(kap)
+    return pts_he, lane_s, np.abs(kap), s
 
 
-def simulate_drive(road: Road, path: EgoPath, sigma_end_m: float, agents: tuple[AgentParams, ...],
-                   ego_cfg: EgoConfig, tick_s: float, rng: np.random.Generator) -> tuple[EgoTrace, TrafficTrace]:
-    """Run ego and traffic together on one clock until the ego reaches ``sigma_end_m`` on its path."""
-    cruise = ego_cfg.speed_kmh / 3.6
-    v_prof = speed_profile(path.sigma, path.curvature_1pm, cruise, ego_cfg.max_lateral_accel_mps2,
-                           ego_cfg.max_accel_mps2, ego_cfg.max_decel_mps2)
+@dataclass(frozen=True, eq=False)
+class _LaneInfo:
+    lane: FastPolyLane
+    index: tuple[str, str, int]
+    lane_s: np.ndarray  # (M,) lane arc length [m]
+    vmax: np.ndarray  # (M,) curve-limited speed [m/s]
+    station: np.ndarray  # (M,) centreline station of each lane sample [m]
+
+    def station_of(self, lon: float) -> float:
+        """Centreline station [m] of lane coordinate ``lon`` [m]."""
+        return float(np.interp(lon, self.lane_s, self.station))
+
+
+def _build_lanes(road: Road) -> tuple[RoadNetwork, dict[str, _LaneInfo]]:
     net = RoadNetwork()
     lanes = {}
     for name, curve, rev in (("fwd", "ego_lane_centre", False), ("onc", "oncoming_lane_centre", True)):
-        pts, lane_s, kap = _lane_points(road, curve, rev)
+        pts, lane_s, kap, station = _lane_points(road, curve, rev)
         lane = FastPolyLane(pts, width=road.lane_width_m, speed_limit=60.0)
         vmax = speed_profile(lane_s, kap, 60.0, CURVE_LAT_ACCEL_MPS2, 2.0, 2.5)
         net.add_lane(f"{name}0", f"{name}1", lane)
-        lanes[name] = (lane, (f"{name}0", f"{name}1", 0), lane_s, vmax)
-    he_road = HeRoad(network=net, vehicles=[], np_random=rng, record_history=False)
+        lanes[name] = _LaneInfo(lane, (f"{name}0", f"{name}1", 0), lane_s, vmax, station)
+    return net, lanes
 
-    def to_he(x, y):
-        return np.array([x, -y], dtype=float)
 
-    # ego stand-in
-    x0, y0, h0, _ = path.pose(0.0)
-    ego = _ScriptedEgo(he_road, to_he(x0 + EGO_CENTRE_OFFSET_M * np.cos(h0), y0 + EGO_CENTRE_OFFSET_M * np.sin(h0)),
-                       heading=-h0, speed=float(v_prof[0]))
-    he_road.vehicles.append(ego)
+#: oncoming vehicles are simulated only from this far ahead of the ego (road stations) [m]; farther
+#: ahead they move kinematically at their desired speed and enter when they come this close
+WINDOW_AHEAD_M = 1000.0
+#: oncoming vehicles that have passed the ego by this much leave the simulation [m]
+WINDOW_BEHIND_M = 1000.0
 
-    n_agents = len(agents)
-    handles: list[CurveIDM | None] = [None] * n_agents
-    spawned = np.zeros(n_agents, bool)
-    fwd_lane = lanes["fwd"][0]
 
-    def spawn(i: int, a: AgentParams) -> None:
-        lane, index, lane_s, vmax = lanes[a.lane]
-        lon = a.spawn_s_m if a.lane == "fwd" else road.length_m - a.spawn_s_m
-        pos = lane.position(lon, 0.0)
-        v = CurveIDM(he_road, pos, heading=lane.heading_at(lon), speed=a.speed_mps, target_lane_index=index,
-                     target_speed=a.speed_mps, enable_lane_change=False)
-        v.LENGTH, v.WIDTH = a.length_m, a.width_m
-        v.setup_curve_limit(lane_s, vmax, a.speed_mps)
-        v.speed = float(min(a.speed_mps, np.interp(lon, lane_s, vmax)))
-        he_road.vehicles.append(v)
-        handles[i] = v
+class _TrafficSim:
+    """The agents on the highway-env road: window, spawns, despawns, the ego's leader, the record.
 
-    vehicles_idx = [i for i, a in enumerate(agents) if a.lane != "verge"]
+    Cost per tick is O(n log n) in the ``n`` vehicles inside the window around the ego (at most
+    ``(WINDOW_AHEAD_M + WINDOW_BEHIND_M) * density`` oncoming ones plus the preceding ones), not in all
+    agents of the drive, so a drive costs O(road length).
+    """
 
-    def _entry_clear(a: AgentParams) -> bool:
-        """Arrivals (spawn_t > 0) enter only with MIN_SPAWN_GAP_M free ahead of and behind them."""
-        if a.spawn_t_s <= 0.0:
+    def __init__(self, road: Road, agents: tuple[AgentParams, ...], he_road: _IndexedRoad,
+                 lanes: dict[str, _LaneInfo], cruise_mps: float):
+        self.road, self.agents, self.he_road, self.lanes = road, agents, he_road, lanes
+        self.cruise_mps = cruise_mps
+        self.handles: dict[int, CurveIDM] = {}
+        self.alive: list[int] = []  # agent indices on the road, ascending
+        self.spawned = np.zeros(len(agents), bool)
+        self.entry_lon: dict[int, float] = {}  # due vehicles inside the window: where they wait to enter
+        self.late: set[int] = set()  # entered the window after their spawn time (moved kinematically)
+        self.queue = [(a.spawn_t_s, i) for i, a in enumerate(agents) if a.lane != "verge"]
+        heapq.heapify(self.queue)
+        self.due: list[int] = []  # ascending agent indices whose spawn time has come
+        self.rec_i, self.rec_k = array("q"), array("q")
+        self.rec_v = array("d")  # per record: x, y, heading, speed, lane lateral
+        self.max_vehicles = 0
+
+    def _lon0(self, a: AgentParams) -> float:
+        return a.spawn_s_m if a.lane == "fwd" else self.road.length_m - a.spawn_s_m
+
+    def _entry_clear(self, i: int, lon0: float) -> bool:
+        """Arrivals (spawn_t > 0) and late entries need MIN_SPAWN_GAP_M free ahead of and behind them."""
+        a = self.agents[i]
+        if a.spawn_t_s <= 0.0 and i not in self.late:
             return True
-        lane = lanes[a.lane][0]
-        lon0 = a.spawn_s_m if a.lane == "fwd" else road.length_m - a.spawn_s_m
-        for h in he_road.vehicles:
+        lane = self.lanes[a.lane].lane
+        for h in self.he_road.vehicles:
             lon, lat = lane.local_coordinates(h.position)
             if abs(lat) < lane.width and abs(lon - lon0) < MIN_SPAWN_GAP_M:
                 return False
         return True
-    rows: list[tuple[np.ndarray, ...]] = []  # per tick: agents' x, y, heading, speed, active, lane lateral
-    ego_rows: list[tuple[float, float, float, float]] = []  # per tick: t, sigma, v, accel
+
+    def _entry_point(self, i: int, t: float, s_ego: float) -> float | None:
+        """Lane coordinate where due vehicle ``i`` waits to enter, or None while outside the window.
+
+        Outside the window a vehicle moves at its desired speed from its spawn point; one that drove
+        off the road that way is dropped (``nan``).
+        """
+        if i in self.entry_lon:
+            return self.entry_lon[i]
+        a = self.agents[i]
+        info = self.lanes[a.lane]
+        lon = self._lon0(a)
+        if a.lane == "onc":
+            if info.station_of(lon) - s_ego > WINDOW_AHEAD_M:
+                self.late.add(i)
+            if i in self.late:
+                lon = lon + a.speed_mps * (t - a.spawn_t_s)
+                if lon > info.lane.length + 5.0:
+                    return float("nan")
+                gap = info.station_of(lon) - s_ego
+                if gap > WINDOW_AHEAD_M:
+                    # closing speed <= 1.1 * own speed (lane vs station) + the ego's cruise speed
+                    heapq.heappush(self.queue, (t + (gap - WINDOW_AHEAD_M) / (1.1 * a.speed_mps + self.cruise_mps), i))
+                    return None
+        self.entry_lon[i] = lon
+        return lon
+
+    def spawn_due(self, t: float, s_ego: float) -> None:
+        """Enter every due vehicle inside the window whose entry is clear, in agent order."""
+        while self.queue and self.queue[0][0] <= t + 1e-9:
+            bisect.insort(self.due, heapq.heappop(self.queue)[1])
+        for i in list(self.due):
+            lon = self._entry_point(i, t, s_ego)
+            if lon is None or lon != lon:  # outside the window (re-queued) or gone
+                self.due.remove(i)
+                continue
+            if self._entry_clear(i, lon):
+                self._spawn(i, lon)
+                self.due.remove(i)
+
+    def _spawn(self, i: int, lon: float) -> None:
+        a = self.agents[i]
+        info = self.lanes[a.lane]
+        lane = info.lane
+        v = CurveIDM(self.he_road, lane.position(lon, 0.0), heading=lane.heading_at(lon), speed=a.speed_mps,
+                     target_lane_index=info.index, target_speed=a.speed_mps, enable_lane_change=False)
+        v.LENGTH, v.WIDTH = a.length_m, a.width_m
+        v.setup_curve_limit(info.lane_s, info.vmax, a.speed_mps)
+        v.speed = float(min(a.speed_mps, np.interp(lon, info.lane_s, info.vmax)))
+        self.he_road.vehicles.append(v)
+        self.handles[i] = v
+        self.spawned[i] = True
+        bisect.insort(self.alive, i)
+
+    def despawn(self, s_ego: float) -> None:
+        """Remove vehicles past their lane's end, and oncoming ones far behind the ego."""
+        onc = self.lanes["onc"]
+        for i in list(self.alive):
+            h = self.handles[i]
+            gone = h.lane.local_coordinates(h.position)[0] > h.lane.length + 5.0
+            if not gone and self.agents[i].lane == "onc":
+                gone = onc.station_of(onc.lane.local_coordinates(h.position)[0]) < s_ego - WINDOW_BEHIND_M
+            if gone:
+                self.he_road.vehicles.remove(h)
+                self.alive.remove(i)
+
+    def leader(self, ego_lon: float) -> tuple[float, CurveIDM] | None:
+        """The nearest preceding vehicle ahead of the ego: (its fwd-lane coordinate [m], vehicle)."""
+        fwd = self.lanes["fwd"].lane
+        best = None
+        for i in self.alive:
+            if self.agents[i].lane == "fwd":
+                lon = fwd.local_coordinates(self.handles[i].position)[0]
+                if lon > ego_lon and (best is None or lon < best[0]):
+                    best = (lon, self.handles[i])
+        return best
+
+    def record(self, k: int) -> None:
+        """Store the state of every vehicle on the road at tick ``k``."""
+        for i in self.alive:
+            h = self.handles[i]
+            lat = self.lanes[self.agents[i].lane].lane.local_coordinates(h.position)[1]
+            self.rec_i.append(i)
+            self.rec_k.append(k)
+            self.rec_v.extend((h.position[0], -h.position[1], -h.heading, h.speed, lat))
+
+    def dense(self, n_ticks: int) -> tuple[np.ndarray, ...]:
+        """The record as (T, A) arrays x, y, heading, speed, active, lane lateral (zeros where off)."""
+        n = len(self.agents)
+        out = [np.zeros((n_ticks, n)) for _ in range(4)] + [np.zeros((n_ticks, n), bool), np.zeros((n_ticks, n))]
+        k = np.frombuffer(self.rec_k, dtype=np.int64)
+        i = np.frombuffer(self.rec_i, dtype=np.int64)
+        vals = np.frombuffer(self.rec_v, dtype=np.float64).reshape(-1, 5)
+        for arr, col in zip((out[0], out[1], out[2], out[3], out[5]), vals.T, strict=True):
+            arr[k, i] = col
+        out[4][k, i] = True
+        return tuple(out)
+
+
+def simulate_drive(road: Road, path: EgoPath, sigma_end_m: float, agents: tuple[AgentParams, ...],
+                   ego_cfg: EgoConfig, tick_s: float, rng: np.random.Generator,
+                   stats: dict | None = None) -> tuple[EgoTrace, TrafficTrace]:
+    """Run ego and traffic together on one clock until the ego reaches ``sigma_end_m`` on its path.
+
+    ``stats``, when given, receives the work done: ``ticks``, ``vehicle_steps``, ``neighbour_entries``,
+    ``collision_pairs`` and ``max_vehicles`` (most vehicles on the road at one tick, the ego included).
+    """
+    cruise = ego_cfg.speed_kmh / 3.6
+    v_prof = speed_profile(path.sigma, path.curvature_1pm, cruise, ego_cfg.max_lateral_accel_mps2,
+                           ego_cfg.max_accel_mps2, ego_cfg.max_decel_mps2)
+    net, lanes = _build_lanes(road)
+    he_road = _IndexedRoad(network=net, vehicles=[], np_random=rng, record_history=False)
+    x0, y0, h0, _ = path.pose(0.0)
+    ego = _ScriptedEgo(he_road, _to_he(x0 + EGO_CENTRE_OFFSET_M * np.cos(h0), y0 + EGO_CENTRE_OFFSET_M * np.sin(h0)),
+                       heading=-h0, speed=float(v_prof[0]))
+    he_road.vehicles.append(ego)
+    sim = _TrafficSim(road, agents, he_road, lanes, cruise)
+    ego_rows = _drive(sim, ego, path, v_prof, sigma_end_m, ego_cfg, tick_s)
+    if stats is not None:
+        stats.update(he_road.stats, ticks=len(ego_rows), max_vehicles=sim.max_vehicles)
+    ego_trace = _ego_trace(road, path, ego_rows, tick_s)
+    return ego_trace, _traffic_trace(road, agents, sim, ego_trace.t_s)
+
+
+def _to_he(x: float, y: float) -> np.ndarray:
+    return np.array([x, -y], dtype=float)
+
+
+def _drive(sim: _TrafficSim, ego: _ScriptedEgo, path: EgoPath, v_prof: np.ndarray, sigma_end_m: float,
+           ego_cfg: EgoConfig, tick_s: float) -> list[tuple[float, float, float, float]]:
+    """The closed loop; returns the ego's (t [s], sigma [m], v [m/s], accel [m/s^2]) at every tick."""
+    he_road, fwd_lane = sim.he_road, sim.lanes["fwd"].lane
+    ego_rows: list[tuple[float, float, float, float]] = []
     sigma, v, t = 0.0, float(v_prof[0]), 0.0
     idm_a, idm_b, idm_T, idm_s0 = ego_cfg.max_accel_mps2, ego_cfg.max_decel_mps2, 1.5, 5.0
     accel = 0.0
+    sim.max_vehicles = len(he_road.vehicles)
     while True:
         ego_rows.append((t, sigma, v, accel))
-        # record agents at this tick
-        xs, ys, hs, vs, act, lat = (np.zeros(n_agents) for _ in range(6))
-        act = np.zeros(n_agents, bool)
-        for i in vehicles_idx:
-            h = handles[i]
-            if h is not None and h in he_road.vehicles:
-                xs[i], ys[i] = h.position[0], -h.position[1]
-                hs[i], vs[i], act[i] = -h.heading, h.speed, True
-                lat[i] = lanes[agents[i].lane][0].local_coordinates(h.position)[1]
-        rows.append((xs, ys, hs, vs, act, lat))
+        sim.record(len(ego_rows) - 1)
         if sigma >= sigma_end_m - 1e-9:
             break
-        # spawn and despawn
-        for i in vehicles_idx:
-            if not spawned[i] and agents[i].spawn_t_s <= t + 1e-9 and _entry_clear(agents[i]):
-                spawn(i, agents[i])
-                spawned[i] = True
-        for i in vehicles_idx:
-            h = handles[i]
-            if h is not None and h in he_road.vehicles:
-                lon = h.lane.local_coordinates(h.position)[0]
-                if lon > h.lane.length + 5.0:
-                    he_road.vehicles.remove(h)
+        s_ego = float(np.interp(sigma, path.sigma, path.s_road))
+        sim.spawn_due(t, s_ego)
+        sim.despawn(s_ego)
+        sim.max_vehicles = max(sim.max_vehicles, len(he_road.vehicles))
         # ego longitudinal decision: IDM towards the profile speed, behind the nearest leader
         ego_lon = fwd_lane.local_coordinates(ego.position)[0]
         v0 = float(np.interp(sigma, path.sigma, v_prof))
         free = 1.0 - (v / max(v0, 0.1)) ** 4
         inter = 0.0
-        leader = None
-        for i in vehicles_idx:
-            h = handles[i]
-            if agents[i].lane == "fwd" and h is not None and h in he_road.vehicles:
-                lon = fwd_lane.local_coordinates(h.position)[0]
-                if lon > ego_lon and (leader is None or lon < leader[0]):
-                    leader = (lon, h)
+        leader = sim.leader(ego_lon)
         if leader is not None:
             gap = max(0.1, leader[0] - ego_lon - 0.5 * (leader[1].LENGTH + EGO_LENGTH_M))
             s_star = idm_s0 + max(0.0, v * idm_T + v * (v - leader[1].speed) / (2.0 * np.sqrt(idm_a * idm_b)))
@@ -313,21 +541,27 @@ def simulate_drive(road: Road, path: EgoPath, sigma_end_m: float, agents: tuple[
         if v < 0.05 and leader is None:
             raise RuntimeError("ego stopped without a leader; the speed profile is broken")
         xe, ye, he, _ = path.pose(sigma)
-        ego.position = to_he(xe + EGO_CENTRE_OFFSET_M * np.cos(he), ye + EGO_CENTRE_OFFSET_M * np.sin(he))
+        ego.position = _to_he(xe + EGO_CENTRE_OFFSET_M * np.cos(he), ye + EGO_CENTRE_OFFSET_M * np.sin(he))
         ego.heading, ego.speed = -float(he), v
+    return ego_rows
 
+
+def _ego_trace(road: Road, path: EgoPath, ego_rows: list, tick_s: float) -> EgoTrace:
     t_arr, sg, spd, acc = (np.array(col, dtype=float) for col in zip(*ego_rows, strict=True))
     t_arr = np.round(t_arr / tick_s) * tick_s
     ex, ey, eh, ek = path.pose(sg)
     s_road = np.interp(sg, path.sigma, path.s_road)
     grade = np.interp(s_road, road.centreline.s, road.centreline.grade)
     acc = np.append(acc[1:], 0.0)  # accel applied during each tick, indexed at its start
-    ego_trace = EgoTrace(
+    return EgoTrace(
         t_s=t_arr, x_m=ex, y_m=ey, z_m=road.centreline.height(s_road), heading_rad=eh,
         pitch_rad=np.arctan(grade), speed_mps=spd, yaw_rate_rps=spd * ek, accel_mps2=acc, sigma_m=sg,
         s_road_m=s_road, lateral_m=np.interp(sg, path.sigma, path.lateral_m),
     )
-    x, y, hh, vv, aa, ll = (np.array(col).reshape(len(t_arr), n_agents) for col in zip(*rows, strict=True))
+
+
+def _traffic_trace(road: Road, agents: tuple[AgentParams, ...], sim: _TrafficSim, t_arr: np.ndarray) -> TrafficTrace:
+    x, y, hh, vv, aa, ll = sim.dense(len(t_arr))
     # VRUs: constant speed along the verge
     for i, a in enumerate(agents):
         if a.lane != "verge":
@@ -339,14 +573,13 @@ def simulate_drive(road: Road, path: EgoPath, sigma_end_m: float, agents: tuple[
         hh[:, i] = road.centreline.heading(np.clip(s_t, 0, road.length_m)) + (0.0 if a.direction > 0 else np.pi)
         vv[:, i], aa[:, i] = a.speed_mps, on
     # drop drawn arrivals that the drive ended before (they never entered the road)
-    keep = np.array([a.lane == "verge" or bool(spawned[i]) for i, a in enumerate(agents)], dtype=bool)
+    keep = np.array([a.lane == "verge" or bool(sim.spawned[i]) for i, a in enumerate(agents)], dtype=bool)
     agents = tuple(a for a, k in zip(agents, keep, strict=True) if k)
     x, y, hh, vv, aa, ll = (arr[:, keep] for arr in (x, y, hh, vv, aa, ll))
-    traffic = TrafficTrace(
+    return TrafficTrace(
         kind=np.array([AGENT_KINDS.index(a.kind) for a in agents], dtype=np.int64),
         class_id=np.array([AGENT_CLASS[a.kind] for a in agents], dtype=np.int64),
         length_m=np.array([a.length_m for a in agents]), width_m=np.array([a.width_m for a in agents]),
         height_m=np.array([a.height_m for a in agents]), radar_rcs_dbsm=np.array([a.radar_rcs_dbsm for a in agents]),
         x_m=x, y_m=y, heading_rad=hh, speed_mps=vv, active=aa, lane_lateral_m=ll,
     )
-    return ego_trace, traffic
