@@ -132,8 +132,12 @@ def _read_json(path: Path):
 
 def dataset_sequences(root: Path | str) -> list[int]:
     """Sequence numbers held by a data set folder, in order."""
-    maps = _read_json(Path(root) / "map.json").get("sequences", [])
-    return [int(m["sequence"]) for m in maps]
+    path = Path(root) / "map.json"
+    doc = _read_json(path)
+    try:
+        return [int(m["sequence"]) for m in doc.get("sequences", [])]
+    except (AttributeError, TypeError, KeyError, ValueError):
+        raise RecordingError(f"{path}: expected {{\"sequences\": [{{\"sequence\": N, ...}}, ...]}}") from None
 
 
 def _pick(items: list[dict], sequence: int | None, root: Path, what: str) -> dict:

@@ -94,7 +94,7 @@ def mutate_bytes(rng: np.random.Generator, data: bytes) -> bytes:
         i = int(rng.integers(len(data)))
         return data[:i] + b"\xff\xfe\x80" + data[i:]
     if op == 4:
-        return data.decode("utf-8").encode("utf-16")
+        return data.decode("utf-8", errors="replace").encode("utf-16")
     return b""
 
 

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from roadpred.errors import one_line
 from roadpred.recording import FrameInput, GpsFix, RecordingError, SequenceInfo, dataset_sequences
 from roadpred.sensors.suite import SensorSuite
 from roadpred.world.world import World
@@ -99,19 +100,34 @@ def truth_from_dataset(root: Path | str, sequence: int | None = None) -> Dataset
             raise RecordingError(f"{root}: holds {len(seqs)} sequences; name one")
         sequence = seqs[0]
     poses, courses, x = [], {}, None
-    for line in (root / "frames.jsonl").read_text(encoding="utf-8").splitlines():
-        rec = json.loads(line)
-        if int(rec["sequence"]) != sequence:
+    path = root / "frames.jsonl"
+    try:
+        lines = path.read_text(encoding="utf-8").splitlines()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise RecordingError(f"{path}: cannot read ({one_line(exc)})") from None
+    for n, line in enumerate(lines, 1):
+        if not line.strip():
             continue
-        p = rec["truth"]["pose"]
-        poses.append((p["x_m"], p["y_m"], p["heading_rad"]))
-        rc = rec["truth"]["road_course"]
-        x = np.asarray(rc["x_m"], dtype=float)
-        for name, values in rc.items():
-            if name != "x_m":
-                courses.setdefault(name, []).append([np.nan if v is None else v for v in values])
+        try:
+            rec = json.loads(line)
+            if int(rec["sequence"]) != sequence:
+                continue
+            p = rec["truth"]["pose"]
+            poses.append((float(p["x_m"]), float(p["y_m"]), float(p["heading_rad"])))
+            rc = rec["truth"]["road_course"]
+            x = np.asarray(rc["x_m"], dtype=float)
+            for name, values in rc.items():
+                if name != "x_m":
+                    courses.setdefault(name, []).append([np.nan if v is None else float(v) for v in values])
+        except (ValueError, TypeError, KeyError, AttributeError) as exc:
+            raise RecordingError(f"{path}: line {n}: no usable truth (pose x_m, y_m, heading_rad and road_course "
+                                 f"per record; {type(exc).__name__}: {one_line(exc)})") from None
+    try:
+        lateral = {k: np.asarray(v, dtype=float) for k, v in courses.items()}
+    except ValueError:
+        raise RecordingError(f"{path}: the truth road courses differ in length between records") from None
     return DatasetTruth(np.asarray(poses, dtype=float).reshape(-1, 3), np.zeros(0) if x is None else x,
-                        {k: np.asarray(v, dtype=float) for k, v in courses.items()})
+                        lateral)
 
 
 def with_reference_poses(frames: Iterable[FrameInput], poses: np.ndarray) -> Iterator[FrameInput]:
