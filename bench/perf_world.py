@@ -9,7 +9,11 @@ Builds the world of the scene (default A_regular: 4 oncoming vehicles per km, on
 build each, and reports per length the wall time [s], the simulation ticks, the vehicle-steps the
 traffic simulation evaluated and the most vehicles on the road at one tick. The target (issue
 "inputs inside the documented ranges must finish", part 7) is ``t(20 km) / t(2 km) < 10``; the
-vehicle-step ratio shows the same without the noise of a shared machine. The machine's float32
+vehicle-step ratio shows the same without the noise of a shared machine, and the time per
+vehicle-step (printed per length) stays flat when the build is linear in its work. Note that the
+drive itself (ticks) grows ~10.6x from 2 to 20 km (start 20 m, end margin 110 m) and the window
+around the ego holds ~10% more vehicles than a 2 km road has on average, so a build whose cost is
+exactly linear in its work gives ``t(20)/t(2)`` ~ 11.7 for A_regular. The machine's float32
 matmul throughput (numpy, 1024 x 1024, the threads numpy has; median of 5) is measured in the same run
 so that timings from different machines can be compared.
 """
@@ -76,7 +80,8 @@ def time_world(scene_path: Path, length_km: float) -> dict:
         world_mod.simulate_drive = original
     return {"length_km": length_km, "seconds": round(seconds, 2), "ticks": stats["ticks"],
             "vehicle_steps": stats["vehicle_steps"], "max_vehicles": stats["max_vehicles"],
-            "agents": world.traffic.n_agents}
+            "agents": world.traffic.n_agents,
+            "us_per_vehicle_step": round(1e6 * seconds / max(1, stats["vehicle_steps"]), 1)}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -86,17 +91,21 @@ def main(argv: list[str] | None = None) -> int:
     for km in SHORT_KM + (LONG_KM if args.long else ()):
         row = time_world(args.scene, km)
         rows.append(row)
-        print(f"{km:5.1f} km: {row['seconds']:7.1f} s, {row['ticks']} ticks, {row['vehicle_steps']} vehicle-steps, "
-              f"at most {row['max_vehicles']} vehicles at once, {row['agents']} agents", flush=True)
+        print(f"{km:5.1f} km: {row['seconds']:7.1f} s, {row['ticks']} ticks, {row['vehicle_steps']} vehicle-steps "
+              f"({row['us_per_vehicle_step']:.0f} us each), at most {row['max_vehicles']} vehicles at once, "
+              f"{row['agents']} agents", flush=True)
     by_km = {r["length_km"]: r for r in rows}
     result = {"scene": str(args.scene), "machine": platform.machine(), "cpus": os.cpu_count(),
               "matmul_gflops_float32": round(gflops, 1), "worlds": rows}
     if 20.0 in by_km:
         result["ratio_t20_t2"] = round(by_km[20.0]["seconds"] / by_km[2.0]["seconds"], 2)
         result["ratio_steps20_steps2"] = round(by_km[20.0]["vehicle_steps"] / by_km[2.0]["vehicle_steps"], 2)
+        result["ratio_ticks20_ticks2"] = round(by_km[20.0]["ticks"] / by_km[2.0]["ticks"], 2)
     result["ratio_t4_t2"] = round(by_km[4.0]["seconds"] / by_km[2.0]["seconds"], 2)
     print(f"float32 matmul: {gflops:.1f} GFLOP/s; t(4 km)/t(2 km) = {result['ratio_t4_t2']}"
-          + (f"; t(20 km)/t(2 km) = {result['ratio_t20_t2']} (target < 10)" if "ratio_t20_t2" in result else ""))
+          + (f"; t(20 km)/t(2 km) = {result['ratio_t20_t2']} (target < 10; the work itself grows "
+             f"{result['ratio_steps20_steps2']}x in vehicle-steps, {result['ratio_ticks20_ticks2']}x in ticks)"
+             if "ratio_t20_t2" in result else ""))
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(result, indent=2) + "\n")

@@ -233,13 +233,13 @@ class RuralNightEnv(gym.Env):
         c = self.world.road.centreline
         s_road = np.array([self._s_road()])
         z = float(c.height(s_road)[0])
-        pitch = -float(np.arctan(np.interp(s_road, c.s, c.grade)[0]))  # camera.py: nose-down positive
+        pitch = -float(np.arctan(c.interp("grade", s_road)[0]))  # camera.py: nose-down positive
         nir, _, _ = self._nir.render_pose((s.x_m, s.y_m, z, s.heading_rad, pitch, 0.0), self.t_s, s.speed_mps,
                                           self._step)
         return nir
 
     def _s_road(self) -> float:
-        return float(np.interp(self._sigma, self.world.ego_path.sigma, self.world.ego_path.s_road))
+        return float(self.world.ego_path.at("s_road", np.asarray(self._sigma, dtype=float)))
 
     def _info(self) -> dict:
         w = self.world

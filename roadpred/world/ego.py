@@ -74,6 +74,22 @@ class EgoPath:
     def length_m(self) -> float:
         return float(self.sigma[-1])
 
+    def _table(self, name: str) -> np.ndarray:
+        """A private writable copy of a field, for ``np.interp``: numpy copies a read-only table on
+        every call, which made each lookup O(N) (the fields themselves stay read-only)."""
+        cached = self.__dict__.setdefault("_tables", {})
+        if name not in cached:
+            cached[name] = np.array(getattr(self, name))
+        return cached[name]
+
+    def interp(self, sigma: np.ndarray, values: np.ndarray) -> np.ndarray:
+        """``np.interp(sigma, self.sigma, values)`` in O(log N) per point; ``values`` (N,) writable."""
+        return np.interp(sigma, self._table("sigma"), values)
+
+    def at(self, name: str, sigma: np.ndarray) -> np.ndarray:
+        """``np.interp(sigma, self.sigma, self.<name>)`` in O(log N) per point (e.g. ``"s_road"``)."""
+        return self.interp(sigma, self._table(name))
+
     def pose(self, sigma: np.ndarray):
         """Exact (x, y, heading, curvature) at path arc lengths ``sigma`` (M,) [m]."""
         sg = np.clip(np.asarray(sigma, dtype=float), 0.0, self.length_m)

@@ -166,21 +166,41 @@ class Centreline:
             object.__setattr__(self, "_xy_spline", cached)
         return cached
 
+    def _table(self, name: str) -> np.ndarray:
+        """A private writable copy of a sample array, for ``np.interp``: numpy copies a read-only
+        table on every call, which made each lookup O(N) (the fields themselves stay read-only)."""
+        cached = self.__dict__.get("_tables", {})
+        if name not in cached:
+            cached[name] = np.array(getattr(self, name))
+            object.__setattr__(self, "_tables", cached)
+        return cached[name]
+
+    def interp(self, name: str, s: np.ndarray) -> np.ndarray:
+        """``np.interp(s, self.s, self.<name>)`` in O(log N) per point (e.g. ``interp("grade", s)``)."""
+        return np.interp(s, self._table("s"), self._table(name))
+
     def position(self, s: np.ndarray) -> np.ndarray:
         """Centreline points at arc lengths ``s`` (M,) [m] -> (M, 2) [m] (clamped to the road)."""
         return self._spline()(np.clip(np.asarray(s, dtype=float), 0.0, self.length_m))
 
     def heading(self, s: np.ndarray) -> np.ndarray:
         """Heading at ``s`` (M,) [m] -> (M,) [rad]."""
-        return np.interp(s, self.s, self.heading_rad)
+        return self.interp("heading_rad", s)
 
     def curvature(self, s: np.ndarray) -> np.ndarray:
         """Curvature at ``s`` (M,) [m] -> (M,) [1/m]."""
-        return np.interp(s, self.s, self.curvature_1pm)
+        return self.interp("curvature_1pm", s)
 
     def height(self, s: np.ndarray) -> np.ndarray:
         """Surface height at ``s`` (M,) [m] -> (M,) [m]."""
-        return np.interp(s, self.s, self.z)
+        return self.interp("z", s)
+
+    def offset_points_window(self, lateral_m: float, window: slice) -> np.ndarray:
+        """``offset_points(lateral_m)[window]`` computed on the window's samples alone -> (M, 2) [m]."""
+        xy = np.stack([self.x[window], self.y[window]], axis=1)
+        h = self.heading_rad[window]
+        normal = np.stack([-np.sin(h), np.cos(h)], axis=1)
+        return xy + np.asarray(lateral_m, dtype=float).reshape(-1, 1) * normal
 
     def offset_points(self, lateral_m: float | np.ndarray, s: np.ndarray | None = None) -> np.ndarray:
         """Points at signed lateral offsets (left positive) from the centreline -> (M, 2) [m]."""
@@ -206,7 +226,9 @@ def _piece_samples(pieces: tuple[Piece, ...], ds: float):
     for i, p in enumerate(pieces):
         s_end = s_start + p.length_m
         last = i == len(pieces) - 1
-        sel = (s >= s_start) & (True if last else (s < s_end))
+        # the samples in [s_start, s_end) (the last piece: [s_start, end]); s is sorted, so a slice
+        sel = slice(int(np.searchsorted(s, s_start, side="left")),
+                    len(s) if last else int(np.searchsorted(s, s_end, side="left")))
         u = s[sel] - s_start
         c = Clothoid.StandardParams(x0, y0, th0, p.k0, p.dk, p.length_m)
         x[sel] = [c.X(v) for v in u]

@@ -76,21 +76,22 @@ class Road:
         """
         pts = np.atleast_2d(np.asarray(points, dtype=float))
         c = self.centreline
-        xy = np.stack([c.x, c.y], axis=1)
+        xy = np.stack([c.x, c.y], axis=1) if s_hint is None else None  # with hints: only each window
         s_out = np.empty(len(pts))
         lat_out = np.empty(len(pts))
         for i, p in enumerate(pts):
             if s_hint is not None:
-                lo = np.searchsorted(c.s, s_hint[i] - window_m)
-                hi = np.searchsorted(c.s, s_hint[i] + window_m) + 1
+                lo = int(np.searchsorted(c.s, s_hint[i] - window_m))
+                hi = int(np.searchsorted(c.s, s_hint[i] + window_m)) + 1
+                seg = np.stack([c.x[lo:hi], c.y[lo:hi]], axis=1)
             else:
-                lo, hi = 0, len(c.s)
-            seg = xy[lo:hi]
+                lo = 0
+                seg = xy
             j = lo + int(np.argmin(((seg - p) ** 2).sum(axis=1)))
             h = c.heading_rad[j]
             t = np.array([np.cos(h), np.sin(h)])
             n = np.array([-np.sin(h), np.cos(h)])
-            d = p - xy[j]
+            d = p - np.array([c.x[j], c.y[j]])
             ds = float(d @ t)
             # curvature correction of the lateral offset is negligible at the 0.1 m grid
             s_out[i] = np.clip(c.s[j] + ds, 0.0, c.length_m)

@@ -18,6 +18,7 @@ verge; buildings 12..45 m out.
 
 from __future__ import annotations
 
+import bisect
 from dataclasses import dataclass
 
 import numpy as np
@@ -136,8 +137,10 @@ def build_roadside(cfg: RoadsideConfig, length_m: float, half_width_m: float, rn
         sp = cfg.post_spacing_m
         phase = float(rng.uniform(0.0, sp))
         for side, shift in ((-1, 0.0), (1, 0.5 * sp)):
+            starts = [a for a, _ in guard_runs[side]]  # ascending, runs disjoint: one candidate per post
             for s in np.arange(phase + shift, length_m, sp):
-                on_rail = any(a <= s <= b for a, b in guard_runs[side])
+                j = bisect.bisect_right(starts, s) - 1
+                on_rail = j >= 0 and s <= guard_runs[side][j][1]
                 lat = side * (half_width_m + (0.6 if on_rail else float(rng.uniform(0.5, 0.8))))
                 rows.append(("post", float(s), lat, side, 0.12, 0.12, 0.3 if on_rail else 1.0,
                              float(rng.normal(-5.0, 1.5)), float(rng.uniform(300.0, 600.0))))

@@ -9,8 +9,10 @@ without overtaking through the oncoming lane, which we do not simulate.
 
 highway-env's frame has y pointing down: world ``(x, y, heading)`` maps to ``(x, -y, -heading)``.
 highway-env's polyline lane projects a point by a Python loop over all its samples; our
-:class:`FastPolyLane` does the same projection vectorized (nearest sample, then the segment
-projection), which keeps a 1 km lane cheap.
+:class:`FastPolyLane` finds the nearest sample through a grid of cells (KD-tree fallback) and then
+projects on its segment, in O(1) per lookup whatever the lane's length. Nothing read every tick
+scans the road: tables given to ``np.interp`` are contiguous and writable (numpy copies any other
+table on every call), and the trace has columns only for agents that entered the road.
 
 VRUs (pedestrians, cyclists) move at constant speed along the verge (not through highway-env, which
 has no pedestrian model).
@@ -20,10 +22,12 @@ from __future__ import annotations
 
 import bisect
 import heapq
+import math
 from array import array
 from dataclasses import dataclass
 
 import numpy as np
+from highway_env import utils
 from highway_env.road.lane import LineType, PolyLaneFixedWidth
 from highway_env.road.road import Road as HeRoad
 from highway_env.road.road import RoadNetwork
@@ -46,33 +50,53 @@ CURVE_LAT_ACCEL_MPS2 = 3.0
 MIN_SPAWN_GAP_M = 30.0
 
 
-class FastPolyLane(PolyLaneFixedWidth):
-    """highway-env polyline lane with O(log N) lookups (same results as highway-env's O(N) loops).
+#: cell size of the lane's sample grid [m]: a point whose nearest sample is closer than this is
+#: projected from the samples of its 3 x 3 cells alone (exact); farther points use the KD-tree
+GRID_CELL_M = 4.0
 
-    ``local_coordinates``: nearest sample by KD-tree, then the segment projection (cached per
-    position). ``heading_at`` / ``position``: the sample index by bisection instead of highway-env's
-    ``argwhere`` over all samples (the same index, so bit-identical headings).
+
+class FastPolyLane(PolyLaneFixedWidth):
+    """highway-env polyline lane with O(1) lookups (same results as highway-env's O(N) loops).
+
+    ``local_coordinates``: the nearest sample (among the samples of the 3 x 3 grid cells around the
+    point when one of them is closer than a cell, which makes it the nearest of all; else by KD-tree),
+    then the segment projection (cached per position). ``heading_at`` / ``position``: the sample index
+    by bisection instead of highway-env's ``argwhere`` over all samples (the same index, so
+    bit-identical headings), the heading of each sample computed once.
     """
 
     def __init__(self, lane_points, width: float, speed_limit: float):
         super().__init__(lane_points, width=width, line_types=(LineType.CONTINUOUS, LineType.STRIPED),
                          speed_limit=speed_limit)
         poses = self.curve.poses
-        self._p = np.array([p.position for p in poses], dtype=float)
-        self._t = np.array([p.normal for p in poses], dtype=float)
-        self._n = np.array([p.orthonormal for p in poses], dtype=float)
-        self._s = np.asarray(self.curve.s_samples, dtype=float)[: len(poses)]
-        self._tree = cKDTree(self._p)
+        p = np.array([q.position for q in poses], dtype=float)
+        t = np.array([q.normal for q in poses], dtype=float)
+        n = np.array([q.orthonormal for q in poses], dtype=float)
+        self._tree = cKDTree(p)
+        self._px, self._py = p[:, 0].tolist(), p[:, 1].tolist()
+        self._tx, self._ty = t[:, 0].tolist(), t[:, 1].tolist()
+        self._nx, self._ny = n[:, 0].tolist(), n[:, 1].tolist()
+        self._s = np.asarray(self.curve.s_samples, dtype=float)[: len(poses)].tolist()
+        self._grid = _sample_grid(p, GRID_CELL_M)
         self._cache: dict[tuple[float, float], tuple[float, float]] = {}
-        samples = np.asarray(self.curve.s_samples)
-        n = len(samples)
+        self._headings: list = [None] * len(poses)
+        samples = np.asarray(self.curve.s_samples).tolist()
+        n_samples = len(samples)
 
         def segment_index(lon: float) -> int:
             """highway-env's ``_get_idx_segment_for_lon``: the last sample <= lon (clamped to 0..n-1)."""
-            k = int(np.searchsorted(samples, lon, side="right"))
-            return n - 1 if k >= n else max(0, k - 1)
+            k = bisect.bisect_right(samples, lon)  # = np.searchsorted(side="right"), NaN at the end too
+            return n_samples - 1 if k >= n_samples else max(0, k - 1)
 
         self.curve._get_idx_segment_for_lon = segment_index  # instance override of the O(N) method
+
+    def heading_at(self, longitudinal: float) -> float:
+        idx = self.curve._get_idx_segment_for_lon(longitudinal)
+        h = self._headings[idx]
+        if h is None:  # highway-env's own expression, evaluated once per sample
+            dx, dy = self.curve.poses[idx].normal
+            h = self._headings[idx] = np.arctan2(dy, dx)
+        return h
 
     def local_coordinates(self, position: np.ndarray) -> tuple[float, float]:
         key = (float(position[0]), float(position[1]))
@@ -83,12 +107,36 @@ class FastPolyLane(PolyLaneFixedWidth):
             hit = self._cache[key] = self._project(key)
         return hit
 
+    def _nearest(self, x: float, y: float) -> int:
+        """Index of the sample nearest to (x, y)."""
+        g = GRID_CELL_M
+        best, i = g * g, -1
+        px, py = self._px, self._py
+        for j in self._grid.get((math.floor(x / g), math.floor(y / g)), ()):
+            dx, dy = x - px[j], y - py[j]
+            d = dx * dx + dy * dy
+            if d < best:
+                best, i = d, j
+        # closer than a cell: no sample outside the 3 x 3 cells can be nearer
+        return i if i >= 0 else int(self._tree.query((x, y))[1])
+
     def _project(self, position: tuple[float, float]) -> tuple[float, float]:
-        i = int(self._tree.query(position)[1])
-        dx, dy = position[0] - self._p[i, 0], position[1] - self._p[i, 1]
-        lon = self._s[i] + dx * self._t[i, 0] + dy * self._t[i, 1]
-        lat = dx * self._n[i, 0] + dy * self._n[i, 1]
+        i = self._nearest(*position)
+        dx, dy = position[0] - self._px[i], position[1] - self._py[i]
+        lon = self._s[i] + dx * self._tx[i] + dy * self._ty[i]
+        lat = dx * self._nx[i] + dy * self._ny[i]
         return float(lon), float(lat)
+
+
+def _sample_grid(points: np.ndarray, cell_m: float) -> dict[tuple[int, int], tuple[int, ...]]:
+    """For every grid cell, the samples in it and its 8 neighbours (ascending indices)."""
+    cells = np.floor(points / cell_m).astype(np.int64)
+    grid: dict[tuple[int, int], list[int]] = {}
+    for j, (cx, cy) in enumerate(cells.tolist()):
+        for ox in (-1, 0, 1):
+            for oy in (-1, 0, 1):
+                grid.setdefault((cx + ox, cy + oy), []).append(j)
+    return {k: tuple(v) for k, v in grid.items()}
 
 
 class _IndexedRoad(HeRoad):
@@ -186,8 +234,18 @@ class _ScriptedEgo(Vehicle):
         pass
 
 
+def _clip(x: float, lo: float, hi: float) -> float:
+    """``np.clip`` of one number (the same value, NaN included, without numpy's per-call cost)."""
+    return min(max(x, lo), hi)
+
+
 class CurveIDM(IDMVehicle):
-    """IDM vehicle whose target speed drops ahead of curves (lateral acceleration limit)."""
+    """IDM vehicle whose target speed drops ahead of curves (lateral acceleration limit).
+
+    ``act``, ``steering_control`` and ``acceleration`` are highway-env's own (IDMVehicle,
+    ControlledVehicle, lane changes off), operation for operation, with ``np.clip`` of single numbers
+    replaced by :func:`_clip`, which gives the same numbers at a fraction of the cost.
+    """
 
     def setup_curve_limit(self, lane_s: np.ndarray, lane_vmax: np.ndarray, desired_mps: float) -> None:
         self._lane_s = lane_s
@@ -197,7 +255,46 @@ class CurveIDM(IDMVehicle):
     def act(self, action=None) -> None:
         lon, _ = self.lane.local_coordinates(self.position)
         self.target_speed = float(min(self.desired_mps, np.interp(lon, self._lane_s, self._lane_vmax)))
-        super().act(action)
+        if self.crashed:
+            return
+        self.follow_road()
+        if self.enable_lane_change:
+            self.change_lane_policy()
+        steering = _clip(self.steering_control(self.target_lane_index), -self.MAX_STEERING_ANGLE,
+                         self.MAX_STEERING_ANGLE)
+        front_vehicle, rear_vehicle = self.road.neighbour_vehicles(self, self.lane_index)
+        accel = self.acceleration(ego_vehicle=self, front_vehicle=front_vehicle, rear_vehicle=rear_vehicle)
+        if self.lane_index != self.target_lane_index:
+            front_vehicle, rear_vehicle = self.road.neighbour_vehicles(self, self.target_lane_index)
+            accel = min(accel, self.acceleration(ego_vehicle=self, front_vehicle=front_vehicle,
+                                                 rear_vehicle=rear_vehicle))
+        Vehicle.act(self, {"steering": steering, "acceleration": _clip(accel, -self.ACC_MAX, self.ACC_MAX)})
+
+    def steering_control(self, target_lane_index) -> float:
+        target_lane = self.road.network.get_lane(target_lane_index)
+        lane_coords = target_lane.local_coordinates(self.position)
+        lane_future_heading = target_lane.heading_at(lane_coords[0] + self.speed * self.TAU_PURSUIT)
+        lateral_speed_command = -self.KP_LATERAL * lane_coords[1]
+        heading_command = np.arcsin(_clip(lateral_speed_command / utils.not_zero(self.speed), -1, 1))
+        heading_ref = lane_future_heading + _clip(heading_command, -np.pi / 4, np.pi / 4)
+        heading_rate_command = self.KP_HEADING * utils.wrap_to_pi(heading_ref - self.heading)
+        slip_angle = np.arcsin(_clip(self.LENGTH / 2 / utils.not_zero(self.speed) * heading_rate_command, -1, 1))
+        steering_angle = np.arctan(2 * np.tan(slip_angle))
+        return float(_clip(steering_angle, -self.MAX_STEERING_ANGLE, self.MAX_STEERING_ANGLE))
+
+    def acceleration(self, ego_vehicle, front_vehicle=None, rear_vehicle=None) -> float:
+        if not ego_vehicle or not isinstance(ego_vehicle, Vehicle):
+            return 0
+        ego_target_speed = getattr(ego_vehicle, "target_speed", 0)
+        if ego_vehicle.lane and ego_vehicle.lane.speed_limit is not None:
+            ego_target_speed = _clip(ego_target_speed, 0, ego_vehicle.lane.speed_limit)
+        acceleration = self.COMFORT_ACC_MAX * (
+            1 - np.power(max(ego_vehicle.speed, 0) / abs(utils.not_zero(ego_target_speed)), self.DELTA))
+        if front_vehicle:
+            d = ego_vehicle.lane_distance_to(front_vehicle)
+            acceleration -= self.COMFORT_ACC_MAX * np.power(
+                self.desired_gap(ego_vehicle, front_vehicle) / utils.not_zero(d), 2)
+        return acceleration
 
 
 @dataclass(frozen=True)
@@ -296,8 +393,8 @@ def _lane_points(road: Road, curve: str, reverse: bool) -> tuple[list, np.ndarra
         s = np.append(s, c.length_m)
     pts = road.curve_points(curve, s)
     kap = c.curvature(s)
-    if reverse:
-        pts, kap, s = pts[::-1], kap[::-1], s[::-1]
+    if reverse:  # contiguous copies: np.interp copies a strided table on every call (O(M) per lookup)
+        pts, kap, s = (np.ascontiguousarray(a[::-1]) for a in (pts, kap, s))
     pts_he = [(float(px), float(-py)) for px, py in pts]
     lane_s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
     return pts_he, lane_s, np.abs(kap), s
@@ -459,12 +556,16 @@ class _TrafficSim:
             self.rec_k.append(k)
             self.rec_v.extend((h.position[0], -h.position[1], -h.heading, h.speed, lat))
 
-    def dense(self, n_ticks: int) -> tuple[np.ndarray, ...]:
-        """The record as (T, A) arrays x, y, heading, speed, active, lane lateral (zeros where off)."""
-        n = len(self.agents)
+    def dense(self, n_ticks: int, column: np.ndarray) -> tuple[np.ndarray, ...]:
+        """The record as (T, C) arrays x, y, heading, speed, active, lane lateral (zeros where off).
+
+        ``column`` (A,) maps agent indices to columns; only agents that entered the road have one
+        (the others were never recorded), so the arrays grow with the kept agents, not all drawn ones.
+        """
+        n = int(column.max()) + 1 if len(column) else 0
         out = [np.zeros((n_ticks, n)) for _ in range(4)] + [np.zeros((n_ticks, n), bool), np.zeros((n_ticks, n))]
         k = np.frombuffer(self.rec_k, dtype=np.int64)
-        i = np.frombuffer(self.rec_i, dtype=np.int64)
+        i = column[np.frombuffer(self.rec_i, dtype=np.int64)]
         vals = np.frombuffer(self.rec_v, dtype=np.float64).reshape(-1, 5)
         for arr, col in zip((out[0], out[1], out[2], out[3], out[5]), vals.T, strict=True):
             arr[k, i] = col
@@ -515,13 +616,13 @@ def _drive(sim: _TrafficSim, ego: _ScriptedEgo, path: EgoPath, v_prof: np.ndarra
         sim.record(len(ego_rows) - 1)
         if sigma >= sigma_end_m - 1e-9:
             break
-        s_ego = float(np.interp(sigma, path.sigma, path.s_road))
+        s_ego = float(path.at("s_road", sigma))
         sim.spawn_due(t, s_ego)
         sim.despawn(s_ego)
         sim.max_vehicles = max(sim.max_vehicles, len(he_road.vehicles))
         # ego longitudinal decision: IDM towards the profile speed, behind the nearest leader
         ego_lon = fwd_lane.local_coordinates(ego.position)[0]
-        v0 = float(np.interp(sigma, path.sigma, v_prof))
+        v0 = float(path.interp(sigma, v_prof))
         free = 1.0 - (v / max(v0, 0.1)) ** 4
         inter = 0.0
         leader = sim.leader(ego_lon)
@@ -535,7 +636,7 @@ def _drive(sim: _TrafficSim, ego: _ScriptedEgo, path: EgoPath, v_prof: np.ndarra
         he_road.step(tick_s)
         v_next = max(0.0, v + accel * tick_s)
         sigma_next = sigma + 0.5 * (v + v_next) * tick_s  # the last tick may pass sigma_end_m
-        v_next = min(v_next, float(np.interp(sigma_next, path.sigma, v_prof)))
+        v_next = min(v_next, float(path.interp(sigma_next, v_prof)))
         accel = (v_next - v) / tick_s
         sigma, v, t = sigma_next, v_next, t + tick_s
         if v < 0.05 and leader is None:
@@ -561,21 +662,22 @@ def _ego_trace(road: Road, path: EgoPath, ego_rows: list, tick_s: float) -> EgoT
 
 
 def _traffic_trace(road: Road, agents: tuple[AgentParams, ...], sim: _TrafficSim, t_arr: np.ndarray) -> TrafficTrace:
-    x, y, hh, vv, aa, ll = sim.dense(len(t_arr))
+    # drop drawn arrivals that the drive ended before (they never entered the road)
+    keep = np.array([a.lane == "verge" or bool(sim.spawned[i]) for i, a in enumerate(agents)], dtype=bool)
+    column = np.cumsum(keep) - 1
+    x, y, hh, vv, aa, ll = sim.dense(len(t_arr), column)
     # VRUs: constant speed along the verge
     for i, a in enumerate(agents):
         if a.lane != "verge":
             continue
+        c = column[i]
         s_t = a.spawn_s_m + a.direction * a.speed_mps * t_arr
         on = (s_t >= 0.0) & (s_t <= road.length_m)
         pts = road.centreline.offset_points(np.full(len(s_t), a.lateral_m), np.clip(s_t, 0, road.length_m))
-        x[:, i], y[:, i] = pts[:, 0], pts[:, 1]
-        hh[:, i] = road.centreline.heading(np.clip(s_t, 0, road.length_m)) + (0.0 if a.direction > 0 else np.pi)
-        vv[:, i], aa[:, i] = a.speed_mps, on
-    # drop drawn arrivals that the drive ended before (they never entered the road)
-    keep = np.array([a.lane == "verge" or bool(sim.spawned[i]) for i, a in enumerate(agents)], dtype=bool)
+        x[:, c], y[:, c] = pts[:, 0], pts[:, 1]
+        hh[:, c] = road.centreline.heading(np.clip(s_t, 0, road.length_m)) + (0.0 if a.direction > 0 else np.pi)
+        vv[:, c], aa[:, c] = a.speed_mps, on
     agents = tuple(a for a, k in zip(agents, keep, strict=True) if k)
-    x, y, hh, vv, aa, ll = (arr[:, keep] for arr in (x, y, hh, vv, aa, ll))
     return TrafficTrace(
         kind=np.array([AGENT_KINDS.index(a.kind) for a in agents], dtype=np.int64),
         class_id=np.array([AGENT_CLASS[a.kind] for a in agents], dtype=np.int64),

@@ -71,6 +71,6 @@ def lane_following(state: BicycleState, path: EgoPath, sigma_hint_m: float, spee
     dist2 = max(lx * lx + ly * ly, 1e-6)
     kappa = 2.0 * ly / dist2  # pure pursuit
     steer = float(np.arctan(wheelbase_m * kappa))
-    v_ref = float(np.interp(sigma + state.speed_mps * 1.0, path.sigma, speed_profile_mps))
+    v_ref = float(path.interp(sigma + state.speed_mps * 1.0, speed_profile_mps))
     accel = float(np.clip(SPEED_GAIN_PER_S * (v_ref - state.speed_mps), -4.0, 2.0))
     return steer, accel, sigma

@@ -72,15 +72,16 @@ class World:
         s_ego = float(self.ego.s_road_m[k])
         reach = float(lookahead_m.max()) * 2.0 + 20.0
         c = self.road.centreline
-        sel = (c.s >= s_ego - 10.0) & (c.s <= s_ego + reach)
+        # the samples in [s - 10, s + reach], found by bisection (a window, not a scan of the road)
+        sel = _window(c.s, s_ego - 10.0, s_ego + reach)
         lateral, valid = {}, {}
         for name in COURSE_CURVES:
             if name == "trajectory":
                 p = self.ego_path
-                psel = (p.sigma >= self.ego.sigma_m[k] - 10.0) & (p.sigma <= self.ego.sigma_m[k] + reach)
+                psel = _window(p.sigma, float(self.ego.sigma_m[k]) - 10.0, float(self.ego.sigma_m[k]) + reach)
                 pts = np.stack([p.x[psel], p.y[psel]], axis=1)
             else:
-                pts = self.road.curve_points(name)[sel]
+                pts = c.offset_points_window(self.road.offset_of(name), sel)
             lat, ok = course_of_polyline(to_ego_frame(pts, *pose), lookahead_m)
             lateral[name], valid[name] = lat, ok
         return RoadCourse(x_m=np.asarray(lookahead_m, dtype=float), lateral_m=lateral, valid=valid)
@@ -141,6 +142,11 @@ class World:
                          "painted_m": round(self.markings.painted_length_m(), 2)},
             "sha256": self.geometry_sha256(),
         }
+
+
+def _window(grid: np.ndarray, lo: float, hi: float) -> slice:
+    """The slice of the sorted ``grid`` with ``lo <= grid <= hi``."""
+    return slice(int(np.searchsorted(grid, lo, side="left")), int(np.searchsorted(grid, hi, side="right")))
 
 
 def frame_schedule(duration_s: float, frame_rate_hz: float, tick_s: float) -> np.ndarray:
