@@ -29,6 +29,29 @@ from roadpred.world.road import Road
 from roadpred.world.roadside import KINDS, Roadside, build_roadside
 from roadpred.world.traffic import AGENT_KINDS, TrafficTrace, sample_traffic, simulate_drive
 
+#: decimals (of each unit: mm, mrad, ms) the world's portable sha256 rounds every float to (World.geometry_sha256)
+SHA_DECIMALS = 3
+
+
+def arrays_sha256(items: list[tuple[str, object]], decimals: int | None = SHA_DECIMALS) -> str:
+    """sha256 over named arrays (name, dtype, shape and bytes of each, in order).
+
+    With ``decimals`` every float array is rounded to that many decimals of its unit (3: mm, mrad, ms,
+    mm/s) as float64, ``-0.0`` made ``0.0`` and every NaN one NaN; ``None`` hashes the exact bits.
+    """
+    h = hashlib.sha256()
+    for name, arr in items:
+        a = np.ascontiguousarray(np.asarray(arr))
+        if decimals is not None and a.dtype.kind == "f":
+            a = np.round(a.astype(np.float64), decimals) + 0.0  # + 0.0 turns -0.0 into 0.0
+            a[np.isnan(a)] = np.nan
+        h.update(name.encode())
+        h.update(str(a.dtype).encode())
+        h.update(str(a.shape).encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
 CLASS_NAMES = ("background", "road", "vehicle", "sky", "vru", "infrastructure")
 
 
@@ -87,27 +110,27 @@ class World:
         return RoadCourse(x_m=np.asarray(lookahead_m, dtype=float), lateral_m=lateral, valid=valid)
 
     # --------------------------------------------------------------------------------------- summary
-    def geometry_sha256(self) -> str:
-        """SHA-256 over every array of the world's geometry and traces, in a fixed order."""
-        h = hashlib.sha256()
-
-        def feed(name: str, arr) -> None:
-            a = np.ascontiguousarray(np.asarray(arr))
-            h.update(name.encode())
-            h.update(str(a.dtype).encode())
-            h.update(str(a.shape).encode())
-            h.update(a.tobytes())
-
+    def hashed_arrays(self) -> list[tuple[str, np.ndarray]]:
+        """``(name, array)`` of everything :meth:`geometry_sha256` covers, in its fixed order."""
+        out = []
         c = self.road.centreline
-        for f in fields(c):
-            feed(f"centreline.{f.name}", getattr(c, f.name))
-        feed("road.cross_section", [self.road.lane_width_m, self.road.shoulder_m])
+        out += [(f"centreline.{f.name}", getattr(c, f.name)) for f in fields(c)]
+        out.append(("road.cross_section", np.array([self.road.lane_width_m, self.road.shoulder_m])))
         for group, rec in (("markings", self.markings), ("objects", self.roadside.objects),
                            ("linear", self.roadside.linear), ("ego", self.ego), ("traffic", self.traffic)):
-            for f in fields(rec):
-                feed(f"{group}.{f.name}", getattr(rec, f.name))
-        feed("frames", self.frame_ticks)
-        return h.hexdigest()
+            out += [(f"{group}.{f.name}", getattr(rec, f.name)) for f in fields(rec)]
+        out.append(("frames", self.frame_ticks))
+        return out
+
+    def geometry_sha256(self, decimals: int | None = SHA_DECIMALS) -> str:
+        """SHA-256 over every array of the world's geometry and traces (:func:`arrays_sha256`).
+
+        With ``decimals`` (default :data:`SHA_DECIMALS`) floats are rounded first, so that two machines
+        whose floating-point libraries differ in the last bits give the same digest, which so names the
+        world; ``decimals=None`` hashes the exact bits (``world.json``'s ``sha256_exact``: the same on
+        one machine with the locked versions).
+        """
+        return arrays_sha256(self.hashed_arrays(), decimals)
 
     def summary(self) -> dict:
         """The content of ``world.json``."""
@@ -141,6 +164,7 @@ class World:
             "markings": {"quality": self.scene.markings.quality, "runs": len(self.markings),
                          "painted_m": round(self.markings.painted_length_m(), 2)},
             "sha256": self.geometry_sha256(),
+            "sha256_exact": self.geometry_sha256(decimals=None),
         }
 
 

@@ -78,3 +78,31 @@ def test_roadside_objects_are_off_the_road_with_class_and_reflectivity(world_a):
 def test_bad_frame_index_is_a_clear_error(world_a):
     with pytest.raises(ValueError, match=r"frame 100000 out of range: this world has frames 0\.\."):
         world_a.road_course(100000)
+
+
+def test_portable_sha256_ignores_last_bit_differences_but_not_a_changed_world(world_a):
+    """Another CPU's floating-point libraries may differ in the last bits: the rounded digest (world.json
+    ``sha256``) stays, the exact one (``sha256_exact``) changes; a millimetre moves the rounded one."""
+    from roadpred.world.world import arrays_sha256
+
+    items = world_a.hashed_arrays()
+    assert arrays_sha256(items) == world_a.geometry_sha256()
+    assert sum(np.asarray(a).dtype.kind == "f" for _, a in items) > 10
+
+    def nudged(a, ulps: int):
+        a = np.asarray(a)
+        if a.dtype.kind != "f":
+            return a
+        out = a.copy()
+        for _ in range(ulps):
+            out = np.nextafter(out, np.inf).astype(a.dtype)
+        return out
+
+    two_ulps = [(n, nudged(a, 2)) for n, a in items]
+    assert arrays_sha256(two_ulps) == arrays_sha256(items)
+    assert arrays_sha256(two_ulps, None) != arrays_sha256(items, None)
+    moved = [(n, np.asarray(a) + 0.004) if n == "centreline.x" else (n, a) for n, a in items]
+    assert any(n == "centreline.x" for n, _ in items)
+    assert arrays_sha256(moved) != arrays_sha256(items)
+    s = world_a.summary()
+    assert s["sha256"] == world_a.geometry_sha256() and s["sha256_exact"] == world_a.geometry_sha256(None)
