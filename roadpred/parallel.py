@@ -29,14 +29,28 @@ before anything heavy is imported, and before each task ``torch.set_num_threads`
 
 ``on_result(index, result_or_error)`` is called in the calling process as each task finishes (in
 completion order), so a caller can append a row atomically and resume after an interruption.
+
+No orphans (``processes``). A worker dies with the process that spawned it, however that ends: it
+first asks Linux for ``SIGKILL`` when its parent goes (``prctl(PR_SET_PDEATHSIG)``), then checks that
+the parent has not gone already (the race before the ``prctl``), and a daemon thread watches the
+parent's pipe and pid (every :data:`PARENT_POLL_S`) where ``prctl`` is missing (other systems).
+Linux sends that signal when the parent *thread* that spawned the worker ends, so :func:`run_tasks`
+must be called from a thread that lives as long as its pool (it spawns, and replaces, its workers in
+the calling thread and returns only after they are gone). When the run is interrupted (Ctrl-C,
+``KeyboardInterrupt``, the command line's ``Terminated`` on SIGTERM, or an error in ``on_result``),
+every worker is sent SIGTERM at once, those still alive after :data:`TERMINATE_GRACE_S` SIGKILL, and
+:func:`run_tasks` re-raises only when all are reaped: no worker writes after it returns.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+import signal
 import socket
 import sys
+import threading
+import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -49,6 +63,14 @@ THREAD_ENV = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUM
               "VECLIB_MAXIMUM_THREADS", "LP_NUM_THREADS")
 #: seconds to wait for a Ray address to accept a connection before giving up
 CONNECT_TIMEOUT_S = 3.0
+#: seconds an interrupted run gives its workers between SIGTERM and SIGKILL
+TERMINATE_GRACE_S = 2.0
+#: seconds between two looks of a worker's watch thread at its parent (the fallback to prctl)
+PARENT_POLL_S = 0.5
+#: seconds a finished pool waits for an idle worker to exit before it is terminated
+RETIRE_TIMEOUT_S = 10.0
+#: Linux prctl option: the signal a process gets when its parent (thread) dies (<linux/prctl.h>)
+PR_SET_PDEATHSIG = 1
 
 
 @dataclass(frozen=True)
@@ -205,12 +227,53 @@ def _environment(env: dict[str, str]) -> Iterator[None]:
                 os.environ[k] = v
 
 
-def _worker_main(conn, threads: int) -> None:
+def _set_pdeathsig() -> bool:
+    """Ask Linux to SIGKILL this process when its parent thread ends; False where that is not available."""
+    if not sys.platform.startswith("linux"):
+        return False
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        return libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0
+    except (OSError, AttributeError):  # no libc, or a libc without prctl
+        return False
+
+
+def _parent_gone(parent_pid: int, parent: Any) -> bool:
+    """True once this process has been re-parented or ``parent`` (its pipe to the spawner) is closed."""
+    return os.getppid() != parent_pid or (parent is not None and not parent.is_alive())
+
+
+def _watch_parent(parent_pid: int) -> None:
+    """Daemon thread of a worker: end the process (no clean-up) as soon as its parent is gone."""
+    import multiprocessing as mp
+
+    parent = mp.parent_process()  # its sentinel turns ready when the spawner's end of the pipe closes
+    while not _parent_gone(parent_pid, parent):
+        if parent is not None:
+            parent.join(PARENT_POLL_S)
+        else:
+            time.sleep(PARENT_POLL_S)
+    os._exit(1)
+
+
+def _die_with_parent(parent_pid: int) -> None:
+    """Make this worker end with ``parent_pid`` (module docstring, "No orphans")."""
+    _set_pdeathsig()
+    if os.getppid() != parent_pid:  # the parent died before the prctl: nobody waits for this worker
+        os._exit(1)
+    threading.Thread(target=_watch_parent, args=(parent_pid,), name="roadpred-watch-parent", daemon=True).start()
+
+
+def _worker_main(conn, threads: int, parent_pid: int) -> None:
     """A pool worker: receive ``(index, fn, task)``, send back ``(index, ok, value)``; ``None`` ends it."""
+    _die_with_parent(parent_pid)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # the pool's terminate() ends it at once
     while True:
         try:
             msg = conn.recv()
-        except (EOFError, KeyboardInterrupt):
+        except (EOFError, OSError, KeyboardInterrupt):
             return
         if msg is None:
             return
@@ -221,6 +284,8 @@ def _worker_main(conn, threads: int) -> None:
             return
         try:
             conn.send((index, ok, value))
+        except (BrokenPipeError, ConnectionResetError):  # the parent is gone
+            return
         except Exception as exc:  # noqa: BLE001 - an unpicklable result is the task's error
             conn.send((index, False, TaskError(index, type(exc).__name__, f"result not picklable: {_one_line(exc)}")))
 
@@ -233,31 +298,54 @@ class _Slot:
     served: int = 0
 
 
+def _stop(processes: Sequence[Any]) -> None:
+    """SIGTERM every live process at once, SIGKILL those left after :data:`TERMINATE_GRACE_S`; reap all.
+
+    A second interrupt during the grace period skips the rest of it (SIGKILL now) and is re-raised."""
+    alive = [p for p in processes if p.is_alive()]
+    for p in alive:
+        with contextlib.suppress(OSError):
+            p.terminate()
+    try:
+        deadline = time.monotonic() + TERMINATE_GRACE_S
+        for p in alive:
+            p.join(max(0.0, deadline - time.monotonic()))
+    finally:
+        for p in alive:
+            if p.is_alive():
+                with contextlib.suppress(OSError):
+                    p.kill()
+        for p in alive:
+            p.join()
+
+
+def _retire(slot: _Slot) -> None:
+    """End an idle worker: ask it to exit, wait :data:`RETIRE_TIMEOUT_S`, then stop it."""
+    with contextlib.suppress(OSError):
+        slot.conn.send(None)
+    slot.process.join(timeout=RETIRE_TIMEOUT_S)
+    _stop([slot.process])
+    slot.conn.close()
+
+
 def _run_processes(fn, tasks, done, workers, threads, max_tasks) -> None:
     import multiprocessing as mp
-    from multiprocessing.connection import wait
 
     ctx = mp.get_context("spawn")
     env = thread_env(threads)
     pending = list(range(len(tasks)))[::-1]  # pop() takes the lowest index first
     slots: list[_Slot] = []
+    started: list = []  # every worker this run may still have, whether or not a slot holds it yet
 
     def spawn() -> _Slot:
+        started[:] = [p for p in started if p.is_alive()]
         parent, child = ctx.Pipe()
-        proc = ctx.Process(target=_worker_main, args=(child, threads), daemon=True)
+        proc = ctx.Process(target=_worker_main, args=(child, threads, os.getpid()), daemon=True)
         with _environment(env):
             proc.start()
+            started.append(proc)
         child.close()
         return _Slot(proc, parent)
-
-    def retire(slot: _Slot) -> None:
-        with contextlib.suppress(OSError, BrokenPipeError):
-            slot.conn.send(None)
-        slot.process.join(timeout=10)
-        if slot.process.is_alive():
-            slot.process.terminate()
-            slot.process.join()
-        slot.conn.close()
 
     def feed(slot: _Slot) -> None:
         i = pending.pop()
@@ -275,39 +363,48 @@ def _run_processes(fn, tasks, done, workers, threads, max_tasks) -> None:
         for s in slots:
             while s.index is None and pending:
                 feed(s)
-        while any(s.index is not None for s in slots):
-            busy = [s for s in slots if s.index is not None]
-            ready = wait([s.conn for s in busy] + [s.process.sentinel for s in busy])
-            for s in busy:
-                result = None
-                if s.conn in ready:
-                    with contextlib.suppress(EOFError, OSError):
-                        result = s.conn.recv()
-                elif s.process.sentinel not in ready:
-                    continue
-                if result is None:  # the worker died holding its task
-                    s.process.join(timeout=1)
-                    code = s.process.exitcode
-                    done(s.index, TaskError(s.index, "WorkerDied", f"worker process died (exit code {code})"))
-                    s.index = None
-                    s.conn.close()
+        _serve(slots, pending, done, max_tasks, spawn, feed)
+    except BaseException:  # interrupted (Ctrl-C, Terminated) or on_result raised: stop every worker now
+        _stop(list(dict.fromkeys(started + [s.process for s in slots])))
+        for s in slots:
+            s.conn.close()
+        raise
+    for s in slots:
+        _retire(s)
+
+
+def _serve(slots: list[_Slot], pending: list, done, max_tasks: int, spawn, feed) -> None:
+    """The pool's loop: collect results, replace dead and worn-out workers, feed them until all is done."""
+    from multiprocessing.connection import wait
+
+    while any(s.index is not None for s in slots):
+        busy = [s for s in slots if s.index is not None]
+        ready = wait([s.conn for s in busy] + [s.process.sentinel for s in busy])
+        for s in busy:
+            result = None
+            if s.conn in ready:
+                with contextlib.suppress(EOFError, OSError):
+                    result = s.conn.recv()
+            elif s.process.sentinel not in ready:
+                continue
+            if result is None:  # the worker died holding its task
+                s.process.join(timeout=1)
+                code = s.process.exitcode
+                done(s.index, TaskError(s.index, "WorkerDied", f"worker process died (exit code {code})"))
+                s.index = None
+                s.conn.close()
+                fresh = spawn()
+                s.process, s.conn, s.served = fresh.process, fresh.conn, 0
+            else:
+                i, _, value = result
+                s.index = None
+                done(i, value)
+                if s.served >= max_tasks and pending:
+                    _retire(s)
                     fresh = spawn()
                     s.process, s.conn, s.served = fresh.process, fresh.conn, 0
-                else:
-                    i, _, value = result
-                    s.index = None
-                    done(i, value)
-                    if s.served >= max_tasks and pending:
-                        retire(s)
-                        fresh = spawn()
-                        s.process, s.conn, s.served = fresh.process, fresh.conn, 0
-                while s.index is None and pending:
-                    feed(s)
-    finally:
-        for s in slots:
-            if s.index is not None:  # interrupted: do not wait for running tasks
-                s.process.terminate()
-            retire(s)
+            while s.index is None and pending:
+                feed(s)
 
 
 # ---------------------------------------------------------------------------------------------- ray
@@ -390,5 +487,5 @@ def _run_ray(fn, tasks, done, workers, address, threads, max_tasks) -> None:
             ray.shutdown()
 
 
-__all__ = ["BACKENDS", "CONNECT_TIMEOUT_S", "THREAD_ENV", "TaskError", "check_address", "check_backend",
+__all__ = ["BACKENDS", "CONNECT_TIMEOUT_S", "PARENT_POLL_S", "TERMINATE_GRACE_S", "THREAD_ENV", "TaskError", "check_address", "check_backend",
            "default_workers", "rounds_makespan", "run_tasks", "thread_env", "usable_cpus"]

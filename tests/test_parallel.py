@@ -1,10 +1,17 @@
 """roadpred.parallel: the three backends give the same results in task order, errors become TaskError,
-workers are pinned and recycled, bad input is one line before any task starts."""
+workers are pinned and recycled, bad input is one line before any task starts; workers die with their
+parent, and an interrupted pool stops its workers before it returns."""
 
 from __future__ import annotations
 
+import contextlib
 import os
+import signal
 import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import pytest
 
@@ -113,3 +120,107 @@ def test_default_workers_leaves_no_core_idle_in_the_last_round(monkeypatch, cpus
 
     monkeypatch.setattr(roadpred.parallel, "usable_cpus", lambda: cpus)
     assert default_workers(sequences) == expected
+
+
+# ------------------------------------------------------------------------------------ no orphans
+POOL_SCRIPT = '''
+import os, signal, sys, time
+from pathlib import Path
+
+import roadpred.parallel as parallel
+
+if os.environ.get("POOL_TEST_NO_PRCTL") == "1":
+    # spawn imports this file in each worker before the worker starts: there it hides prctl, as on a
+    # system without it, and leaves the watch thread
+    parallel._set_pdeathsig = lambda: False
+
+
+def stubborn(path):
+    """A task that ignores SIGTERM and keeps writing; its pid goes to ``path`` first."""
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    Path(path + ".tmp").write_text(str(os.getpid()))
+    os.replace(path + ".tmp", path)
+    while True:
+        with open(path + ".beat", "a") as f:
+            f.write(".")
+        time.sleep(0.05)
+
+
+if __name__ == "__main__":
+    signal.signal(signal.SIGINT, signal.default_int_handler)  # even where the test runner ignores SIGINT
+    out = Path(sys.argv[1])
+    try:
+        parallel.run_tasks(stubborn, [str(out / f"w{i}.pid") for i in range(2)], backend="processes", workers=2)
+    except KeyboardInterrupt:
+        (out / "returned").write_text("")  # run_tasks is back: its workers must be gone by now
+        time.sleep(600)
+'''
+
+
+def session_processes(sid: int) -> list[int]:
+    """Live (not zombie) processes whose session id is ``sid``, from /proc."""
+    pids = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rpartition(")")[2].split()
+        except OSError:  # the process ended while we looked
+            continue
+        if fields[0] != "Z" and int(fields[3]) == sid:
+            pids.append(int(stat.parent.name))
+    return sorted(pids)
+
+
+def pid_alive(pid: int) -> bool:
+    try:
+        return (Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()[0]) != "Z"
+    except OSError:
+        return False
+
+
+def wait_until(predicate, timeout_s: float) -> bool:
+    """Poll ``predicate`` every 50 ms for up to ``timeout_s``; its last value."""
+    end = time.monotonic() + timeout_s
+    while not predicate() and time.monotonic() < end:
+        time.sleep(0.05)
+    return bool(predicate())
+
+
+@contextlib.contextmanager
+def pool_parent(tmp_path: Path, no_prctl: bool = False):
+    """The pool script running in its own session, its two workers started; yields (process, worker pids)."""
+    script = tmp_path / "pool_parent.py"
+    script.write_text(POOL_SCRIPT)
+    env = os.environ | {"POOL_TEST_NO_PRCTL": "1" if no_prctl else "0"}
+    proc = subprocess.Popen([sys.executable, str(script), str(tmp_path)], env=env, start_new_session=True)
+    try:
+        pid_files = [tmp_path / f"w{i}.pid" for i in range(2)]
+        assert wait_until(lambda: all(f.exists() for f in pid_files), 120), "the workers did not start"
+        yield proc, [int(f.read_text()) for f in pid_files]
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+        wait_until(lambda: not session_processes(proc.pid), 5)
+
+
+needs_proc = pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc (Linux)")
+
+
+@needs_proc
+@pytest.mark.parametrize("no_prctl", [False, True], ids=["prctl", "watch-thread"])
+def test_workers_die_with_a_killed_parent(tmp_path, no_prctl):
+    with pool_parent(tmp_path, no_prctl) as (proc, workers):
+        assert all(pid_alive(w) for w in workers)
+        proc.kill()
+        proc.wait()
+        assert wait_until(lambda: not session_processes(proc.pid), 5), session_processes(proc.pid)
+
+
+@needs_proc
+def test_an_interrupted_pool_stops_its_workers_before_it_returns(tmp_path):
+    # the tasks ignore SIGTERM: the pool must not wait for them (SIGKILL after TERMINATE_GRACE_S)
+    with pool_parent(tmp_path) as (proc, workers):
+        proc.send_signal(signal.SIGINT)  # KeyboardInterrupt in the parent only, as the CLI's Terminated
+        assert wait_until(lambda: (tmp_path / "returned").exists(), 5), "run_tasks did not return"
+        assert [w for w in workers if pid_alive(w)] == []
+        assert proc.poll() is None  # the parent lives on; nothing of the pool does (so nothing writes)
