@@ -196,6 +196,7 @@ def _signals() -> Iterator[None]:
 
     def terminate(signum, _frame):
         signal.signal(signum, signal.SIG_IGN)  # a second signal must not interrupt the clean-up
+        _RECEIVED.append(signum)  # Python swallows an exception raised inside a weakref callback
         raise Terminated(signum)
 
     wanted = {signal.SIGTERM: terminate}
@@ -209,6 +210,10 @@ def _signals() -> Iterator[None]:
     finally:
         for sig, handler in saved.items():
             signal.signal(sig, handler)
+
+
+#: signals the handler of :func:`_signals` received during the current command
+_RECEIVED: list[int] = []
 
 
 def _fail(message: str, code: int = 2) -> int:
@@ -228,9 +233,13 @@ def run_guarded(command) -> int:
       128 + signal. Finished records stay on disk for ``--resume`` (every file is written under a
       temporary name and renamed).
     """
+    _RECEIVED.clear()
     with _signals():
         try:
-            return int(command() or 0)
+            code = int(command() or 0)
+            if _RECEIVED:  # the Terminated raised by the handler was swallowed (e.g. inside an import lock
+                raise Terminated(_RECEIVED[0])  # callback) and the command ran on: still report the signal
+            return code
         except RoadpredError as exc:
             return _fail(one_line(exc))
         except Terminated as exc:

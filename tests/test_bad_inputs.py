@@ -167,3 +167,60 @@ def test_interrupt_is_one_line_and_keeps_finished_records(tmp_path, sig, code, w
     assert len(lines) == 1 and word in lines[0] and "Traceback" not in err, err
     assert (out / "sequences" / "A.json").is_file()
     assert not list(out.rglob(".*.tmp"))
+
+
+SMALL_SCENE = """[scene]
+name = "ctrlc"
+seed = 7
+[road]
+length_m = 400.0
+[camera]
+width_px = 160
+height_px = 120
+"""
+
+
+@pytest.fixture(scope="module")
+def small_data(tmp_path_factory) -> Path:
+    base = tmp_path_factory.mktemp("ctrlc")
+    (base / "s.toml").write_text(SMALL_SCENE)
+    assert main(["generate", "--scene", str(base / "s.toml"), "--frames", "4", "--out", str(base / "ds")]) == 0
+    return base / "ds"
+
+
+def _interrupt_after(cmd: list[str], started, seconds: float) -> tuple[int, str]:
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None and not started():
+        time.sleep(0.1)
+    time.sleep(seconds)
+    assert proc.poll() is None, f"{cmd[3]} ended before it could be interrupted: " + " ".join(proc.communicate())
+    os.kill(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    return proc.returncode, err
+
+
+@pytest.mark.slow
+def test_ctrl_c_in_train_and_evaluate_is_one_line_exit_130(small_data, tmp_path) -> None:
+    """Ctrl-C during training (many steps) and during a slow evaluation (the exact patch-wise network):
+    one line, exit 130, and no model or metrics file half written."""
+    from roadpred.perception.modelfile import save_model
+    from roadpred.perception.network import build_network
+
+    model = tmp_path / "m.pt"
+    save_model(model, build_network("topo-5-3-32", generator=0), input_size=(160, 120), card={})
+    roadpred = [sys.executable, "-m", "roadpred.cli"]
+    out = tmp_path / "trained.pt"
+    code, err = _interrupt_after(roadpred + ["train", "--data", str(small_data), "--val-data", str(small_data),
+                                             "--out", str(out), "--topology",
+                                             "topo-1-1-16", "--steps", "100000", "--lr", "0.01", "--threads", "1"],
+                                 lambda: False, 12.0)
+    lines = [ln for ln in err.splitlines() if ln.strip() and "--no-verify" not in ln]
+    assert code == 130 and lines and "interrupted" in lines[-1] and "Traceback" not in err, err
+    assert not out.exists()
+    metrics = tmp_path / "m.json"
+    code, err = _interrupt_after(roadpred + ["evaluate", "--data", *[str(small_data)] * 400, "--model", str(model),
+                                             "--upscale", "nearest", "--out", str(metrics), "--threads", "1"],
+                                 lambda: False, 8.0)
+    assert code == 130 and "interrupted" in err and "Traceback" not in err, err
+    assert not metrics.exists() and not list(tmp_path.glob(".*.tmp"))
