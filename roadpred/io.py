@@ -58,3 +58,19 @@ def write_json_atomic(path: str | Path, obj) -> Path:
     """JSON with sorted keys and a trailing newline (byte-stable for equal content)."""
     text = json.dumps(obj, indent=2, sort_keys=True, allow_nan=False) + "\n"
     return write_bytes_atomic(path, text.encode("utf-8"))
+
+
+def unwritable_reason(folder: str | Path) -> str | None:
+    """Why a file cannot be written in ``folder`` (created if missing), or None if one can.
+
+    Creates and removes a hidden probe file: the only reliable test (permissions, read-only mounts,
+    a full disk, a file where the folder should be)."""
+    folder = Path(folder)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        probe = folder / f".roadpred-write-test-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        return exc.strerror or str(exc)
+    return None

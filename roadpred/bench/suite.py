@@ -41,6 +41,7 @@ from pathlib import Path
 
 from roadpred.bench.plugins import check_spec, is_plugin, load_method
 from roadpred.errors import PATH_NAME_PATTERN, PATH_NAME_RULE, ConfigError, RoadpredError
+from roadpred.io import unwritable_reason
 from roadpred.pipeline import CNN_INFERENCE, parse_variant
 from roadpred.scene import read_toml
 
@@ -266,13 +267,9 @@ def check_out_dir(out: Path) -> Path:
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise RoadpredError(f"--out {out}: exists and is not a folder")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        probe = out / ".roadpred-write-test"
-        probe.write_bytes(b"")
-        probe.unlink()
-    except OSError as exc:
-        raise RoadpredError(f"--out {out}: not writable ({exc.strerror or exc})") from None
+    reason = unwritable_reason(out)
+    if reason is not None:
+        raise RoadpredError(f"--out {out}: not writable ({reason})")
     return out
 
 

@@ -42,7 +42,7 @@ import numpy as np
 
 from roadpred import __version__
 from roadpred.errors import RoadpredError
-from roadpred.io import write_bytes_atomic, write_json_atomic
+from roadpred.io import unwritable_reason, write_bytes_atomic, write_json_atomic
 from roadpred.parallel import TaskError, check_address, check_backend, run_tasks
 from roadpred.provenance import code_fingerprint
 from roadpred.scene import SceneConfig, load_mix, load_scene
@@ -269,24 +269,14 @@ def _check_out(out: Path, header: dict, resume: bool) -> tuple[dict[str, str], b
 
 
 def _probe(out: Path) -> None:
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        probe = out / ".write-probe"
-        probe.write_bytes(b"")
-        probe.unlink()
-    except OSError as exc:
-        raise RoadpredError(f"--out {out}: cannot write there ({exc.strerror})") from None
+    reason = unwritable_reason(out)
+    if reason is not None:
+        raise RoadpredError(f"--out {out}: cannot write there ({reason})")
 
 
 def _start(out: Path, header: dict) -> None:
     """Make sure ``out`` can be written and record the plan of this run (``.progress/plan.json``)."""
-    try:
-        (out / PROGRESS).mkdir(parents=True, exist_ok=True)
-        probe = out / PROGRESS / ".write-probe"
-        probe.write_bytes(b"")
-        probe.unlink()
-    except OSError as exc:
-        raise RoadpredError(f"--out {out}: cannot write there ({exc.strerror})") from None
+    _probe(out / PROGRESS)
     write_json_atomic(out / PROGRESS / "plan.json", header | {"fingerprint": fingerprint(header)})
 
 

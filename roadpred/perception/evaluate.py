@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from roadpred.errors import RoadpredError
-from roadpred.io import write_atomic, write_json_atomic
+from roadpred.io import unwritable_reason, write_atomic, write_json_atomic
 from roadpred.perception.data import DataError, RoadpredDataset
 from roadpred.perception.dense import UPSCALE_MODES, dense_logits
 from roadpred.perception.metrics import (
@@ -175,14 +175,9 @@ def check_out_file(path: Path, option: str) -> Path:
     path = Path(path)
     if path.is_dir():
         raise DataError(f"{option} {path}: is a folder; give the file to write, e.g. {path / 'metrics.json'}")
-    parent = path.parent
-    try:
-        parent.mkdir(parents=True, exist_ok=True)
-        probe = parent / f".{path.name}.write-test"
-        probe.write_bytes(b"")
-        probe.unlink()
-    except OSError as exc:
-        raise DataError(f"{option} {path}: its folder is not writable ({exc.strerror or exc})") from None
+    reason = unwritable_reason(path.parent)
+    if reason is not None:
+        raise DataError(f"{option} {path}: its folder is not writable ({reason})")
     return path
 
 

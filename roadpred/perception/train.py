@@ -46,7 +46,7 @@ import numpy as np
 import torch
 
 from roadpred.errors import RoadpredError
-from roadpred.io import write_bytes_atomic, write_json_atomic
+from roadpred.io import unwritable_reason, write_bytes_atomic, write_json_atomic
 from roadpred.perception.crops import BALANCE_MODES, CropBatches, batch_loss
 from roadpred.perception.data import (
     DataError,
@@ -486,14 +486,9 @@ def check_model_out(out: Path) -> Path:
         raise DataError(f"--out {out}: is a folder; give the model file to write, e.g. {out / 'model.pt'}")
     if out.with_suffix(".json").is_dir():
         raise DataError(f"--out {out}: its card {out.with_suffix('.json')} would replace a folder")
-    parent = out.parent
-    try:
-        parent.mkdir(parents=True, exist_ok=True)
-        probe = parent / f".{out.name}.write-test"
-        probe.write_bytes(b"")
-        probe.unlink()
-    except OSError as exc:
-        raise DataError(f"--out {out}: its folder is not writable ({exc.strerror or exc})") from None
+    reason = unwritable_reason(out.parent)
+    if reason is not None:
+        raise DataError(f"--out {out}: its folder is not writable ({reason})")
     return out
 
 
