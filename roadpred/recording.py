@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from roadpred.dataset.checks import DatasetFileError, decode_image, path_inside
+from roadpred.dataset.checks import DatasetFileError, decode_image, frame_record, path_inside
 from roadpred.errors import RoadpredError
 from roadpred.sensors.camera import CameraModel
 from roadpred.sensors.records import MapDatabase, OdometryTrace, RadarMount, RadarScan
@@ -220,14 +220,9 @@ def _record(line: str, n: int, source: Path) -> dict:
     """One ``frames.jsonl`` line as a record with the keys a recording needs, or a one-line error."""
     where = f"{source}: line {n}"
     try:
-        rec = json.loads(line)
-    except json.JSONDecodeError as exc:
-        raise RecordingError(f"{where}: not valid JSON ({exc.msg})") from None
-    if not isinstance(rec, dict):
-        raise RecordingError(f"{where}: a record must be a JSON object, got {type(rec).__name__}")
-    for key in ("frame", "sequence"):
-        if isinstance(rec.get(key), bool) or not isinstance(rec.get(key), int):
-            raise RecordingError(f"{where}: '{key}' must be an integer, got {rec.get(key)!r}")
+        rec = frame_record(line, where, required=("frame", "sequence"))
+    except DatasetFileError as exc:
+        raise RecordingError(str(exc)) from None
     if not isinstance(rec.get("files", {}), dict):
         raise RecordingError(f"{where}: 'files' must be a JSON object of paths, got {rec.get('files')!r}")
     return rec

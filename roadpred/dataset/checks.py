@@ -14,6 +14,7 @@ the CNN use it).
 from __future__ import annotations
 
 import hashlib
+import json
 from pathlib import Path
 
 import cv2
@@ -47,6 +48,25 @@ def path_inside(root: Path | str, rel: object, *, where: str) -> Path:
         raise DatasetFileError(f"{where}: path {rel!r} leaves the data set folder {root}; only paths inside it "
                                "are read")
     return target
+
+
+def frame_record(line: str, where: str, *, required: tuple[str, ...] = ("frame",),
+                 optional: tuple[str, ...] = ()) -> dict:
+    """One ``frames.jsonl`` line as a JSON object whose ``required`` keys (and ``optional`` ones where
+    present) are integers, else a one-line :class:`DatasetFileError`; ``where`` names file and line."""
+    try:
+        rec = json.loads(line)
+    except json.JSONDecodeError as exc:
+        raise DatasetFileError(f"{where}: not valid JSON ({exc.msg})") from None
+    if not isinstance(rec, dict):
+        raise DatasetFileError(f"{where}: a record must be a JSON object, got {type(rec).__name__}")
+    for key in required + optional:
+        value = rec.get(key)
+        if key in optional and value is None:
+            continue
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise DatasetFileError(f"{where}: '{key}' must be an integer, got {value!r}")
+    return rec
 
 
 def image_size(calib: object, source: str) -> tuple[int, int]:

@@ -49,7 +49,14 @@ import torch
 import torch.nn.functional as F
 from torch.utils.data import Dataset
 
-from roadpred.dataset.checks import Checksums, DatasetFileError, decode_image, image_size, path_inside
+from roadpred.dataset.checks import (
+    Checksums,
+    DatasetFileError,
+    decode_image,
+    frame_record,
+    image_size,
+    path_inside,
+)
 from roadpred.errors import RoadpredError
 from roadpred.perception.metrics import IGNORE_LABEL, N_CLASSES
 
@@ -137,17 +144,10 @@ def _parse_json(data: bytes, path: Path):
 
 def _frame_ref(root: Path, line: str, n: int) -> FrameRef:
     """One ``frames.jsonl`` line (number ``n``) as a :class:`FrameRef`, or a one-line error."""
-    where = f"{root / 'frames.jsonl'}: line {n}"
     try:
-        rec = json.loads(line)
-    except json.JSONDecodeError as exc:
-        raise DataError(f"{where}: not valid JSON ({exc.msg})") from None
-    if not isinstance(rec, dict):
-        raise DataError(f"{where}: a record must be a JSON object, got {type(rec).__name__}")
-    for key, required in (("frame", True), ("sequence", False), ("seed", False)):
-        value = rec.get(key)
-        if (value is None and required) or (value is not None and (isinstance(value, bool) or not isinstance(value, int))):
-            raise DataError(f"{where}: '{key}' must be an integer, got {value!r}")
+        rec = frame_record(line, f"{root / 'frames.jsonl'}: line {n}", optional=("sequence", "seed"))
+    except DatasetFileError as exc:
+        raise DataError(str(exc)) from None
     where = f"{root / 'frames.jsonl'}: frame {rec['frame']}"
     files = rec.get("files", {})
     if not isinstance(files, dict) or "nir" not in files:
