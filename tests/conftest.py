@@ -15,6 +15,16 @@ settings.load_profile("roadpred")
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENES = ROOT / "scenes"
+#: a 400 m road seen by a 160x120 camera: the smallest scene a generated data set is made from
+SMALL_CAMERA_SCENE = """[scene]
+name = "tiny"
+seed = 7
+[road]
+length_m = 400.0
+[camera]
+width_px = 160
+height_px = 120
+"""
 
 
 @pytest.fixture(scope="session")

@@ -21,6 +21,7 @@ from pathlib import Path
 import pytest
 
 from roadpred.cli import main
+from tests.conftest import SMALL_CAMERA_SCENE
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY_A = ROOT / "bench" / "scenes" / "tiny_A.toml"
@@ -169,21 +170,10 @@ def test_interrupt_is_one_line_and_keeps_finished_records(tmp_path, sig, code, w
     assert not list(out.rglob(".*.tmp"))
 
 
-SMALL_SCENE = """[scene]
-name = "ctrlc"
-seed = 7
-[road]
-length_m = 400.0
-[camera]
-width_px = 160
-height_px = 120
-"""
-
-
 @pytest.fixture(scope="module")
 def small_data(tmp_path_factory) -> Path:
     base = tmp_path_factory.mktemp("ctrlc")
-    (base / "s.toml").write_text(SMALL_SCENE)
+    (base / "s.toml").write_text(SMALL_CAMERA_SCENE)
     assert main(["generate", "--scene", str(base / "s.toml"), "--frames", "4", "--out", str(base / "ds")]) == 0
     return base / "ds"
 

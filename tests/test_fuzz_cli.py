@@ -20,6 +20,7 @@ import tomli_w
 
 from roadpred.cli import main
 from roadpred.scene import load_scene
+from tests.conftest import SMALL_CAMERA_SCENE
 from tests.fuzz_inputs import bad_file
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -91,15 +92,6 @@ def test_fuzz_scenes_suites_sweeps(tmp_path, capsys) -> None:
 
 
 N_DATA = int(os.environ.get("ROADPRED_FUZZ_DATA_N", "160"))
-DATA_SCENE = """[scene]
-name = "fz"
-seed = 7
-[road]
-length_m = 400.0
-[camera]
-width_px = 160
-height_px = 120
-"""
 
 
 def _mutate_json_file(rng: np.random.Generator, path: Path) -> None:
@@ -163,7 +155,7 @@ def test_fuzz_data_sets_through_evaluate(tmp_path, capsys) -> None:
     from roadpred.perception.network import build_network
 
     scene = tmp_path / "fz.toml"
-    scene.write_text(DATA_SCENE)
+    scene.write_text(SMALL_CAMERA_SCENE)
     clean = tmp_path / "clean"
     assert main(["generate", "--scene", str(scene), "--frames", "3", "--out", str(clean)]) == 0
     model = tmp_path / "m.pt"

@@ -10,16 +10,8 @@ import pytest
 import torch
 
 from roadpred.cli import main as roadpred_main
+from tests.conftest import SMALL_CAMERA_SCENE
 
-SCENE = """[scene]
-name = "tiny"
-seed = 7
-[road]
-length_m = 400.0
-[camera]
-width_px = 160
-height_px = 120
-"""
 SEEDS = (11, 12, 13)
 FRAMES = 4
 
@@ -38,7 +30,7 @@ def tiny_data(tmp_path_factory) -> list[Path]:
     """Three 160x120 data sets of ``FRAMES`` frames, one drive each (seeds ``SEEDS``)."""
     base = tmp_path_factory.mktemp("tiny_data")
     scene = base / "tiny.toml"
-    scene.write_text(SCENE, encoding="utf-8")
+    scene.write_text(SMALL_CAMERA_SCENE, encoding="utf-8")
     roots = []
     for seed in SEEDS:
         out = base / f"seed{seed}"
