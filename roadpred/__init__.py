@@ -21,7 +21,8 @@ def _register_environments() -> None:
     except ImportError:  # gymnasium comes with highway-env; without it there is simply no environment
         return
     if "roadpred/RuralNight-v0" not in registry:
-        register(id="roadpred/RuralNight-v0", entry_point="roadpred.env:RuralNightEnv")
+        # max_episode_steps: roadpred.env.MAX_EPISODE_STEPS (not imported here: the environment loads on make)
+        register(id="roadpred/RuralNight-v0", entry_point="roadpred.env:RuralNightEnv", max_episode_steps=1000)
 
 
 _register_environments()

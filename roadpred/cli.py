@@ -110,6 +110,8 @@ def build_parser() -> argparse.ArgumentParser:
          "each regression)"),
         ("budget", "roadpred.bench.budget", "error budget of a bench/error_budget.toml run: each error source's "
          "share of each method's error"),
+        ("export-lanes", "roadpred.dataset.openlane", "a data set's lanes and the lane baseline's detections in "
+         "OpenLane's format, for its official 3D lane evaluator"),
     ):
         sub.add_parser(name, help=text, add_help=False, description=f"{text}; see `roadpred {name} --help`")
         DELEGATED[name] = module

@@ -1,22 +1,34 @@
 """Gymnasium environment ``roadpred/RuralNight-v0``: the ego on a simulated rural road at night.
 
-``gymnasium.make("roadpred/RuralNight-v0", scene="scenes/A_regular.toml")`` (registered by
-``import roadpred``). Each step is one camera frame (``1 / camera.frame_rate_hz`` s), integrated in
-sub-steps at the odometry rate.
+``gymnasium.make("roadpred/RuralNight-v0", scene="A_regular")`` (registered by ``import roadpred``,
+with ``max_episode_steps`` = :data:`MAX_EPISODE_STEPS`); ``scene`` is a scene file, the name of a
+shipped scene or a :class:`~roadpred.scene.SceneConfig`. Each step is one camera frame
+(``1 / camera.frame_rate_hz`` s), integrated in sub-steps at the odometry rate.
+
+Episodes. ``reset(seed=s)`` builds the world of seed ``s`` and seeds ``np_random`` with it; an
+unseeded ``reset()`` draws the next world's seed from ``np_random`` (a new world per episode, the same
+sequence of episodes from the same first seed, as Gymnasium's and HighwayEnv's environments do). A
+fresh environment reset without a seed starts from the scene's own seed. ``options={"scene": ...}``
+switches to another scene (same camera size and odometry rate) from that episode on, starting from
+its own seed.
 
 Action: ``Box([-0.1, -3.0], [0.1, 2.0])`` = (steering offset [rad], acceleration offset [m/s^2]),
 *added* to the built-in lane-following controller (:mod:`roadpred.world.vehicle`), so the zero
 action follows the ego lane at the curve-limited speed profile.
 
-Observation (``Dict``), all from the sensor models with the scene's noise:
+Observation (``Dict``), all from the sensor models with the scene's noise. Odometry, GPS and radar
+use the per-tick models and the random draws of ``roadpred generate`` (:func:`~roadpred.sensors.suite.simulate_sensors`:
+the same seed gives the same noise, bias, outages and bus latencies), applied to the state the agent
+drives:
 
 * ``nir``: (H, W) uint8 NIR image (only with ``camera=True``, the default);
 * ``radar``: (max_detections, 4) float32 rows (range [m], azimuth [rad], radial velocity [m/s],
   amplitude [dB]) of the scans since the last step, zero-padded; ``radar_count``: number of rows used;
-* ``odometry``: (substeps, 6) float32 rows (t [s], wheel speeds FL, FR, RL, RR [m/s], yaw rate [rad/s])
-  since the last step;
-* ``gps``: (4,) float64 (easting [m], northing [m], age of the fix [s], valid 0/1) of the latest fix,
-  zeros with valid 0 before the first fix or in an outage.
+* ``odometry``: (substeps, 6) float32 rows (bus stamp [s], wheel speeds FL, FR, RL, RR [m/s], yaw rate
+  [rad/s]) of the samples taken during the step;
+* ``gps``: (4,) float64 (easting [m], northing [m], age of the fix since its time of validity [s],
+  valid 0/1) of the latest fix whose bus stamp has come, zeros with valid 0 before the first one or in
+  an outage.
 
 ``info["truth"]``: the exact pose, speed, yaw rate, station, lateral offset from the centreline and
 the ground-truth road course (left/right border, ego-lane centre at 0..100 m; NaN where invalid).
@@ -24,6 +36,8 @@ the ground-truth road course (left/right border, ego-lane centre at 0..100 m; Na
 Reward: ``-|offset from the ego-lane centre| [m] * dt`` (lane keeping); an episode terminates at the
 end of the road or when the ego leaves the road, and is truncated when the recorded traffic ends.
 Other road users replay their highway-env trajectories and do not react to the agent.
+``render()`` (``render_mode="rgb_array"``, needs ``camera=True``) returns the last observed NIR frame
+as (H, W, 3) uint8 without rendering it again.
 
 A ``step()`` after the episode ended does not drive on past the road's end: it warns once per episode
 (``gymnasium.logger.warn``: call ``reset()``) and returns the episode's last observation and info
@@ -35,41 +49,131 @@ and never raises; ``reset()`` after ``close()`` opens a new context.
 from __future__ import annotations
 
 import copy
+import re
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import logger, spaces
 
-from roadpred.geo import local_to_utm
+from roadpred.errors import PATH_NAME_PATTERN, ConfigError
 from roadpred.rng import component_seeds
 from roadpred.scene import SceneConfig, load_scene
-from roadpred.sensors.odometry import wheel_speeds_from_motion
+from roadpred.sensors.gnss import fix_position, simulate_gnss
+from roadpred.sensors.odometry import OdometryNoise, draw_odometry_noise, odometry_readings
 from roadpred.sensors.radar import RadarModel
 from roadpred.sensors.suite import actual_camera_of
+from roadpred.sensors.timing import sensor_stamps
+from roadpred.sensors.truth import sample_times
 from roadpred.world.course import DEFAULT_LOOKAHEAD_M, course_of_polyline, to_ego_frame
 from roadpred.world.ego import speed_profile
 from roadpred.world.vehicle import BicycleState, bicycle_step, lane_following
 from roadpred.world.world import World, build_world
 
 ENV_ID = "roadpred/RuralNight-v0"
+#: registered step limit (``gymnasium.make`` wraps the environment in ``TimeLimit``): 100 s at 10 Hz,
+#: twice the longest shipped drive; the environment itself truncates when the recorded traffic ends
+MAX_EPISODE_STEPS = 1000
+#: the shipped scene files, found by name (``options={"scene": "D_snow"}``)
+SCENES_DIR = Path(__file__).resolve().parents[1] / "scenes"
+#: readings past the recorded drive (an episode's last step may run beyond it) [s]
+_MARGIN_S = 2.0
+
+
+def resolve_scene(scene: str | Path | SceneConfig, where: str = "scene") -> SceneConfig:
+    """A :class:`SceneConfig`, a scene file path, or the name of a shipped scene (``"A_regular"``)."""
+    if isinstance(scene, SceneConfig):
+        return scene
+    if not isinstance(scene, str | Path):
+        raise ConfigError(f"{where} {scene!r}: expected a scene file path, a shipped scene name or a SceneConfig")
+    path = Path(scene)
+    if path.is_file():
+        return load_scene(path)
+    if isinstance(scene, str) and re.fullmatch(PATH_NAME_PATTERN, scene) and (SCENES_DIR / f"{scene}.toml").is_file():
+        return load_scene(SCENES_DIR / f"{scene}.toml")
+    shipped = ", ".join(sorted(p.stem for p in SCENES_DIR.glob("*.toml"))) or "none found"
+    raise ConfigError(f"{where} {str(scene)!r}: no such scene file, nor a shipped scene of that name ({shipped})")
+
+
+class _EpisodeSensors:
+    """One episode's odometry, GPS and radar: the batch models' draws (:func:`simulate_sensors`'s
+    streams of the world's seed) applied per tick to the state the agent drives.
+
+    Sample ``k`` of a sensor at rate ``r`` uses draw ``k`` of the batch model (true time ``k / r``, bus
+    stamp as :mod:`roadpred.sensors.timing` draws it); readings past the recorded drive continue the
+    same generators.
+    """
+
+    def __init__(self, world: World, scene: SceneConfig):
+        seeds = component_seeds(world.seed)
+        end_s = world.ego.duration_s + _MARGIN_S
+        o, g = scene.odometry, scene.gnss
+        n_odo = len(sample_times(world.ego.duration_s, o.rate_hz))
+        rng = np.random.default_rng(seeds["odometry"])
+        drawn = draw_odometry_noise(n_odo, o, rng)
+        extra = len(sample_times(end_s, o.rate_hz)) - n_odo
+        self.odo_noise = OdometryNoise(drawn.wheel_scale, drawn.yaw_rate_bias_rps,
+                                       np.concatenate([drawn.wheel_noise_mps,
+                                                       rng.normal(0.0, o.wheel_speed_sigma_mps, (extra, 4))]),
+                                       np.concatenate([drawn.yaw_noise_rps, rng.normal(0.0, o.yaw_rate_sigma_rps, extra)]))
+        self.odo_times = sample_times(end_s, o.rate_hz)
+        self.odo_stamps = sensor_stamps(scene.timing, world.seed, "odometry", self.odo_times)[0]
+        rng = np.random.default_rng(seeds["gnss"])
+        trace, err = simulate_gnss(world, g, scene.map, rng, scene.timing)
+        self.gps_times = sample_times(end_s, g.rate_hz)
+        extra = len(self.gps_times) - len(trace.t_s)
+        drift = [err.drift_m[-1]]
+        phi = np.exp(-1.0 / (g.rate_hz * g.drift_tau_s))
+        for _ in range(extra):  # the Gauss-Markov drift goes on, on the same generator
+            drift.append(phi * drift[-1] + g.drift_sigma_m * np.sqrt(1 - phi * phi) * rng.normal(size=2))
+        self.gps_drift = np.concatenate([err.drift_m, np.reshape(drift[1:], (extra, 2))])
+        self.gps_white = np.concatenate([err.white_m, rng.normal(0.0, g.white_sigma_m, (extra, 2))])
+        tail = self.gps_times[len(trace.t_s):]
+        tail_valid = np.ones(extra, bool)
+        for a, b in err.outages_s:
+            tail_valid &= ~((tail >= a) & (tail < b))
+        self.gps_valid = np.concatenate([trace.valid, tail_valid])
+        self.gps_stamps = sensor_stamps(scene.timing, world.seed, "gnss", self.gps_times)[0]
+        self.radar = RadarModel(world, scene.radar, scene.weather, seeds["radar"], scene.timing)
+
+    def odometry_row(self, k: int, t_s: float, speed_mps: float, yaw_rate_rps: float, cfg) -> list[float]:
+        """``[bus stamp, FL, FR, RL, RR, yaw rate]`` of odometry sample ``k``, taken at ``t_s`` from the true
+        motion (``t_s`` is ``k / rate_hz`` when the rate is a multiple of the frame rate, as by default)."""
+        k = min(k, len(self.odo_times) - 1)
+        wheels, yaw = odometry_readings(np.array([speed_mps]), np.array([yaw_rate_rps]), self.odo_noise,
+                                        np.array([k]), cfg)
+        t_k = float(self.odo_times[k])
+        stamp = float(self.odo_stamps[k]) if t_k == t_s else t_s + float(self.odo_stamps[k]) - t_k
+        return [stamp, *wheels[0].tolist(), float(yaw[0])]
+
+    def gps_fix(self, k: int, x_m: float, y_m: float, map_cfg) -> tuple:
+        """``(k, time of validity, bus stamp, easting, northing, valid)`` of fix ``k`` at local ``(x, y)``."""
+        k = min(k, len(self.gps_times) - 1)
+        e, n = fix_position(np.array([x_m]), np.array([y_m]), self.gps_drift[k : k + 1], self.gps_white[k : k + 1],
+                            map_cfg)
+        return (k, float(self.gps_times[k]), float(self.gps_stamps[k]), float(e[0]), float(n[0]),
+                bool(self.gps_valid[k]))
 
 
 class RuralNightEnv(gym.Env):
-    """See the module docstring. ``scene``: a scene file path or a :class:`SceneConfig`."""
+    """See the module docstring. ``scene``: a scene file path, a shipped scene's name or a :class:`SceneConfig`."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
-    def __init__(self, scene: str | Path | SceneConfig = "scenes/A_regular.toml", camera: bool = True,
+    def __init__(self, scene: str | Path | SceneConfig = "A_regular", camera: bool = True,
                  max_detections: int = 512, render_mode: str | None = None, backend: str = "egl"):
-        self.scene = scene if isinstance(scene, SceneConfig) else load_scene(scene)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ConfigError(f"render_mode {render_mode!r}: allowed are None and "
+                              f"{', '.join(map(repr, self.metadata['render_modes']))}")
+        if render_mode == "rgb_array" and not camera:
+            raise ConfigError("render_mode 'rgb_array' needs camera=True (the frame it returns is the NIR image)")
+        self.scene = resolve_scene(scene)
         self.camera_on = bool(camera)
         self.max_detections = int(max_detections)
         self.render_mode = render_mode
         self._backend = backend
         cam = self.scene.camera
-        odo = self.scene.odometry
-        self.substeps = max(1, int(round(odo.rate_hz / cam.frame_rate_hz)))
+        self.substeps = max(1, int(round(self.scene.odometry.rate_hz / cam.frame_rate_hz)))
         self.dt_s = 1.0 / (cam.frame_rate_hz * self.substeps)
         obs = {
             "radar": spaces.Box(-np.inf, np.inf, (self.max_detections, 4), np.float32),
@@ -83,46 +187,65 @@ class RuralNightEnv(gym.Env):
         self.action_space = spaces.Box(np.array([-0.1, -3.0], np.float32), np.array([0.1, 2.0], np.float32))
         self._gl = None
         self._nir = None
+        self._last_nir: np.ndarray | None = None
         self.world: World | None = None
         self._final: tuple | None = None  # (obs, terminated, truncated, info) once the episode ended
         self._warned_final = False
 
     # ----------------------------------------------------------------------------------------- reset
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Start an episode. ``seed``: the world's seed (and the seed of ``np_random``); without one the
+        next world's seed is drawn from ``np_random`` (a fresh environment starts from the scene's own
+        seed). ``options``: ``{"scene": path | shipped name | SceneConfig}`` drives that scene from now on."""
+        self._apply_options(options)
+        if seed is None and self._np_random is None:
+            seed = self.scene.seed  # a fresh environment: the scene's own world first, then new ones
         super().reset(seed=seed)
-        world_seed = self.scene.seed if seed is None else int(seed)
+        world_seed = int(seed) if seed is not None else int(self.np_random.integers(0, 2**31 - 1))
         self.world = w = build_world(self.scene, world_seed)
-        seeds = component_seeds(world_seed)
-        # one stream per sensor, drawn as the batch models draw theirs
-        self._odo_rng = np.random.default_rng(seeds["odometry"])
-        self._gps_rng = np.random.default_rng(seeds["gnss"])
-        o = self.scene.odometry
-        self._wheel_scale = self._odo_rng.normal(0.0, o.wheel_scale_sigma, size=4)
-        self._yaw_bias = float(self._odo_rng.normal(0.0, o.yaw_rate_bias_sigma_rps))
-        g = self.scene.gnss
-        self._gps_drift = g.drift_sigma_m * self._gps_rng.normal(size=2)
-        self._radar = RadarModel(w, self.scene.radar, self.scene.weather, seeds["radar"])
-        self._radar_index = 0
+        self._sensors = _EpisodeSensors(w, self.scene)
         p = w.ego_path
-        self._profile = speed_profile(p.sigma, p.curvature_1pm, self.scene.ego.speed_kmh / 3.6,
-                                      self.scene.ego.max_lateral_accel_mps2, self.scene.ego.max_accel_mps2,
-                                      self.scene.ego.max_decel_mps2)
+        e = self.scene.ego
+        self._profile = speed_profile(p.sigma, p.curvature_1pm, e.speed_kmh / 3.6, e.max_lateral_accel_mps2,
+                                      e.max_accel_mps2, e.max_decel_mps2)
         self.state = BicycleState(float(w.ego.x_m[0]), float(w.ego.y_m[0]), float(w.ego.heading_rad[0]),
                                   float(w.ego.speed_mps[0]))
         self._sigma = 0.0
         self._yaw_rate = float(w.ego.yaw_rate_rps[0])
+        self._tick = 0  # sub-steps since the start: odometry sample index (t = tick / (frame rate * substeps))
         self.t_s = 0.0
         self._step = 0
+        self._radar_index = 0
+        self._gps_k = -1
+        self._gps_pending: list[tuple] = []
         self._last_fix = None
-        self._outage_until = -1.0
         self._odo_rows = np.zeros((self.substeps, 6), np.float32)
         self._final = None
         self._warned_final = False
         if self.camera_on:
             self._start_renderer()
-        self._gps_update(force=True)
+        self._gps_update()
         obs = self._observe(self._radar_scans_until(self.t_s))
         return obs, self._info()
+
+    def _apply_options(self, options: dict | None) -> None:
+        if options is None:
+            return
+        if not isinstance(options, dict) or set(options) - {"scene"}:
+            raise ConfigError(f"reset options {options!r}: the only option is 'scene' (a scene file, a shipped "
+                              "scene name or a SceneConfig)")
+        if "scene" not in options:
+            return
+        new = resolve_scene(options["scene"], where="options['scene']")
+        old = self.scene
+        size = (new.camera.width_px, new.camera.height_px) != (old.camera.width_px, old.camera.height_px)
+        if (size and self.camera_on) or max(1, int(round(new.odometry.rate_hz / new.camera.frame_rate_hz))) != self.substeps:
+            raise ConfigError(f"options['scene'] {new.name}: its camera ({new.camera.width_px}x{new.camera.height_px}) "
+                              f"or odometry rate changes the observation space of this environment "
+                              f"({old.camera.width_px}x{old.camera.height_px}, {self.substeps} odometry rows); "
+                              "make a new environment for it")
+        self.scene = new
+        self._np_random = None  # the new scene's own seed first, as for a fresh environment
 
     def _start_renderer(self) -> None:
         from roadpred.sensors.gl import make_offscreen_renderer
@@ -143,20 +266,14 @@ class RuralNightEnv(gym.Env):
         if self._final is not None:
             return self._step_after_end()
         a = np.clip(a, self.action_space.low, self.action_space.high)
-        o = self.scene.odometry
         rows = []
         for _ in range(self.substeps):
             steer, accel, self._sigma = lane_following(self.state, self.world.ego_path, self._sigma, self._profile)
             self.state, self._yaw_rate = bicycle_step(self.state, steer + a[0], accel + a[1], self.dt_s)
-            self.t_s += self.dt_s
-            wheels = wheel_speeds_from_motion(self.state.speed_mps, self._yaw_rate, o.track_width_m, o.wheelbase_m)
-            wheels = wheels * (1.0 + self._wheel_scale) + self._odo_rng.normal(0.0, o.wheel_speed_sigma_mps, 4)
-            if o.wheel_speed_quantum_mps > 0:
-                wheels = np.round(wheels / o.wheel_speed_quantum_mps) * o.wheel_speed_quantum_mps
-            yaw = self._yaw_rate + self._yaw_bias + float(self._odo_rng.normal(0.0, o.yaw_rate_sigma_rps))
-            if o.yaw_rate_quantum_rps > 0:
-                yaw = round(yaw / o.yaw_rate_quantum_rps) * o.yaw_rate_quantum_rps
-            rows.append([self.t_s, *np.maximum(wheels, 0.0), yaw])
+            self._tick += 1
+            self.t_s = self._tick / (self.scene.camera.frame_rate_hz * self.substeps)
+            rows.append(self._sensors.odometry_row(self._tick, self.t_s, self.state.speed_mps, self._yaw_rate,
+                                                   self.scene.odometry))
             self._gps_update()
         self._odo_rows = np.asarray(rows, np.float32)
         self._step += 1
@@ -183,33 +300,27 @@ class RuralNightEnv(gym.Env):
         obs, terminated, truncated, info = copy.deepcopy(self._final)
         return obs, 0.0, terminated, truncated, info
 
-    def _gps_update(self, force: bool = False) -> None:
+    def _gps_update(self) -> None:
+        """Take the fixes whose time of validity has come (at the current state) and deliver those whose
+        bus stamp has come (the latest one is observed)."""
         g = self.scene.gnss
-        period = 1.0 / g.rate_hz
-        k = int(np.floor(self.t_s / period + 1e-9))
-        if not force and self._last_fix is not None and k <= self._last_fix[0]:
-            return
-        phi = np.exp(-period / g.drift_tau_s)
-        if not force:
-            self._gps_drift = phi * self._gps_drift + g.drift_sigma_m * np.sqrt(1 - phi * phi) * self._gps_rng.normal(size=2)
-        white = self._gps_rng.normal(0.0, g.white_sigma_m, size=2)
-        t_fix = k * period
-        # outages as in the batch model: Poisson arrivals, each lasting 3..15 s
-        if t_fix >= self._outage_until and self._gps_rng.random() < g.outages_per_min * period / 60.0:
-            self._outage_until = t_fix + float(self._gps_rng.uniform(3.0, 15.0))
-        outage = t_fix < self._outage_until
-        e, n = local_to_utm(self.state.x_m + self._gps_drift[0] + white[0], self.state.y_m + self._gps_drift[1] + white[1],
-                            self.scene.map.utm_origin_easting_m, self.scene.map.utm_origin_northing_m)
-        self._last_fix = (k, t_fix, float(e), float(n), not outage)
+        k_now = int(np.floor(self.t_s * g.rate_hz + 1e-9))
+        while self._gps_k < k_now:
+            self._gps_k += 1
+            self._gps_pending.append(self._sensors.gps_fix(self._gps_k, self.state.x_m, self.state.y_m, self.scene.map))
+        while self._gps_pending and self._gps_pending[0][2] <= self.t_s + 1e-9:
+            self._last_fix = self._gps_pending.pop(0)
 
     def _radar_scans_until(self, t_s: float):
         """Scans due up to ``t_s``, taken from the current state (the step's radar epochs lie within it)."""
         scans = []
         period = 1.0 / self.scene.radar.rate_hz
         s = self.state
+        radar = self._sensors.radar
         while self._radar_index * period <= t_s + 1e-9:
             i = self._radar_index
-            scans.append(self._radar.scan_from(i, i * period, s.x_m, s.y_m, s.heading_rad, s.speed_mps, self._yaw_rate)[0])
+            scan = radar.scan_from(i, i * period, s.x_m, s.y_m, s.heading_rad, s.speed_mps, self._yaw_rate)[0]
+            scans.append(scan)
             self._radar_index += 1
         return scans
 
@@ -220,12 +331,15 @@ class RuralNightEnv(gym.Env):
         allrows = np.concatenate(rows) if rows else np.zeros((0, 4))
         n = min(len(allrows), self.max_detections)
         det[:n] = allrows[:n]
-        _, t_fix, e, nn, ok = self._last_fix
-        age = max(0.0, round(self.t_s - t_fix, 9))
-        gps = np.array([e, nn, age, 1.0] if ok else [0.0, 0.0, age, 0.0], np.float64)
+        gps = np.zeros(4, np.float64)  # before the first fix arrives
+        if self._last_fix is not None:
+            _, t_fix, _, e, nn, ok = self._last_fix
+            age = max(0.0, round(self.t_s - t_fix, 9))
+            gps = np.array([e, nn, age, 1.0] if ok else [0.0, 0.0, age, 0.0], np.float64)
         obs = {"radar": det, "radar_count": int(n), "odometry": self._odo_rows.copy(), "gps": gps}
         if self.camera_on:
-            obs["nir"] = self._render_nir()
+            self._last_nir = self._render_nir()
+            obs["nir"] = self._last_nir.copy()
         return obs
 
     def _render_nir(self) -> np.ndarray:
@@ -259,8 +373,9 @@ class RuralNightEnv(gym.Env):
                           "road_course_x_m": DEFAULT_LOOKAHEAD_M.copy(), "road_course": course}}
 
     def render(self):
-        if self.render_mode == "rgb_array" and self.camera_on and self.world is not None:
-            return np.repeat(self._render_nir()[:, :, None], 3, axis=2)
+        """``rgb_array``: the last observed NIR frame as (H, W, 3) uint8 (not rendered again); else None."""
+        if self.render_mode == "rgb_array" and self._last_nir is not None:
+            return np.repeat(self._last_nir[:, :, None], 3, axis=2)
         return None
 
     def close(self):
@@ -268,6 +383,7 @@ class RuralNightEnv(gym.Env):
         gl = getattr(self, "_gl", None)
         self._gl = self._nir = None
         self.world = None
+        self._last_nir = None
         if gl is None:
             return
         try:

@@ -164,3 +164,127 @@ def test_step_after_termination_warns_once_and_stays_at_the_last_step(short_scen
             assert after[0][0] is not after[1][0]  # fresh copies, not the stored observation
     finally:
         env.close()
+
+
+# ------------------------------------------------------------------- episodes, sensors, options, render
+def _world_key(env) -> tuple:
+    w = env.unwrapped.world
+    return w.seed, float(w.road.centreline.x[-1]), float(w.road.centreline.y[-1])
+
+
+def test_unseeded_resets_give_new_worlds_reproducible_from_the_first_seed(scene):
+    first, second = gym.make(ENV_ID, scene=scene, camera=False), gym.make(ENV_ID, scene=scene, camera=False)
+    fresh = gym.make(ENV_ID, scene=scene, camera=False)
+    try:
+        episodes = []
+        for env in (first, second):
+            keys, obs0 = [], []
+            obs, _ = env.reset(seed=21)
+            keys.append(_world_key(env))
+            obs0.append(obs)
+            for _ in range(2):
+                obs, _ = env.reset()
+                keys.append(_world_key(env))
+                obs0.append(obs)
+            episodes.append((keys, obs0))
+        keys, obs0 = episodes[0]
+        assert len(set(keys)) == 3, keys  # three different worlds (seed and road geometry)
+        assert keys[0][0] == 21
+        assert episodes[1][0] == keys  # the same first seed: the same sequence of episodes
+        for a, b in zip(obs0, episodes[1][1], strict=True):
+            _equal(a, b)
+        fresh.reset()
+        assert _world_key(fresh)[0] == scene.seed  # a fresh environment starts from the scene's own world
+    finally:
+        for env in (first, second, fresh):
+            env.close()
+
+
+def test_sensor_stream_equals_generate_for_the_same_seed():
+    """Odometry and GPS of the environment carry the batch models' draws (noise, bias, drift, outages,
+    bus stamps) of the same seed: reading minus truth is the same number in both."""
+    from roadpred.geo import local_to_utm
+    from roadpred.sensors.odometry import wheel_speeds_from_motion
+    from roadpred.sensors.suite import simulate_sensors
+    from roadpred.sensors.truth import ego_at
+    from roadpred.world.world import build_world
+
+    scene = make_scene(name="env-stream", seed=5, road={"length_m": 400.0}, gnss={"outages_per_min": 10.0},
+                       odometry={"wheel_speed_quantum_mps": 0.0, "yaw_rate_quantum_rps": 0.0})
+    env = gym.make(ENV_ID, scene=scene, camera=False).unwrapped
+    env.reset(seed=9)
+    suite = simulate_sensors(build_world(scene, 9))  # what `roadpred generate --seed 9` exports
+    o, g, cfg, mp = suite.odometry, suite.gnss, scene.odometry, scene.map
+    scale = np.asarray(suite.odometry_errors.wheel_scale)
+    truth_at, odo_checked, fixes, in_outage = {0.0: (env.state.x_m, env.state.y_m)}, 0, set(), 0
+    for _ in range(80):
+        obs, _, term, trunc, info = env.step(np.zeros(2, np.float32))
+        tr = info["truth"]
+        t = round(tr["t_s"], 9)
+        truth_at[t] = (tr["x_m"], tr["y_m"])
+        k = int(round(t * cfg.rate_hz))  # the step's last odometry sample
+        row = obs["odometry"][-1].astype(float)
+        assert row[0] == np.float32(o.t_s[k])  # the same bus stamp
+        kin = wheel_speeds_from_motion(tr["speed_mps"], tr["yaw_rate_rps"], cfg.track_width_m, cfg.wheelbase_m)
+        batch = ego_at(suite.world, np.array([k / cfg.rate_hz]))
+        kin_b = wheel_speeds_from_motion(batch.speed_mps[0], batch.yaw_rate_rps[0], cfg.track_width_m, cfg.wheelbase_m)
+        assert np.allclose(row[1:5] - kin * (1 + scale), o.wheel_speeds_mps[k] - kin_b * (1 + scale), atol=2e-5)
+        assert abs((row[5] - tr["yaw_rate_rps"]) - (o.yaw_rate_rps[k] - batch.yaw_rate_rps[0])) < 1e-6
+        odo_checked += 1
+        # GPS: the latest fix whose bus stamp has come, as frames.jsonl picks it
+        arrived = np.nonzero(g.t_s <= t + 1e-9)[0]
+        e, n, age, valid = obs["gps"]
+        if not len(arrived):
+            assert valid == 0.0
+            continue
+        j = int(arrived[-1])
+        assert bool(valid) == bool(g.valid[j])
+        in_outage += not g.valid[j]
+        if valid:
+            t_valid = round(t - age, 9)
+            assert abs(t_valid - j / scene.gnss.rate_hz) < 1e-9
+            x, y = truth_at[t_valid]
+            b = ego_at(suite.world, np.array([t_valid]))
+            mine = np.subtract((e, n), local_to_utm(x, y, mp.utm_origin_easting_m, mp.utm_origin_northing_m))
+            theirs = np.subtract((g.easting_m[j], g.northing_m[j]),
+                                 local_to_utm(b.x_m[0], b.y_m[0], mp.utm_origin_easting_m, mp.utm_origin_northing_m))
+            assert np.allclose(mine, theirs, atol=1e-6)
+            fixes.add(j)
+        if term or trunc:
+            break
+    assert odo_checked >= 60 and len(fixes) >= 5 and in_outage >= 5  # seed 9: an outage from 3.1 s on
+    env.close()
+
+
+def test_render_mode_options_and_step_limit(scene, tmp_path):
+    from roadpred.env import MAX_EPISODE_STEPS, resolve_scene
+    from roadpred.errors import ConfigError
+
+    assert gym.spec(ENV_ID).max_episode_steps == MAX_EPISODE_STEPS
+    with pytest.raises(ConfigError, match=r"render_mode 'rgb': allowed are None and 'rgb_array'"):
+        gym.make(ENV_ID, scene=scene, render_mode="rgb")
+    with pytest.raises(ConfigError, match="needs camera=True"):
+        gym.make(ENV_ID, scene=scene, camera=False, render_mode="rgb_array")
+    assert resolve_scene("A_regular").name == "A_regular"
+    env = gym.make(ENV_ID, scene=scene, render_mode="rgb_array")
+    raw = env.unwrapped
+    try:
+        assert raw.render() is None  # nothing observed yet
+        env.reset(seed=4)
+        obs, *_ = env.step(np.zeros(2, np.float32))
+        raw._nir.render_pose = None  # render() must not render again
+        frame = raw.render()
+        assert frame.shape == (120, 160, 3) and np.array_equal(frame[:, :, 1], obs["nir"])
+        other = tmp_path / "other.toml"
+        other.write_text('[scene]\nname = "other"\nseed = 31\n[road]\nlength_m = 300.0\n'
+                         '[camera]\nwidth_px = 160\nheight_px = 120\n', encoding="utf-8")
+        env.reset(options={"scene": str(other)})
+        assert raw.scene.name == "other" and raw.world.seed == 31
+        with pytest.raises(ConfigError, match=r"options\['scene'\] 'no_such_scene': no such scene file.*A_regular"):
+            env.reset(options={"scene": "no_such_scene"})
+        with pytest.raises(ConfigError, match="observation space"):
+            env.reset(options={"scene": "A_regular"})  # 640x480: another observation space
+        with pytest.raises(ConfigError, match="the only option is 'scene'"):
+            env.reset(options={"seed": 3})
+    finally:
+        env.close()

@@ -1,4 +1,4 @@
-"""Per-frame JSON records of a data set (one line of ``frames.jsonl`` each) and OpenLane-style lanes.
+"""Per-frame JSON records of a data set (one line of ``frames.jsonl`` each) and the lane labels (``lanes/``).
 
 A record holds what a real car would have recorded at that camera frame - the frame's bus stamp
 ``t_s``, the odometry since the previous camera frame of the sequence, the latest GPS fix, the radar
@@ -25,6 +25,8 @@ from roadpred.world.world import World
 DECIMALS = 6
 #: OpenLane lane categories used here (OpenLane v1: 1 white-dash, 2 white-solid, 20/21 left/right curbside)
 OPENLANE_CATEGORY = {"centre": 1, "right_edge": 2, "left_edge": 2, "left_border": 20, "right_border": 21}
+#: OpenLane ``track_id`` of each line: one id per physical line, the same in every frame of a sequence
+TRACK_ID = {"left_border": 1, "left_edge": 2, "centre": 3, "right_edge": 4, "right_border": 5}
 
 
 def _r(a) -> list:
@@ -78,13 +80,35 @@ def frame_record(world: World, suite: SensorSuite, seq_frame: int, frame: int, s
     }
 
 
+def lane_attributes(lateral_m: dict[str, float], ego_lateral_m: float) -> dict[str, int]:
+    """OpenLane ``attribute`` of painted lines: 1 left-left, 2 left, 3 right, 4 right-right, else 0.
+
+    ``lateral_m`` maps each painted line with a label in this frame to its offset from the centreline
+    [m] (left positive); ``ego_lateral_m`` is the ego's (the body origin's) offset [m]. The nearest two
+    lines on each side of the ego get 2, 1 (left) and 3, 4 (right); as in OpenLane, road edges
+    (curbsides) are not among them.
+    """
+    left = sorted((d - ego_lateral_m, n) for n, d in lateral_m.items() if d > ego_lateral_m)
+    right = sorted((ego_lateral_m - d, n) for n, d in lateral_m.items() if d <= ego_lateral_m)
+    out = dict.fromkeys(lateral_m, 0)
+    for (_, name), value in zip(left, (2, 1), strict=False):
+        out[name] = value
+    for (_, name), value in zip(right, (3, 4), strict=False):
+        out[name] = value
+    return out
+
+
 def openlane_lanes(world: World, suite: SensorSuite, seq_frame: int, image_path: str) -> dict:
-    """OpenLane-style 3D lane lines of a frame in the camera frame (OpenCV: x right, y down, z forward).
+    """The ``lanes/`` record of a frame: 3D lane lines in the camera frame (OpenCV: x right, y down, z forward).
 
     Each painted line (edge lines, centre line) and both road borders, sampled every 1 m along the
-    road from 3 m to 100 m ahead; ``visibility`` is 1 where paint is present (borders: always) and
-    the point lies in the image. Heights follow the road's elevation. The frame is the actual camera
-    (``suite.camera_actual``) on the true body pose at the exposure, the one the images are rendered with.
+    road from 3 m to 100 m ahead: ``xyz`` (3, N) [m], ``uv`` (2, N) [px] (-1 behind the camera),
+    ``visibility`` (N,) 1 where paint is present (borders: always) and the point lies in the image,
+    ``category`` (OpenLane v1), ``attribute`` (:func:`lane_attributes`), ``track_id`` (:data:`TRACK_ID`).
+    Heights follow the road's elevation. The frame is the actual camera (``suite.camera_actual``) on
+    the true 6-DoF body pose at the exposure (pitch and roll included), the one the images are
+    rendered with. :mod:`roadpred.dataset.openlane` turns these records into OpenLane's own
+    convention (Waymo camera axes, ``extrinsic``) for the official evaluator.
     """
     cam = suite.camera_actual
     k = int(world.frame_ticks[seq_frame])
@@ -106,19 +130,24 @@ def openlane_lanes(world: World, suite: SensorSuite, seq_frame: int, image_path:
             painted = ((s[:, None] >= m.s_start[sel][None, :]) & (s[:, None] <= m.s_end[sel][None, :])).any(axis=1)
         else:
             painted = np.ones(len(s), bool)
+        if len(s) == 0:
+            continue
         xy = c.offset_points(np.full(len(s), lateral), s)
         pts_ego = world_to_ego(np.column_stack([xy, c.height(s)]), pose)
         pts_cam = ego_to_camera(cam, pts_ego)
         proj = cam.ego_to_pixel(pts_ego)
         vis = painted & proj.valid
-        if len(s) == 0:
-            continue
         lines.append({
-            "category": OPENLANE_CATEGORY[name], "name": name,
+            "category": OPENLANE_CATEGORY[name], "name": name, "track_id": TRACK_ID[name],
             "xyz": np.round(pts_cam.T, 4).tolist(),
             "uv": np.round(np.nan_to_num(proj.pixels.T, nan=-1.0), 2).tolist(),
             "visibility": vis.astype(int).tolist(),
             "attribute": 0,
         })
+    labelled = {ln["name"]: offsets[ln["name"]] for ln in lines
+                if ln["name"] in LINE_NAMES and sum(ln["visibility"]) >= 2}
+    attributes = lane_attributes(labelled, float(e.lateral_m[k]))
+    for ln in lines:
+        ln["attribute"] = attributes.get(ln["name"], 0)
     return {"file_path": image_path, "coordinate_system": "camera_opencv (x right, y down, z forward) [m]",
             "intrinsic": np.round(cam.K, 6).tolist(), "lane_lines": lines}

@@ -64,6 +64,13 @@ def draw_outages(duration_s: float, per_min: float, rng: np.random.Generator) ->
     return tuple(outages)
 
 
+def fix_position(x_m, y_m, drift_m: np.ndarray, white_m: np.ndarray, map_cfg: MapConfig):
+    """UTM ``(easting, northing)`` [m] of fixes of an antenna at local ``(x_m, y_m)`` (M,) with drift and
+    white errors (M, 2) [m]: the per-fix model the batch export and the environment share."""
+    return local_to_utm(x_m + drift_m[..., 0] + white_m[..., 0], y_m + drift_m[..., 1] + white_m[..., 1],
+                        map_cfg.utm_origin_easting_m, map_cfg.utm_origin_northing_m)
+
+
 def simulate_gnss(world: World, cfg: GnssConfig, map_cfg: MapConfig, rng: np.random.Generator,
                   timing: TimingConfig | None = None) -> tuple[GnssTrace, GnssErrors]:
     """GPS fixes over the whole drive at ``cfg.rate_hz``, stamped per ``timing`` (None: at their time of validity)."""
@@ -75,8 +82,7 @@ def simulate_gnss(world: World, cfg: GnssConfig, map_cfg: MapConfig, rng: np.ran
     for a, b in outages:
         valid &= ~((t >= a) & (t < b))
     truth = ego_at(world, t)
-    e, n = local_to_utm(truth.x_m + drift[:, 0] + white[:, 0], truth.y_m + drift[:, 1] + white[:, 1],
-                        map_cfg.utm_origin_easting_m, map_cfg.utm_origin_northing_m)
+    e, n = fix_position(truth.x_m, truth.y_m, drift, white, map_cfg)
     e = np.where(valid, e, np.nan)
     n = np.where(valid, n, np.nan)
     sigma = float(np.hypot(cfg.drift_sigma_m, cfg.white_sigma_m))

@@ -53,19 +53,51 @@ def _quantize(x: np.ndarray, q: float) -> np.ndarray:
     return np.round(x / q) * q if q > 0 else x
 
 
+@dataclass(frozen=True, eq=False)
+class OdometryNoise:
+    """Everything the odometry draws for one sequence (truth, never for estimators): the per-wheel
+    scale errors (4,), the yaw-rate bias [rad/s], and the white noise of each sample, wheels (N, 4)
+    [m/s] and yaw rate (N,) [rad/s], sample ``k`` at true time ``k / rate_hz``."""
+
+    wheel_scale: np.ndarray
+    yaw_rate_bias_rps: float
+    wheel_noise_mps: np.ndarray
+    yaw_noise_rps: np.ndarray
+
+
+def draw_odometry_noise(n: int, cfg: OdometryConfig, rng: np.random.Generator) -> OdometryNoise:
+    """Draw the errors of ``n`` samples from the ``odometry`` stream (scale, bias, then the white noise)."""
+    scale = rng.normal(0.0, cfg.wheel_scale_sigma, size=4)
+    bias = float(rng.normal(0.0, cfg.yaw_rate_bias_sigma_rps))
+    wheel = rng.normal(0.0, cfg.wheel_speed_sigma_mps, size=(n, 4))
+    yaw = rng.normal(0.0, cfg.yaw_rate_sigma_rps, size=n)
+    return OdometryNoise(wheel_scale=scale, yaw_rate_bias_rps=bias, wheel_noise_mps=wheel, yaw_noise_rps=yaw)
+
+
+def odometry_readings(speed_mps: np.ndarray, yaw_rate_rps: np.ndarray, noise: OdometryNoise, index: np.ndarray,
+                      cfg: OdometryConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The bus readings of samples ``index`` (M,) given the true rear-axle speed and yaw rate there (M,).
+
+    Returns wheel speeds (M, 4) [m/s] (FL, FR, RL, RR) and yaw rate (M,) [rad/s]: the per-tick sensor
+    model that the batch export (:func:`simulate_odometry`) and the environment (``roadpred.env``) share.
+    """
+    k = np.asarray(index, dtype=np.int64)
+    wheels = wheel_speeds_from_motion(speed_mps, yaw_rate_rps, cfg.track_width_m, cfg.wheelbase_m)
+    wheels = wheels * (1.0 + noise.wheel_scale) + noise.wheel_noise_mps[k]
+    wheels = np.maximum(_quantize(wheels, cfg.wheel_speed_quantum_mps), 0.0)
+    yaw = np.asarray(yaw_rate_rps, dtype=float) + noise.yaw_rate_bias_rps + noise.yaw_noise_rps[k]
+    return wheels, _quantize(yaw, cfg.yaw_rate_quantum_rps)
+
+
 def simulate_odometry(world: World, cfg: OdometryConfig, rng: np.random.Generator,
                       timing: TimingConfig | None = None) -> tuple[OdometryTrace, OdometryErrors]:
     """Odometry over the whole drive at ``cfg.rate_hz``, stamped per ``timing`` (None: at the true times)."""
-    scale = rng.normal(0.0, cfg.wheel_scale_sigma, size=4)
-    bias = float(rng.normal(0.0, cfg.yaw_rate_bias_sigma_rps))
     t = sample_times(world.ego.duration_s, cfg.rate_hz)
+    noise = draw_odometry_noise(len(t), cfg, rng)
     truth = ego_at(world, t)
-    wheels = wheel_speeds_from_motion(truth.speed_mps, truth.yaw_rate_rps, cfg.track_width_m, cfg.wheelbase_m)
-    wheels = wheels * (1.0 + scale) + rng.normal(0.0, cfg.wheel_speed_sigma_mps, size=wheels.shape)
-    wheels = np.maximum(_quantize(wheels, cfg.wheel_speed_quantum_mps), 0.0)
-    yaw = truth.yaw_rate_rps + bias + rng.normal(0.0, cfg.yaw_rate_sigma_rps, size=len(t))
-    yaw = _quantize(yaw, cfg.yaw_rate_quantum_rps)
+    wheels, yaw = odometry_readings(truth.speed_mps, truth.yaw_rate_rps, noise, np.arange(len(t)), cfg)
     stamps, latency = (t, 0.0) if timing is None else sensor_stamps(timing, world.seed, "odometry", t)
     trace = OdometryTrace(t_s=stamps, wheel_speeds_mps=wheels, yaw_rate_rps=yaw, track_width_m=cfg.track_width_m,
                           wheelbase_m=cfg.wheelbase_m)
-    return trace, OdometryErrors(wheel_scale=tuple(float(v) for v in scale), yaw_rate_bias_rps=bias, latency_s=latency)
+    return trace, OdometryErrors(wheel_scale=tuple(float(v) for v in noise.wheel_scale),
+                                 yaw_rate_bias_rps=noise.yaw_rate_bias_rps, latency_s=latency)
