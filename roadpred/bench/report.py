@@ -8,10 +8,9 @@ Reads ``results.json``, ``curves.json``, ``overlays/*``, ``config.json`` and ``t
   run's config and timings;
 * ``figures/error_vs_distance.png``: mean error [m] against look-ahead distance [m], one panel per
   sequence, one line per method;
-* ``figures/ar_<key>.png``: the AR overlay of a sequence (like the paper's Fig. 1 / Fig. 7): the
-  estimated ego-lane centre of the best camera method drawn as a translucent band on the road surface
-  (projected with the true camera model from the ego-frame ground plane), chevron arrows pinned to the
-  road near the car, and the other methods' centre lines.
+* ``figures/ar_<key>.png``: the AR overlay of a sequence (like the paper's Fig. 1 / Fig. 7,
+  :func:`roadpred.bench.ar.ar_overlay`): the best camera method's ego-lane centre as a band on the
+  road surface, chevrons, every method's centre line and a legend.
 """
 
 from __future__ import annotations
@@ -21,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from roadpred.bench.ar import OVERLAY_PREFERENCE, ar_overlay, colour_of
 from roadpred.io import write_bytes_atomic
 
 #: the paper's Table II (real data): mean lateral error at 0-30 m [m], and lane-based failure rates
@@ -47,9 +47,6 @@ PAPER_CNN_0_30_M = {
 PAPER_RATIO_BAND = (0.67, 1.5)
 #: the paper's Table I, best topology topo-4-3-32 (real data)
 PAPER_TABLE_I = {"mcc": 0.77, "acc": 0.83, "iu_global": 0.59, "iu_road": 0.88, "iu_vehicle": 0.58}
-#: which method draws the AR band, first present wins
-OVERLAY_PREFERENCE = ("cnn", "labels", "lane_based", "no_optical_map")
-COLOURS = {"no_optical_map": (60, 60, 230), "labels": (80, 200, 80), "lane_based": (230, 160, 40)}
 #: row order of the tables and legends (the paper's Table II order, then the upper bound)
 ORDER = ("no_optical_map", "none", "lane_based", "cnn", "labels")
 
@@ -253,7 +250,7 @@ def plot_error_vs_distance(curves: dict, path: Path) -> Path:
     for ax, key in zip(axes[0], keys, strict=False):
         for v in ordered(curves["error_m"][key]):
             ys = curves["error_m"][key][v]
-            bgr = COLOURS.get(v, (0, 220, 255))
+            bgr = colour_of(v)
             ax.plot(x, np.array([np.nan if y is None else y for y in ys], float), label=v,
                     color=(bgr[2] / 255, bgr[1] / 255, bgr[0] / 255), linestyle="--" if v == "no_optical_map" else "-")
         ax.set_title(f"sequence {key}")
@@ -267,63 +264,6 @@ def plot_error_vs_distance(curves: dict, path: Path) -> Path:
     plt.close(fig)
     path.with_suffix(".tmp.png").replace(path)
     return path
-
-
-def _ground_px(camera, x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
-    """Pixels (N, 2) of ego-frame ground points (x_m, y_m, 0); NaN behind the camera."""
-    from roadpred.sensors.camera import ego_to_pixel
-
-    pts = np.stack([x_m, y_m, np.zeros_like(x_m)], axis=1)
-    return ego_to_pixel(camera, pts).pixels
-
-
-def ar_overlay(image: np.ndarray, overlay: dict, band_half_width_m: float = 0.9, near_m: float = 4.0) -> np.ndarray:
-    """AR overlay (H, W, 3) uint8 BGR of an NIR image (H, W) uint8 (module docstring).
-
-    ``overlay`` is a runner's ``overlays/<key>.json``: ``camera`` (CameraModel fields), ``lookahead_m``
-    (M,) [m] and per variant ``lateral_m`` (M,) [m] (None where invalid).
-    """
-    import cv2
-
-    from roadpred.sensors.camera import CameraModel
-
-    cam = CameraModel(**overlay["camera"])
-    x = np.asarray(overlay["lookahead_m"], float)
-    canvas = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
-    variants = overlay["variants"]
-    best = next((v for p in OVERLAY_PREFERENCE for v in variants if v.startswith(p)), None)
-    for v, rec in variants.items():
-        y = np.array([np.nan if a is None else a for a in rec["lateral_m"]], float)
-        ok = np.isfinite(y) & (x >= near_m)
-        if ok.sum() < 2:
-            continue
-        if v == best:
-            heading = np.gradient(np.where(np.isfinite(y), y, 0.0), x)
-            nx, ny = -np.sin(np.arctan(heading)), np.cos(np.arctan(heading))
-            left = _ground_px(cam, x[ok] + band_half_width_m * nx[ok], y[ok] + band_half_width_m * ny[ok])
-            right = _ground_px(cam, x[ok] - band_half_width_m * nx[ok], y[ok] - band_half_width_m * ny[ok])
-            poly = np.concatenate([left, right[::-1]])
-            poly = poly[np.isfinite(poly).all(axis=1)]
-            layer = canvas.copy()
-            cv2.fillPoly(layer, [np.round(poly).astype(np.int32)], (255, 200, 0), lineType=cv2.LINE_AA)
-            for x0 in (6.0, 10.0, 14.0, 18.0):  # chevrons on the road surface, pointing along the course
-                i = int(np.argmin(np.abs(x - x0)))
-                if not np.isfinite(y[i]):
-                    continue
-                tip = (x[i] + 1.2 * ny[i], y[i] - 1.2 * nx[i])
-                wing = [(x[i] + s * 0.7 * nx[i], y[i] + s * 0.7 * ny[i]) for s in (1.0, -1.0)]
-                pts = _ground_px(cam, np.array([wing[0][0], tip[0], wing[1][0]]),
-                                 np.array([wing[0][1], tip[1], wing[1][1]]))
-                if np.isfinite(pts).all():
-                    cv2.polylines(layer, [np.round(pts).astype(np.int32)], False, (255, 255, 255), 3, cv2.LINE_AA)
-            canvas = cv2.addWeighted(layer, 0.45, canvas, 0.55, 0.0)
-        line = _ground_px(cam, x[ok], y[ok])
-        line = line[np.isfinite(line).all(axis=1)]
-        cv2.polylines(canvas, [np.round(line).astype(np.int32)], False, COLOURS.get(v, (0, 220, 255)), 1, cv2.LINE_AA)
-    for i, v in enumerate(variants):
-        cv2.putText(canvas, v + (" (band)" if v == best else ""), (8, 18 + 16 * i), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
-                    COLOURS.get(v, (0, 220, 255)), 1, cv2.LINE_AA)
-    return canvas
 
 
 def overlay_sheet(tiles: list[tuple[str, np.ndarray]], width_px: int = 320, per_row: int = 5) -> np.ndarray:
@@ -429,8 +369,8 @@ def write_report(out: Path | str) -> Path:
         md += ["## AR overlays", "",
                "The estimated road course drawn into the NIR image: the band is the ego-lane centre of the first "
                f"of {', '.join(OVERLAY_PREFERENCE)} in the run ({0.9 * 2:.1f} m wide, on the ground plane, "
-               "projected with the camera model), chevrons pinned to the road 6-18 m ahead; thin lines are "
-               "the other methods' centres.", ""]
+               "projected with the camera model, magenta), chevrons pinned to the road 6-18 m ahead; the lines "
+               "are every method's centre in its legend colour.", ""]
         _write_png(out / "figures" / "contact_sheet.png", overlay_sheet([(k, ar) for k, _, ar in shown]))
         md += ["All sequences side by side: ![contact sheet](figures/contact_sheet.png)", ""]
         md += [f"**{key}** (frame {frame})\n\n![AR {key}](figures/ar_{key}.png)\n" for key, frame, _ in shown]

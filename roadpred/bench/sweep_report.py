@@ -16,8 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
+from roadpred.bench.ar import colour_of
 from roadpred.bench.metrics import bin_key
-from roadpred.bench.report import COLOURS, ordered
+from roadpred.bench.report import ordered
 from roadpred.errors import RoadpredError
 from roadpred.io import write_bytes_atomic
 
@@ -61,8 +62,7 @@ def _nanmean(values: list[float]) -> float:
 
 
 def _rgb(pipe: str) -> tuple[float, float, float]:
-    base = pipe.split(":", 1)[0]
-    bgr = COLOURS.get(base, (0, 200, 255) if base == "cnn" else (160, 60, 160))
+    bgr = colour_of(pipe)
     return bgr[2] / 255, bgr[1] / 255, bgr[0] / 255
 
 

@@ -7,7 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from roadpred.bench.report import ar_overlay, ordered, table_ii, write_report
+from roadpred.bench.ar import ar_overlay
+from roadpred.bench.report import ordered, table_ii, write_report
 from roadpred.bench.runner import _camera_dict
 from roadpred.errors import RoadpredError
 from roadpred.sensors.camera import CameraModel
@@ -62,11 +63,11 @@ def test_report_has_tables_figures_and_paper_numbers(run_dir) -> None:
 def test_ar_overlay_draws_on_the_road_below_the_horizon(run_dir) -> None:
     overlay = json.loads((run_dir / "overlays" / "A.json").read_text())
     image = np.full((120, 160), 40, np.uint8)
-    out = ar_overlay(image, overlay)
+    out = ar_overlay(image, overlay, legend=False)
     assert out.shape == (120, 160, 3) and out.dtype == np.uint8
     changed = np.abs(out.astype(int) - 40).sum(axis=2) > 30
     assert changed[70:].sum() > 200  # the band on the road surface
-    assert changed[40:52].sum() == 0  # nothing drawn in the sky (below the legend, above the horizon)
+    assert changed[:52].sum() == 0  # nothing drawn in the sky (above the horizon)
 
 
 def test_variant_order_and_table_rows() -> None:
