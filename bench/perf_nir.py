@@ -1,14 +1,26 @@
-"""NIR renderer speed: frames per second for NIR + labels + depth, and milliseconds per stage.
+"""NIR renderer speed: fps for NIR + labels + depth, ms per stage, against the old path and a bare GL floor.
 
 Renders ``--frames`` consecutive camera frames of a scene (default A_regular at the scene's camera
-size, 640x480) with one :class:`roadpred.sensors.nir.NirRenderer` (one GL context), after
-``--warmup`` untimed frames. Stages: ``update`` (camera, agent poses, chunk culling), ``label_pass``
-(GL, labels + depth), ``attribute_pass`` (GL, material attributes), ``shading`` (numpy headlight
-photometry, texture, wet road, lying snow), ``lights_weather`` (fog veil, oncoming headlamp
-glare and wet mirror images, falling snow and rain),
-``sensor`` (noise, vignetting, gamma). Reports the median ms of each stage
-and fps from the median total, and the process RSS after the warm-up and at the end (frames
-cycle through the sequence, so ``--frames 10000`` is a memory soak).
+size, 640x480) after ``--warmup`` untimed frames, with one GL context and, side by side on the same
+frames (interleaved, so machine load hits both alike):
+
+- ``gl`` (the default path): ``update`` (camera, agent poses, chunk culling), ``label_pass`` (GL,
+  labels + depth, read back and linearized), ``attribute_pass`` (GL, 4x multisampled material
+  attributes, resolved on the GPU), ``shading`` (GL, once per pixel: headlight photometry, ground
+  texture, wet road, water film, lying snow; luminance read back),
+  ``lights_weather`` (numpy: fog veil, oncoming headlamp glare and wet mirror images, falling snow
+  and rain), ``sensor`` (numpy: noise, vignetting, gamma);
+- ``numpy`` (the old path, ``--no-baseline`` skips it): the same stages through pyrender's passes,
+  the attributes read back and the shading in numpy;
+- ``floor``: the frame's visible geometry drawn once with a constant-colour shader, no
+  multisampling, one 8-bit image read back (what any GL pass of this scene costs at least).
+
+With both paths it also compares their outputs frame by frame: whether labels and depth are identical,
+and the mean, 99th and 99.9th percentile and largest |difference| of the 8-bit NIR images [DN].
+Reports the median ms of each stage and of the whole frame, fps, the ratios (old / new per frame, new
+GL passes / floor, new frame / floor), the machine's float32 matmul GFLOP/s before and after, and the
+process RSS after the warm-up and at the end (frames cycle through the sequence, so ``--frames 10000``
+is a memory soak).
 
     .venv/bin/python bench/perf_nir.py [--scene scenes/A_regular.toml] [--frames 60] [--json out.json]
 """
@@ -23,12 +35,16 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a source tree
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import numpy as np  # noqa: E402
+from perf_world import matmul_gflops  # noqa: E402
 
 from roadpred.scene import load_scene  # noqa: E402
 from roadpred.sensors import gl  # noqa: E402
 from roadpred.sensors.camera import CameraModel  # noqa: E402
 
-STAGES = ("update", "label_pass", "attribute_pass", "shading", "lights_weather", "sensor")
+GL_PASSES = ("label_pass", "attribute_pass", "shading")
 
 
 def _rss_mb() -> float | None:
@@ -51,16 +67,35 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--start", type=int, default=0, help="first frame")
     parser.add_argument("--cull-m", type=float, default=400.0,
                         help="hide static chunks farther than this from the camera [m]; 1e9 = no culling")
+    parser.add_argument("--no-baseline", action="store_true", help="skip the old (numpy shading) path")
+    parser.add_argument("--attribute-samples", type=int, choices=(1, 4), default=4,
+                        help="samples per pixel of the GL path's attribute pass (1: aliased edges, a look change)")
     parser.add_argument("--json", type=Path, help="also write the results here")
     return parser
 
 
+def _summary(per_stage: dict[str, list[float]], totals: list[float]) -> dict:
+    total = statistics.median(totals)
+    return {"ms_per_stage_median": {s: round(statistics.median(v), 2) for s, v in per_stage.items()},
+            "ms_per_frame_median": round(total, 2), "fps": round(1e3 / total, 2)}
+
+
+def _compare(new: tuple, old: tuple) -> tuple[bool, bool, np.ndarray]:
+    """(labels identical, depth identical, |dDN| (H * W,) int16) of two ``render`` outputs."""
+    ddn = np.abs(new[0].astype(np.int16) - old[0].astype(np.int16)).ravel()
+    return bool(np.array_equal(new[1], old[1])), bool(np.array_equal(new[2], old[2])), ddn
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.frames < 1 or args.warmup < 0:
+        print("perf_nir: --frames must be >= 1 and --warmup >= 0", file=sys.stderr)
+        return 2
     gl.use_backend(args.backend)
     from roadpred.sensors.nir import NirRenderer
     from roadpred.world.world import build_world
 
+    gflops_before = matmul_gflops()
     scene = load_scene(args.scene)
     t0 = time.perf_counter()
     world = build_world(scene)
@@ -69,35 +104,66 @@ def main(argv: list[str] | None = None) -> int:
     camera = CameraModel.from_hfov(c.hfov_deg, c.width_px, c.height_px, mount_x_m=c.mount_x_m,
                                    mount_height_m=c.mount_height_m, pitch_deg=c.pitch_deg)
     renderer = gl.make_offscreen_renderer(camera.width_px, camera.height_px, args.backend)
-    t0 = time.perf_counter()
-    nr = NirRenderer(world, camera, renderer, cull_m=args.cull_m)
-    t_init = time.perf_counter() - t0
+    paths = ("gl",) if args.no_baseline else ("gl", "numpy")
+    renderers, t_init = {}, {}
+    for path in paths:
+        t0 = time.perf_counter()
+        samples = args.attribute_samples if path == "gl" else 4
+        renderers[path] = NirRenderer(world, camera, renderer, cull_m=args.cull_m, shading=path,
+                                      attribute_samples=samples)
+        t_init[path] = round(time.perf_counter() - t0, 3)
     frames = [(args.start + i) % world.n_frames for i in range(args.warmup + args.frames)]
-    per_stage: dict[str, list[float]] = {s: [] for s in STAGES}
-    totals = []
+    per_stage: dict[str, dict[str, list[float]]] = {p: {} for p in paths}
+    totals: dict[str, list[float]] = {p: [] for p in (*paths, "floor")}
     rss_start = None
+    compare: list[tuple] = []
     for i, f in enumerate(frames):
         if i == args.warmup:
             rss_start = _rss_mb()
-        timings: dict[str, float] = {}
+        outputs = {}
+        for path in paths:
+            timings: dict[str, float] = {}
+            t0 = time.perf_counter()
+            outputs[path] = renderers[path].render(f, timings)
+            total = 1e3 * (time.perf_counter() - t0)
+            if i >= args.warmup:
+                totals[path].append(total)
+                for s, v in timings.items():
+                    per_stage[path].setdefault(s, []).append(v)
+        if i >= args.warmup and len(outputs) == 2:
+            compare.append(_compare(outputs["gl"], outputs["numpy"]))
         t0 = time.perf_counter()
-        nr.render(f, timings)
-        total = 1e3 * (time.perf_counter() - t0)
+        renderers["gl"].bare_pass(f)
         if i >= args.warmup:
-            totals.append(total)
-            for s in STAGES:
-                per_stage[s].append(timings[s])
+            totals["floor"].append(1e3 * (time.perf_counter() - t0))
     rss_end = _rss_mb()
+    for nr in renderers.values():
+        nr.close()
     renderer.delete()
-    med = {s: statistics.median(v) for s, v in per_stage.items()}
-    total = statistics.median(totals)
+    gflops_after = matmul_gflops()
     result = {
         "scene": str(args.scene), "size_px": [camera.width_px, camera.height_px], "frames": args.frames,
-        "triangles": nr.n_triangles, "world_build_s": round(t_world, 3), "renderer_init_s": round(t_init, 3),
-        "ms_per_stage_median": {s: round(v, 2) for s, v in med.items()},
-        "ms_per_frame_median": round(total, 2), "fps": round(1e3 / total, 2), "cull_m": args.cull_m,
-        "rss_mb_after_warmup": rss_start, "rss_mb_end": rss_end,
+        "triangles": renderers["gl"].n_triangles, "world_build_s": round(t_world, 3), "renderer_init_s": t_init,
+        "matmul_gflops_float32": {"before": round(gflops_before, 1), "after": round(gflops_after, 1)},
+        "cull_m": args.cull_m, "attribute_samples": args.attribute_samples, "rss_mb_after_warmup": rss_start, "rss_mb_end": rss_end,
     }
+    for path in paths:
+        result[path] = _summary(per_stage[path], totals[path])
+    floor = statistics.median(totals["floor"])
+    gl_ms = sum(result["gl"]["ms_per_stage_median"][s] for s in GL_PASSES)
+    result["floor"] = {"ms_per_frame_median": round(floor, 2)}
+    result["ratios"] = {"gl_passes_over_floor": round(gl_ms / floor, 2),
+                        "gl_frame_over_floor": round(result["gl"]["ms_per_frame_median"] / floor, 2)}
+    if "numpy" in result:
+        result["ratios"]["numpy_over_gl_frame"] = round(
+            result["numpy"]["ms_per_frame_median"] / result["gl"]["ms_per_frame_median"], 2)
+    if compare:
+        ddn = np.concatenate([c[2] for c in compare])
+        result["equivalence_gl_vs_numpy"] = {
+            "frames_labels_identical": sum(c[0] for c in compare), "frames_depth_identical": sum(c[1] for c in compare),
+            "frames": len(compare), "mean_abs_ddn": round(float(ddn.mean()), 4),
+            "p99_abs_ddn": float(np.percentile(ddn, 99)), "p99_9_abs_ddn": float(np.percentile(ddn, 99.9)),
+            "max_abs_ddn": int(ddn.max())}
     print(json.dumps(result, indent=2))
     if args.json is not None:
         args.json.write_text(json.dumps(result, indent=2) + "\n")

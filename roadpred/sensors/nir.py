@@ -1,13 +1,17 @@
-"""The NIR night camera: one pyrender scene, two cheap GL passes, photometry in numpy.
+"""The NIR night camera: three GL passes in one OpenGL context, the per-pixel shading on the GL side.
 
-Per frame the renderer runs (``bench/perf_nir.py`` times each stage)
+Per frame the renderer runs (``bench/perf_nir.py`` times each stage; :mod:`roadpred.sensors.nir_gl`
+and :mod:`roadpred.sensors.nir_glsl` hold the GL side)
 
-1. a **label pass** (pyrender ``SEG``: no multisampling, so every pixel is its pixel centre's
-   surface): class id per pixel and depth [m] along the optical axis (0 where nothing is hit);
-2. an **attribute pass** (pyrender ``FLAT``, multisampled, so edges are anti-aliased): the vertex
-   colours of :mod:`roadpred.sensors.meshes`, i.e. diffuse albedo, retroreflection coefficient and
-   a normal code per pixel;
-3. **shading** (:func:`shade`, numpy): every visible point is lit by the ego's two low-beam
+1. a **label pass** (no multisampling, so every pixel is its pixel centre's surface; the vertex
+   transform, culling, draw order and depth linearization of pyrender's ``SEG`` pass): class id per
+   pixel and depth [m] along the optical axis (0 where nothing is hit), read back;
+2. an **attribute pass** (multisampled, so edges are anti-aliased, as pyrender's ``FLAT``): the
+   vertex colours of :mod:`roadpred.sensors.meshes`, i.e. diffuse albedo, retroreflection
+   coefficient and a normal code per pixel, resolved into a texture that stays on the GPU;
+3. **shading** (a full-screen GL pass, once per pixel, on the label pass's depth and the resolved
+   attributes; the same float32 formulas as :func:`shade`, which the ``shading="numpy"`` path still
+   runs): every visible point is lit by the ego's two low-beam
    headlamps (:class:`LowBeam`, an ECE-style asymmetric pattern with a cutoff line, intensity in cd).
    The illuminance on a plane facing lamp ``i`` is ``E_i = I_i(direction) / d_i^2`` [lx]; the
    luminance seen by the camera, which sits next to the lamps, is
@@ -21,12 +25,20 @@ Per frame the renderer runs (``bench/perf_nir.py`` times each stage)
    markings and posts therefore fade with range and beam angle exactly as the headlight
    illuminance reaching them does; nothing glows by itself. Ground pixels get a world-anchored
    random texture (two seeded tiles looked up by world x, y, the fine one faded with range so
-   distant asphalt does not shimmer). Wet road and lying snow change the ground's materials here;
+   distant asphalt does not shimmer). Wet road and lying snow change the ground's materials here.
+   Every material, beam, texture and weather parameter reaches the shader as a uniform, so a
+   changed :class:`NirLook` needs no new shader; only the row band where the label pass hit
+   something is shaded;
 4. **lights and weather** (numpy): the fog's backscatter veil, oncoming headlamps as point sources
    with glare and bloom (and their mirror images on a wet road, :mod:`nir_lights`), falling snow
    and rain (:mod:`nir_weather`);
 5. a **sensor model** (:func:`expose`): exposure gain, vignetting, shot and read noise, black level,
    gamma, 8-bit quantization.
+
+``shading="numpy"`` (the old path, kept for the side-by-side benchmark and the equivalence tests)
+runs passes 1 and 2 through pyrender and reads the attributes back for the numpy shading; labels
+and depth are identical, the 8-bit images within a small fraction of a DN on average
+(``tests/sensors/test_nir_gl.py``).
 
 Sky rule: a pixel whose label-pass ray hits no mesh is sky (class 3, depth 0). The scene holds
 geometry up to ``cull_m`` from the camera (and the terrain reaches :data:`meshes.FIELD_M` beside the
@@ -53,6 +65,7 @@ from scipy.special import ndtr
 
 from roadpred.rng import component_seeds
 from roadpred.sensors import meshes as mm
+from roadpred.sensors import nir_gl, nir_numpy
 from roadpred.sensors import nir_lights as nl
 from roadpred.sensors import nir_weather as nw
 from roadpred.sensors.camera import (
@@ -74,10 +87,12 @@ from roadpred.sensors.nir_photometry import (  # noqa: F401 - re-exported: the r
 )
 from roadpred.sensors.truth import body_pose_at
 
+#: where the per-pixel shading runs: in the radiance GL pass (fast) or in numpy after an attribute pass
+SHADINGS = ("gl", "numpy")
 #: pixel step of the coarse grid the fog veil is integrated on (then upsampled)
 FOG_GRID_PX = 8
 #: cell of the smooth (coarse) ground texture tile [m]; its correlation length is ``NirLook.coarse_cell_m``
-COARSE_TILE_CELL_M = 0.25
+COARSE_TILE_CELL_M = nir_gl.COARSE_TILE_CELL_M
 
 
 @dataclass(frozen=True)
@@ -161,14 +176,15 @@ class NirLayers(NamedTuple):
     radiance : float32 [cd m^-2]   scene luminance before the sensor
     label : uint8                   class ids 0..5 (3 = sky)
     depth : float32 [m]             camera z, 0 = sky
-    albedo, retro_mcd : float32     decoded attribute pass
+    albedo, retro_mcd : float32     decoded attributes (before texture and weather); None when the GL
+                                    shading was not asked for them (``render_layers(attributes=True)``)
     """
 
     radiance: np.ndarray
     label: np.ndarray
     depth: np.ndarray
-    albedo: np.ndarray
-    retro_mcd: np.ndarray
+    albedo: np.ndarray | None
+    retro_mcd: np.ndarray | None
 
 
 def frame_tick(world, frame: int) -> int:
@@ -194,10 +210,12 @@ def ego_pose_at(world, frame: int) -> EgoPose:
 class NirRenderer:
     """Renders the NIR image, the label image and depth of every camera frame of one world.
 
-    One pyrender scene and one ``OffscreenRenderer`` serve the whole sequence: the static scene is
-    built once (:func:`meshes.build_static_chunks`); per frame only the camera pose, the agents'
-    poses and the chunk visibility (hidden beyond ``cull_m`` from the camera or wholly behind it)
-    change.
+    One ``OffscreenRenderer`` (its GL context) serves the whole sequence: the static scene is built
+    once (:func:`meshes.build_static_chunks`) into GL buffers (or a pyrender scene with
+    ``shading="numpy"``); per frame only the camera pose, the agents' poses and the chunk visibility
+    (hidden beyond ``cull_m`` from the camera or wholly behind it) change. :meth:`close` frees the
+    GL objects at once (else they are freed after the renderer is garbage-collected, on the next use
+    of the context).
 
     Parameters
     ----------
@@ -213,10 +231,17 @@ class NirRenderer:
         Default: drawn from the world's seed (:func:`sample_look` on :func:`look_rng`).
     cull_m : float [m]
         Geometry farther than this from the camera is not drawn (and the far clipping plane).
+    znear_m : float [m]
+        The near clipping plane.
+    shading : {"gl", "numpy"}
+        Where the per-pixel shading runs (see the module docstring); "gl" is the fast default.
+    attribute_samples : {4, 1}
+        Samples per pixel of the attribute pass: 4 (anti-aliased edges, the look of both paths) or,
+        with ``shading="gl"``, 1 (faster, aliased edges: a look change).
     """
 
     def __init__(self, world, camera: CameraModel, renderer, look: NirLook | None = None,
-                 cull_m: float = 400.0, znear_m: float = 0.3) -> None:
+                 cull_m: float = 400.0, znear_m: float = 0.3, shading: str = "gl", attribute_samples: int = 4) -> None:
         if (renderer.viewport_width, renderer.viewport_height) != (camera.width_px, camera.height_px):
             raise ValueError(
                 f"renderer viewport {renderer.viewport_width}x{renderer.viewport_height} px must equal the "
@@ -226,9 +251,15 @@ class NirRenderer:
             raise ValueError(f"cull_m must be > 10 m, got {cull_m}")
         if not 0.0 < znear_m < 1.0:
             raise ValueError(f"znear_m must be within (0, 1) m, got {znear_m}")
+        if shading not in SHADINGS:
+            raise ValueError(f"shading must be one of {', '.join(SHADINGS)}, got {shading!r}")
+        if attribute_samples not in (1, 4) or (attribute_samples != 4 and shading != "gl"):
+            raise ValueError(f"attribute_samples must be 4, or 1 with shading='gl', got {attribute_samples!r}")
+        self.attribute_samples = attribute_samples
         import pyrender  # after the checks: the caller's make_offscreen_renderer chose the GL backend
 
         self._pr = pyrender
+        self.shading = shading
         self.world = world
         self._override: tuple | None = None  # (pose, tick, t_s, speed) while render_pose runs
         self.camera = camera
@@ -237,6 +268,7 @@ class NirRenderer:
         self.look = sample_look(look_rng(self.seed)) if look is None else look
         self.weather = nw.Weather.from_config(world.scene.weather)
         self.cull_m = float(cull_m)
+        self.znear_m = float(znear_m)
         self._geometry = shade_geometry(camera)
         self._vignette = vignette(camera, self.look.vignetting)
         trng = texture_rng(self.seed)
@@ -250,41 +282,36 @@ class NirRenderer:
         self._glare_psf = nl.Psf().scaled(scale).patch()
         self._mirror_psf = nl.Psf(core_px=1.2, halo_px=2.0, halo_fraction=0.1, radius_px=30,
                                   stretch_v=6.0).scaled(scale).patch()
-
-        material = pyrender.MetallicRoughnessMaterial(baseColorFactor=[1.0, 1.0, 1.0, 1.0], metallicFactor=0.0,
-                                                      roughnessFactor=1.0, alphaMode="OPAQUE")
-        self._material = material
-        self.scene = pyrender.Scene(bg_color=[0.0, 0.0, 0.0, 0.0], ambient_light=[0.0, 0.0, 0.0])
-        self._seg_map: dict = {}
-        self._chunks = []
-        for chunk in mm.build_static_chunks(world, self.look.materials):
-            node = self.scene.add(self._pyrender_mesh(chunk.mesh))
-            self._seg_map[node] = (chunk.class_id + 1, 0, 0)
-            self._chunks.append((node, chunk.centre, chunk.radius_m))
-        self._chunk_centres = np.array([c for _, c, _ in self._chunks]).reshape(-1, 3)
-        self._chunk_radii = np.array([r for _, _, r in self._chunks])
+        chunks = mm.build_static_chunks(world, self.look.materials)
+        self._chunk_centres = np.array([c.centre for c in chunks]).reshape(-1, 3)
+        self._chunk_radii = np.array([c.radius_m for c in chunks])
         tr = world.traffic
-        self._agents = []
         m = self.look.materials
+        boxes = []
         for a in range(tr.n_agents):
             cid = int(tr.class_id[a])
             albedo = m.vru_albedo if cid == mm.CLASS_VRU else m.vehicle_albedo
-            box = mm.agent_box(float(tr.length_m[a]), float(tr.width_m[a]), float(tr.height_m[a]), albedo)
-            node = self.scene.add(self._pyrender_mesh(box))
-            node.mesh.is_visible = False
-            self._seg_map[node] = (cid + 1, 0, 0)
-            self._agents.append(node)
+            boxes.append((mm.agent_box(float(tr.length_m[a]), float(tr.width_m[a]), float(tr.height_m[a]), albedo), cid))
         cl = world.road.centreline
         self._cl_tree = cKDTree(np.column_stack([cl.x, cl.y]))
-        self._cam_node = self.scene.add(pyrender.IntrinsicsCamera(**camera.pyrender_intrinsics(znear_m, self.cull_m)))
-        self.n_triangles = sum(len(p.indices) for n, _, _ in self._chunks for p in n.mesh.primitives)
+        intrinsics = camera.pyrender_intrinsics(znear_m, self.cull_m)
+        self._projection = pyrender.IntrinsicsCamera(**intrinsics).get_projection_matrix(camera.width_px,
+                                                                                           camera.height_px)
+        self.n_triangles = sum(len(c.mesh.faces) for c in chunks)
+        self._visible = np.ones(len(chunks), bool)
+        self._agent_poses: list[tuple[int, np.ndarray]] = []
+        if shading == "gl":
+            self._build_gl(chunks, boxes)
+        else:
+            self._pyrender = nir_numpy.PyrenderPasses(pyrender, chunks, boxes, intrinsics)
 
-    def _pyrender_mesh(self, mesh):
-        colours = np.asarray(mesh.visual.vertex_colors, dtype=np.float32) / 255.0
-        primitive = self._pr.Primitive(positions=np.asarray(mesh.vertices, dtype=np.float32),
-                                       indices=np.asarray(mesh.faces, dtype=np.uint32), color_0=colours,
-                                       material=self._material, mode=4)
-        return self._pr.Mesh([primitive])
+    def _build_gl(self, chunks, boxes) -> None:
+        meshes = [(c.mesh.vertices, c.mesh.faces, c.mesh.visual.vertex_colors, c.class_id) for c in chunks]
+        meshes += [(b.vertices, b.faces, b.visual.vertex_colors, cid) for b, cid in boxes]
+        tiles = {"tex_fine": self._tex_fine, "tex_coarse": self._tex_coarse, "tex_snow": self._tex_snow}
+        self._gl = nir_gl.GlPasses(self.renderer, meshes, (self.camera.width_px, self.camera.height_px),
+                                   nir_gl.pixel_ray_basis(self.camera), tiles, self.weather, self.attribute_samples)
+        self._identity = np.eye(4)
 
     # ------------------------------------------------------------------------------------ per frame
     def ego_pose(self, frame: int) -> EgoPose:
@@ -314,26 +341,41 @@ class NirRenderer:
         return idx, np.column_stack([xy, z, tr.heading_rad[k, idx]])
 
     def _update(self, frame: int) -> EgoPose:
+        """Camera pose, chunk culling and agent poses of ``frame`` (into the pyrender scene or for the GL passes)."""
         pose = self.ego_pose(frame)
         cam_pose = self.camera.opengl_pose(pose)
-        self.scene.set_pose(self._cam_node, cam_pose)
+        self._cam_pose = cam_pose
         offset = self._chunk_centres - cam_pose[:3, 3]
         far = np.linalg.norm(offset, axis=1) - self._chunk_radii > self.cull_m
         behind = offset @ -cam_pose[:3, 2] < -self._chunk_radii  # wholly behind the camera plane
-        for (node, _, _), hidden in zip(self._chunks, far | behind, strict=True):
-            node.mesh.is_visible = not hidden
-        for node in self._agents:
-            node.mesh.is_visible = False
+        self._visible = ~(far | behind)
+        self._agent_poses = []
         idx, poses = self.agent_poses(frame)
         for a, (x, y, z, yaw) in zip(idx, poses, strict=True):
             m = np.eye(4)
             c, s = math.cos(yaw), math.sin(yaw)
             m[:2, :2] = [[c, -s], [s, c]]
             m[:3, 3] = (x, y, z)
-            node = self._agents[a]
-            self.scene.set_pose(node, m)
-            node.mesh.is_visible = True
+            self._agent_poses.append((int(a), m))
+        if self.shading == "numpy":
+            self._pyrender.update(cam_pose, self._visible, self._agent_poses)
         return pose
+
+    def _gl_items(self, front_to_back: bool) -> list[tuple[int, np.ndarray]]:
+        """(mesh index, model pose) of the visible meshes: pyrender's draw order (opaque meshes far to
+        near by their pose's translation, then the transparent ones) or front to back by their centre."""
+        n = len(self._chunk_radii)
+        cam = self._cam_pose[:3, 3]
+        items = [(int(i), self._identity) for i in np.flatnonzero(self._visible)]
+        items += [(n + a, m) for a, m in self._agent_poses]
+        if front_to_back:
+            centre = [self._chunk_centres[i] if i < n else m[:3, 3] for i, m in items]
+            return [items[k] for k in np.argsort(np.linalg.norm(np.asarray(centre) - cam, axis=1), kind="stable")]
+        ranges = self._gl.ranges
+        return sorted(items, key=lambda it: (ranges[it[0]].transparent, -np.linalg.norm(it[1][:3, 3] - cam)))
+
+    def _gl_matrices(self) -> dict:
+        return {"V": np.linalg.inv(self._cam_pose), "P": self._projection}
 
     def label_pass(self, frame: int) -> tuple[np.ndarray, np.ndarray]:
         """Label (H, W) uint8 and depth (H, W) float32 [m] of ``frame`` (one GL pass)."""
@@ -341,16 +383,25 @@ class NirRenderer:
         return self._label_pass()
 
     def _label_pass(self) -> tuple[np.ndarray, np.ndarray]:
-        flags = self._pr.RenderFlags.SEG | self._pr.RenderFlags.SKIP_CULL_FACES
-        colour, depth = self.renderer.render(self.scene, flags=flags, seg_node_map=self._seg_map)
-        code = colour[..., 0]
+        if self.shading == "gl":
+            code, depth = self._gl.label_pass(self._gl_items(False), self._gl_matrices(), self.znear_m, self.cull_m)
+        else:
+            code, depth = self._pyrender.label_pass(self.renderer)
         label = np.where((code == 0) | (depth <= 0), np.uint8(mm.CLASS_SKY), code - np.uint8(1)).astype(np.uint8)
         return label, np.ascontiguousarray(depth, dtype=np.float32)
 
-    def _attribute_pass(self) -> np.ndarray:
-        flags = self._pr.RenderFlags.FLAT | self._pr.RenderFlags.SKIP_CULL_FACES | self._pr.RenderFlags.RGBA
-        colour, _ = self.renderer.render(self.scene, flags=flags)
-        return colour
+    def bare_pass(self, frame: int) -> np.ndarray:
+        """The floor of the benchmark: ``frame``'s visible geometry in one GL pass with a constant-colour shader
+        (no multisampling), read back as (H, W) uint8 (``shading="gl"`` only)."""
+        if self.shading != "gl":
+            raise ValueError("bare_pass needs shading='gl'")
+        self._update(frame)
+        return self._gl.bare_pass(self._gl_items(False), self._gl_matrices())
+
+    def close(self) -> None:
+        """Free this renderer's own GL objects (``shading="gl"``); the caller still deletes the context."""
+        if self.shading == "gl":
+            self._gl.delete()
 
     def _normal_lut(self, pose: EgoPose) -> np.ndarray:
         """(3, 256) float32: unit normal in ego axes of each normal code (see :mod:`meshes`)."""
@@ -364,88 +415,40 @@ class NirRenderer:
         lut[0, 1:255], lut[1, 1:255] = np.cos(az), np.sin(az)
         return lut
 
-    def _ground_xy(self, depth: np.ndarray, ray_ego: np.ndarray, pose: EgoPose) -> tuple[np.ndarray, np.ndarray]:
-        """World x, y (N,) float32 [m] of ground points at ``depth`` (N,) along ``ray_ego`` (3, N).
+    def render_layers(self, frame: int, timings: dict[str, float] | None = None, attributes: bool = False
+                      ) -> NirLayers:
+        """The GL passes, the shading and the weather of ``frame`` (no sensor effects).
 
-        Pitch is neglected: textures and snow only have to stick to the ground, not to the millimetre.
+        ``timings``, when given, receives the wall time [ms] of each stage: ``update``, ``label_pass``,
+        ``attribute_pass``, ``shading`` (GL's per-pixel pass or numpy), ``lights_weather``. ``attributes``: also return the decoded albedo and
+        retroreflection (always returned by the numpy path; an extra output of the GL pass otherwise).
         """
-        f32 = np.float32
-        c, s = math.cos(pose.heading_rad), math.sin(pose.heading_rad)
-        cam = (self.camera.mount_x_m, self.camera.mount_y_m)
-        cx, cy = pose.x_m + c * cam[0] - s * cam[1], pose.y_m + s * cam[0] + c * cam[1]
-        rx, ry = depth * ray_ego[0], depth * ray_ego[1]
-        return f32(cx) + f32(c) * rx - f32(s) * ry, f32(cy) + f32(s) * rx + f32(c) * ry
-
-    def _texture(self, wx: np.ndarray, wy: np.ndarray, depth: np.ndarray) -> np.ndarray:
-        """World-anchored albedo factor (N,) float32 of ground points at world ``wx, wy`` (N,) [m]."""
-        f32 = np.float32
-        look = self.look
-        k = f32(1.0 / look.fine_cell_m)
-        fine = self._tex_fine[(wy * k).astype(np.int32) & 511, (wx * k).astype(np.int32) & 511]
-        k = f32(1.0 / COARSE_TILE_CELL_M)
-        coarse = self._tex_coarse[(wy * k).astype(np.int32) & 511, (wx * k).astype(np.int32) & 511]
-        fade = f32(1.0) / (f32(1.0) + np.square(depth * f32(1.0 / 15.0)))
-        return np.maximum(f32(1.0) + f32(look.texture_fine) * fine * fade + f32(look.texture_coarse) * coarse, f32(0.2))
-
-    def _snow_field(self, wx: np.ndarray, wy: np.ndarray) -> np.ndarray:
-        """World-anchored smooth noise (N,) float32, uniform on [0, 1], deciding where snow lies."""
-        k = np.float32(1.0 / COARSE_TILE_CELL_M)
-        return self._tex_snow[(wy * k).astype(np.int32) & 511, (wx * k).astype(np.int32) & 511]
-
-    def render_layers(self, frame: int, timings: dict[str, float] | None = None) -> NirLayers:
-        """Both GL passes, the shading and the weather of ``frame`` (no sensor effects).
-
-        Shading runs on the hit (non-sky) pixels only. ``timings``, when given, receives the wall time
-        [ms] of each stage (``update``, ``label_pass``, ``attribute_pass``, ``shading``, ``weather``).
-        """
-        f32 = np.float32
         clock = _Clock(timings)
         pose = self._update(frame)
         clock("update")
         label, depth = self._label_pass()
         clock("label_pass")
-        attributes = self._attribute_pass()
-        clock("attribute_pass")
-        shape = depth.shape
-        hit = np.flatnonzero(depth.ravel() > 0)
-        d = depth.ravel()[hit]
-        rgba = attributes.reshape(-1, 4)[hit]
-        albedo, retro, code = mm.decode_attributes(rgba[:, :3])
-        ray = self._geometry.ray_ego[:, hit]
-        ground = np.flatnonzero(code == 0)
-        dg, rg = d[ground], ray[:, ground]
-        wx, wy = self._ground_xy(dg, rg, pose)
-        texture = self._texture(wx, wy, dg)
-        lit_albedo, lit_retro = albedo.copy(), retro.copy()
-        ga, gr = albedo[ground] * texture, retro[ground] * texture
-        weather = self.weather
-        on_road = label.ravel()[hit][ground] == mm.CLASS_ROAD
-        normal_lut = self._normal_lut(pose)
-        film_mm = nw.film_depth_mm(weather.wetness, weather.rain)
-        if weather.wetness > 0.0 or film_mm > 0.0:
-            paint = retro[ground] > f32(2.5 * self.look.materials.asphalt_retro_mcd)
-            wa, wr = nw.wet_road(ga, gr, paint, weather.wetness)
-            cos_incidence = (normal_lut[:, 0] @ rg) / np.sqrt(np.einsum("kn,kn->n", rg, rg))
-            wa, wr = nw.water_film(wa, wr, paint, cos_incidence, film_mm)
-            ga, gr = np.where(on_road, wa, ga), np.where(on_road, wr, gr)
-        if weather.snow_cover > 0.0:
-            cover = nw.snow_coverage(self._snow_field(wx, wy), mm.decode_lateral(rgba[ground, 3]), on_road,
-                                     weather.snow_cover, self.world.road.lane_width_m)
-            ga = ga + cover * (f32(nw.SNOW_ALBEDO) - ga)
-            gr = gr + cover * (f32(nw.SNOW_RETRO_MCD) - gr)
-        lit_albedo[ground], lit_retro[ground] = ga, gr
-        normal = normal_lut[:, code]
-        lum = shade(d, lit_albedo, lit_retro, normal, code == mm.FACING_CODE, ray,
-                    self._geometry.lamps_cam_ego, self.look.beam, extinction_per_m=weather.fog_density_per_m)
-        out = []
-        for values in (lum, albedo, retro):
-            full = np.zeros(depth.size, dtype=np.float32)
-            full[hit] = values
-            out.append(full.reshape(shape))
+        if self.shading == "gl":
+            uniforms = nir_gl.radiance_uniforms(self.look, self.weather, self.camera, pose, self._normal_lut(pose),
+                                                self._geometry.lamps_cam_ego, self.world.road.lane_width_m,
+                                                self.znear_m, self.cull_m)
+            hit_rows = np.flatnonzero((depth > 0).any(axis=1))
+            rows = (int(hit_rows[0]), int(hit_rows[-1]) + 1) if len(hit_rows) else (0, 0)
+            self._gl.attribute_pass(self._gl_items(True), self._gl_matrices(), rows)
+            clock("attribute_pass")
+            lum = self._gl.shading_pass(uniforms, rows)
+            albedo = retro = None
+            if attributes:
+                albedo, retro, _ = mm.decode_attributes(self._gl.attributes()[..., :3])
+                albedo, retro = np.where(depth > 0, albedo, 0.0), np.where(depth > 0, retro, 0.0)
+        else:
+            attribute_colours = self._pyrender.attribute_pass(self.renderer)
+            clock("attribute_pass")
+            lum, albedo, retro = nir_numpy.shade_numpy(self, pose, label, depth, attribute_colours)
         clock("shading")
-        radiance = self._lights_and_weather(out[0], depth, label, frame, pose)
+        radiance = self._lights_and_weather(lum, depth, label, frame, pose)
         clock("lights_weather")
-        return NirLayers(radiance=radiance, label=label, depth=depth, albedo=out[1], retro_mcd=out[2])
+        return NirLayers(radiance=radiance, label=label, depth=depth, albedo=albedo, retro_mcd=retro)
 
     def _lights_and_weather(self, radiance: np.ndarray, depth: np.ndarray, label: np.ndarray, frame: int,
                             pose: EgoPose) -> np.ndarray:

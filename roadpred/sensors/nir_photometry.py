@@ -19,6 +19,8 @@ if TYPE_CHECKING:
 
 #: ego-frame positions of the two headlamps [m] (x from the rear axle, y left, z up)
 LAMP_POSITIONS_EGO = ((3.6, 0.72, 0.65), (3.6, -0.72, 0.65))
+#: retroreflection's observation-angle fall-off (reference, width) [deg] (see :func:`shade`)
+OBSERVATION_DEG = (1.0, 3.0)
 
 
 @dataclass(frozen=True)
@@ -90,7 +92,7 @@ def shade_geometry(camera: CameraModel, lamps_ego=LAMP_POSITIONS_EGO) -> ShadeGe
 
 def shade(depth: np.ndarray, albedo: np.ndarray, retro_mcd: np.ndarray, normal_ego: np.ndarray,
           facing: np.ndarray, ray_ego: np.ndarray, lamps_cam_ego: np.ndarray, beam: LowBeam,
-          observation_deg: tuple[float, float] = (1.0, 3.0), extinction_per_m: float = 0.0) -> np.ndarray:
+          observation_deg: tuple[float, float] = OBSERVATION_DEG, extinction_per_m: float = 0.0) -> np.ndarray:
     """Luminance [cd m^-2] of surface points lit by the headlamps (formula in the module docstring).
 
     All per-point arrays share one shape ``S`` (the renderer passes the N hit pixels, shape (N,)).
@@ -164,9 +166,16 @@ def expose(radiance: np.ndarray, look: NirLook, vignetting: np.ndarray, rng: np.
     """
     f32 = np.float32
     signal = radiance * (f32(1.0 / look.exposure_cd) * vignetting)
-    sigma = np.sqrt(np.maximum(signal, f32(0.0)) * f32(look.full_well_e) + f32(look.read_noise_e ** 2))
-    signal += sigma * rng.standard_normal(signal.shape, dtype=np.float32) * f32(1.0 / look.full_well_e)
+    sigma = np.maximum(signal, f32(0.0))  # in place from here: the same float32 operations, fewer arrays
+    sigma *= f32(look.full_well_e)
+    sigma += f32(look.read_noise_e ** 2)
+    np.sqrt(sigma, out=sigma)
+    sigma *= rng.standard_normal(signal.shape, dtype=np.float32)
+    sigma *= f32(1.0 / look.full_well_e)
+    signal += sigma
     signal += f32(look.black_level)
-    index = np.clip(signal * f32(4095.0), 0.0, 4095.0).astype(np.int32)
+    signal *= f32(4095.0)
+    np.clip(signal, 0.0, 4095.0, out=signal)
+    index = signal.astype(np.int32)
     lut = np.rint(255.0 * (np.arange(4096) / 4095.0) ** (1.0 / look.gamma)).astype(np.uint8)
     return lut[index]

@@ -49,6 +49,12 @@ from roadpred.sensors.camera import camera_position_ego, world_to_ego
 #: albedo and retroreflection of lying snow
 SNOW_ALBEDO = 0.8
 SNOW_RETRO_MCD = 15.0
+#: width of the soft edge of lying snow in units of the uniform snow field
+SNOW_EDGE_SOFT = 0.08
+#: wheel tracks kept clear of lying snow: offset from the lane centre, half width, soft edge [m]
+WHEEL_TRACK_OFFSET_M = 0.8
+WHEEL_TRACK_HALF_M = 0.3
+WHEEL_TRACK_EDGE_M = 0.25
 #: backscatter phase function of fog droplets near 180 deg [1/sr]
 FOG_BACKSCATTER_PER_SR = 0.03
 #: water film [mm]: held in the texture of a damp road at wetness 1; kept by steady rain at rain 1
@@ -141,6 +147,18 @@ def water_film(albedo: np.ndarray, retro_mcd: np.ndarray, paint: np.ndarray, cos
     return albedo * scale, retro_mcd * scale * bead
 
 
+def snow_starts(cover: float) -> tuple[float, float]:
+    """Field values where lying snow starts on the verge and on the road for ``snow_cover`` 0..1.
+
+    Coverage is ``clip((field - start) / SNOW_EDGE_SOFT, 0, 1)``: 0 everywhere for a covered fraction 0,
+    1 everywhere for 1, a soft edge between; the verge is covered as if ``cover`` were twice as high.
+    """
+    def start(fraction: float) -> float:
+        return (1.0 - fraction) * (1.0 + SNOW_EDGE_SOFT) - SNOW_EDGE_SOFT
+
+    return start(min(1.0, 2.0 * cover)), start(cover)
+
+
 def snow_coverage(field: np.ndarray, lateral_m: np.ndarray, on_road: np.ndarray, cover: float,
                   lane_width_m: float) -> np.ndarray:
     """Fraction (N,) float32 of each ground point covered by lying snow.
@@ -154,18 +172,13 @@ def snow_coverage(field: np.ndarray, lateral_m: np.ndarray, on_road: np.ndarray,
     lane_width_m : float        lane width; wheel tracks at lane centre +- 0.8 m, 0.6 m wide
     """
     f32 = np.float32
-    soft = 0.08
-
-    def covered(fraction: float) -> np.ndarray:
-        # 0 everywhere for fraction 0, 1 everywhere for fraction 1, a soft edge of `soft` between
-        start = (1.0 - fraction) * (1.0 + soft) - soft
-        return np.clip((field - f32(start)) * f32(1.0 / soft), 0.0, 1.0)
-
-    verge = covered(min(1.0, 2.0 * cover))
-    road = covered(cover)
+    verge_start, road_start = snow_starts(cover)
+    verge = np.clip((field - f32(verge_start)) * f32(1.0 / SNOW_EDGE_SOFT), 0.0, 1.0)
+    road = np.clip((field - f32(road_start)) * f32(1.0 / SNOW_EDGE_SOFT), 0.0, 1.0)
     # distance to the nearest wheel track (lane centres at +-w/2, tracks at +-0.8 m around them)
     lane = np.abs(np.abs(lateral_m) - f32(0.5 * lane_width_m))
-    track = np.clip((np.abs(lane - f32(0.8)) - f32(0.3)) / f32(0.25), 0.0, 1.0)  # 0 inside a track
+    track = np.clip((np.abs(lane - f32(WHEEL_TRACK_OFFSET_M)) - f32(WHEEL_TRACK_HALF_M)) / f32(WHEEL_TRACK_EDGE_M),
+                    0.0, 1.0)  # 0 inside a track
     return np.where(on_road, road * track, verge).astype(np.float32)
 
 

@@ -62,7 +62,7 @@ CHILD = textwrap.dedent(
     out = {{}}
     for f in frames:
         nir, label, depth = nr.render(f)
-        layers = nr.render_layers(f)
+        layers = nr.render_layers(f, attributes=True)
         out.update({{f"nir{{f}}": nir, f"label{{f}}": label, f"depth{{f}}": depth,
                     f"radiance{{f}}": layers.radiance, f"retro{{f}}": layers.retro_mcd}})
     again = nr.render(frames[0])  # after other frames: nothing may leak from frame to frame
@@ -97,7 +97,7 @@ WEATHER_CHILD = textwrap.dedent(
     frame, car_frame = (int(f) for f in sys.argv[2].split(","))
     for name, weather in {variants!r}.items():
         nr = NirRenderer(build_world(make_scene(**{scene!r}, weather=weather)), camera, renderer)
-        layers = nr.render_layers(frame)
+        layers = nr.render_layers(frame, attributes=True)
         nir, label, depth = nr.render(frame)
         out.update({{f"{{name}}_radiance": layers.radiance, f"{{name}}_retro": layers.retro_mcd,
                     f"{{name}}_nir": nir, f"{{name}}_label": label, f"{{name}}_depth": depth,

@@ -1,0 +1,443 @@
+"""The NIR renderer's own GL passes in the pyrender context: labels + depth, attributes, shading.
+
+:class:`GlPasses` owns the GL objects of one :class:`roadpred.sensors.nir.NirRenderer` (``shading="gl"``):
+all meshes (static chunks, then one box per agent) in one vertex and one index buffer, the ground
+texture tiles, the per-pixel rays, and per frame
+
+1. the **label pass**: multisampling disabled (each pixel is its centre's surface), back faces
+   culled, pyrender's vertex transform, draw order, framebuffer (4x multisample storage, resolved;
+   llvmpipe's depth differs in the last bit without it) and depth linearization, so labels and
+   depth equal pyrender's ``SEG`` pass bit for bit; class code (R8) and depth (24 bit) are
+   resolved into textures that stay on the GPU for pass 3, and read back;
+2. the **attribute pass**: 4x multisampled, no culling, the vertex attributes as pyrender's ``FLAT``
+   pass writes them, resolved into an RGBA8 texture (not read back);
+3. the **shading pass**: one full-screen triangle (scissored to the rows where the label pass hit
+   something), :data:`nir_glsl.SHADE` once per pixel (the photometry of the numpy path on the same
+   inputs), read back as float32 luminance.
+
+:meth:`GlPasses.bare_pass` is the benchmark's floor: the same geometry, a constant colour.
+
+The OpenGL context is the pyrender ``OffscreenRenderer``'s (made current before every pass). GL objects
+are freed by :meth:`GlPasses.delete`; those of a garbage-collected one are freed the next time any
+:class:`GlPasses` of the same context draws.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+import weakref
+from dataclasses import dataclass
+
+import numpy as np
+
+from roadpred.sensors import nir_glsl
+
+#: samples per pixel of the multisampled framebuffers (pyrender's)
+SAMPLES = 4
+#: cell of the smooth ground texture tile [m] and range over which the fine texture fades [m]
+#: (the numpy path's values: nir.COARSE_TILE_CELL_M and the 15 m of NirRenderer._texture)
+COARSE_TILE_CELL_M = 0.25
+TEXTURE_FADE_M = 15.0
+#: attribute of the pyrender OffscreenRenderer holding the GL objects of collected GlPasses (freed on next use)
+_ORPHANS = "_roadpred_gl_orphans"
+
+
+@dataclass(frozen=True)
+class MeshRange:
+    """One mesh: ``count`` indices from ``first`` in the shared index buffer, its class code (class id + 1),
+    and whether pyrender would call it transparent (an alpha below 255: drawn after the opaque ones)."""
+
+    first: int
+    count: int
+    class_code: int
+    transparent: bool
+
+
+def _compile(gl, vertex: str, fragment: str) -> int:
+    from OpenGL.GL import shaders
+
+    program = shaders.compileProgram(shaders.compileShader(vertex, gl.GL_VERTEX_SHADER),
+                                     shaders.compileShader(fragment, gl.GL_FRAGMENT_SHADER), validate=False)
+    return int(program)
+
+
+def _texture(gl, unit: int, internal, fmt, gl_type, width: int, height: int, data=None) -> int:
+    """A 2D texture with nearest filtering on texture unit ``unit`` (``data`` None: storage only)."""
+    tex = int(gl.glGenTextures(1))
+    gl.glActiveTexture(gl.GL_TEXTURE0 + unit)
+    gl.glBindTexture(gl.GL_TEXTURE_2D, tex)
+    gl.glPixelStorei(gl.GL_UNPACK_ALIGNMENT, 1)
+    gl.glTexImage2D(gl.GL_TEXTURE_2D, 0, internal, width, height, 0, fmt, gl_type, data)
+    for p in (gl.GL_TEXTURE_MIN_FILTER, gl.GL_TEXTURE_MAG_FILTER):
+        gl.glTexParameteri(gl.GL_TEXTURE_2D, p, gl.GL_NEAREST)
+    return tex
+
+
+class _Framebuffer:
+    """A framebuffer; ``attachments``: (attachment, GL texture id) or (attachment, renderbuffer format)."""
+
+    def __init__(self, gl, width: int, height: int, textures: dict, formats: dict, samples: int = 1) -> None:
+        self.fbo = int(gl.glGenFramebuffers(1))
+        gl.glBindFramebuffer(gl.GL_FRAMEBUFFER, self.fbo)
+        self.renderbuffers = []
+        for attachment, tex in textures.items():
+            gl.glFramebufferTexture2D(gl.GL_FRAMEBUFFER, attachment, gl.GL_TEXTURE_2D, tex, 0)
+        for attachment, fmt in formats.items():
+            rb = int(gl.glGenRenderbuffers(1))
+            gl.glBindRenderbuffer(gl.GL_RENDERBUFFER, rb)
+            if samples > 1:
+                gl.glRenderbufferStorageMultisample(gl.GL_RENDERBUFFER, samples, fmt, width, height)
+            else:
+                gl.glRenderbufferStorage(gl.GL_RENDERBUFFER, fmt, width, height)
+            gl.glFramebufferRenderbuffer(gl.GL_FRAMEBUFFER, attachment, gl.GL_RENDERBUFFER, rb)
+            self.renderbuffers.append(rb)
+        status = gl.glCheckFramebufferStatus(gl.GL_FRAMEBUFFER)
+        if status != gl.GL_FRAMEBUFFER_COMPLETE:
+            raise RuntimeError(f"incomplete GL framebuffer (status {status:#x})")
+
+
+class GlPasses:
+    """GL buffers, programs, textures and framebuffers of one NIR scene (see the module docstring).
+
+    Parameters
+    ----------
+    context : pyrender.OffscreenRenderer
+        Its GL context is used (made current before every pass).
+    meshes : list of (vertices (N, 3) float [m], faces (M, 3) int, colours (N, 4) uint8, class id)
+        Static meshes (world coordinates), then one box per agent (in the box's own frame).
+    size : (width, height) [px]
+    rays : (3, 3) float
+        Columns ``ray_0, ray_u, ray_v``: each pixel's ray in ego axes at unit camera depth is
+        ``ray_0 + column * ray_u + row * ray_v`` (rows top down; :func:`pixel_ray_basis`).
+    tiles : dict name -> (512, 512) float32
+        ``tex_fine``, ``tex_coarse``, ``tex_snow``.
+    weather : nir_weather.Weather
+        Which weather features the shading program compiles in (:func:`nir_glsl.shade_source`).
+    attribute_samples : {4, 1}
+        Samples per pixel of the attribute pass: 4 as pyrender (anti-aliased edges), 1 faster
+        (aliased edges: a look change, measured by ``bench/perf_nir.py --attribute-samples 1``).
+    """
+
+    def __init__(self, context, meshes: list, size: tuple[int, int], rays: np.ndarray, tiles: dict,
+                 weather, attribute_samples: int = SAMPLES) -> None:
+        from OpenGL import GL as gl
+
+        from roadpred.sensors import nir_weather as nw
+
+        self.gl = gl
+        self._context = context
+        self.width, self.height = w, h = size
+        if not hasattr(context, _ORPHANS):
+            setattr(context, _ORPHANS, [])
+        self._make_current()
+        self._upload_meshes(meshes)
+        self.programs = {name: _compile(gl, vertex, fragment) for name, vertex, fragment in (
+            ("label", nir_glsl.VERTEX, nir_glsl.LABEL), ("attributes", nir_glsl.VERTEX, nir_glsl.ATTRIBUTES),
+            ("bare", nir_glsl.VERTEX, nir_glsl.BARE), ("shade", nir_glsl.FULLSCREEN, nir_glsl.shade_source(
+                wet=weather.wetness > 0.0, film=nw.film_cover(nw.film_depth_mm(weather.wetness, weather.rain)) > 0.0,
+                snow_cover=weather.snow_cover > 0.0, fog=weather.fog_density_per_m > 0.0)))}
+        self._locations: dict[tuple[int, str], int] = {}
+        t = {"depth_tex": _texture(gl, 0, gl.GL_DEPTH_COMPONENT24, gl.GL_DEPTH_COMPONENT, gl.GL_FLOAT, w, h),
+             "label_tex": _texture(gl, 1, gl.GL_R8, gl.GL_RED, gl.GL_UNSIGNED_BYTE, w, h),
+             "attrib_tex": _texture(gl, 2, gl.GL_RGBA8, gl.GL_RGBA, gl.GL_UNSIGNED_BYTE, w, h)}
+        for unit, name in enumerate(("tex_fine", "tex_coarse", "tex_snow"), start=3):
+            tile = np.ascontiguousarray(tiles[name], np.float32)
+            t[name] = _texture(gl, unit, gl.GL_R32F, gl.GL_RED, gl.GL_FLOAT, tile.shape[1], tile.shape[0], tile)
+        self.textures = t
+        c0, depth = gl.GL_COLOR_ATTACHMENT0, gl.GL_DEPTH_ATTACHMENT
+        self.label_fb = _Framebuffer(gl, w, h, {c0: t["label_tex"], depth: t["depth_tex"]}, {})
+        self.label_ms_fb = _Framebuffer(gl, w, h, {}, {c0: gl.GL_R8, depth: gl.GL_DEPTH_COMPONENT24}, SAMPLES)
+        self.attrib_fb = _Framebuffer(gl, w, h, {c0: t["attrib_tex"]}, {} if attribute_samples > 1 else {
+            depth: gl.GL_DEPTH_COMPONENT24})
+        self.attrib_ms_fb = self.attrib_fb if attribute_samples == 1 else _Framebuffer(
+            gl, w, h, {}, {c0: gl.GL_RGBA8, depth: gl.GL_DEPTH_COMPONENT24}, attribute_samples)
+        self.shade_fb = _Framebuffer(gl, w, h, {}, {c0: gl.GL_R32F})
+        gl.glBindFramebuffer(gl.GL_FRAMEBUFFER, 0)
+        self.set_uniforms("shade", {name: unit for unit, name in enumerate(t)})
+        self.set_uniforms("shade", {"ray_0": rays[:, 0], "ray_u": rays[:, 1], "ray_v": rays[:, 2], "rows": float(h)})
+        fbs = tuple({id(f): f for f in (self.label_fb, self.label_ms_fb, self.attrib_ms_fb, self.attrib_fb,
+                                        self.shade_fb)}.values())
+        self._resources = {"programs": list(self.programs.values()), "buffers": [self.vbo, self.cbo, self.ibo],
+                           "vaos": [self.vao], "textures": list(t.values()), "framebuffers": [f.fbo for f in fbs],
+                           "renderbuffers": [b for f in fbs for b in f.renderbuffers]}
+        self._finalizer = weakref.finalize(self, getattr(context, _ORPHANS).append, self._resources)
+
+    def _upload_meshes(self, meshes: list) -> None:
+        gl = self.gl
+        self.ranges: list[MeshRange] = []
+        indices, base, first = [], 0, 0
+        for v, f, c, class_id in meshes:
+            indices.append(np.asarray(f, np.uint32).ravel() + np.uint32(base))
+            self.ranges.append(MeshRange(first, len(indices[-1]), int(class_id) + 1,
+                                         bool((np.asarray(c)[:, 3] < 255).any())))
+            base += len(v)
+            first += len(indices[-1])
+        vertices = np.concatenate([np.asarray(m[0], np.float32) for m in meshes] or [np.zeros((0, 3), np.float32)])
+        colours = np.concatenate([np.asarray(m[2], np.uint8) for m in meshes] or [np.zeros((0, 4), np.uint8)])
+        self.vao = int(gl.glGenVertexArrays(1))
+        gl.glBindVertexArray(self.vao)
+        self.vbo, self.cbo, self.ibo = (int(b) for b in gl.glGenBuffers(3))
+        for loc, buf, data, size, gl_type, norm in ((0, self.vbo, vertices, 3, gl.GL_FLOAT, gl.GL_FALSE),
+                                                     (1, self.cbo, colours, 4, gl.GL_UNSIGNED_BYTE, gl.GL_TRUE)):
+            gl.glBindBuffer(gl.GL_ARRAY_BUFFER, buf)
+            gl.glBufferData(gl.GL_ARRAY_BUFFER, np.ascontiguousarray(data), gl.GL_STATIC_DRAW)
+            gl.glEnableVertexAttribArray(loc)
+            gl.glVertexAttribPointer(loc, size, gl_type, norm, 0, ctypes.c_void_p(0))
+        gl.glBindBuffer(gl.GL_ELEMENT_ARRAY_BUFFER, self.ibo)
+        gl.glBufferData(gl.GL_ELEMENT_ARRAY_BUFFER, np.concatenate(indices or [np.zeros(0, np.uint32)]),
+                        gl.GL_STATIC_DRAW)
+        gl.glBindVertexArray(0)
+
+    # ------------------------------------------------------------------------------------ helpers
+    def _free(self, res: dict) -> None:
+        gl = self.gl
+        for program in res["programs"]:
+            gl.glDeleteProgram(program)
+        gl.glDeleteBuffers(len(res["buffers"]), res["buffers"])
+        gl.glDeleteVertexArrays(len(res["vaos"]), res["vaos"])
+        gl.glDeleteTextures(res["textures"])
+        gl.glDeleteFramebuffers(len(res["framebuffers"]), res["framebuffers"])
+        if res["renderbuffers"]:
+            gl.glDeleteRenderbuffers(len(res["renderbuffers"]), res["renderbuffers"])
+
+    def _make_current(self) -> None:
+        self._context._platform.make_current()
+        orphans = getattr(self._context, _ORPHANS)
+        while orphans:
+            self._free(orphans.pop())
+
+    def delete(self) -> None:
+        """Free this scene's GL objects (a no-op once done or when the context is gone)."""
+        if not self._finalizer.alive:
+            return
+        self._finalizer.detach()
+        if getattr(self._context, "_platform", None) is not None:
+            self._make_current()
+            self._free(self._resources)
+
+    def _loc(self, program: int, name: str) -> int:
+        key = (program, name)
+        if key not in self._locations:
+            self._locations[key] = self.gl.glGetUniformLocation(program, name)
+        return self._locations[key]
+
+    def set_uniforms(self, program_name: str, values: dict) -> None:
+        """Set uniforms of a program: ints, floats, (n,) float arrays (2 and 3: vectors), (n, 3) vec3 arrays,
+        (4, 4) matrices."""
+        gl = self.gl
+        program = self.programs[program_name]
+        gl.glUseProgram(program)
+        for name, value in values.items():
+            loc = self._loc(program, name)
+            if loc < 0:
+                continue
+            if isinstance(value, bool | int | np.integer):
+                gl.glUniform1i(loc, int(value))
+                continue
+            a = np.ascontiguousarray(value, np.float32)
+            if a.ndim == 0:
+                gl.glUniform1f(loc, float(a))
+            elif a.ndim == 1 and len(a) in (2, 3):
+                (gl.glUniform2fv if len(a) == 2 else gl.glUniform3fv)(loc, 1, a)
+            elif a.ndim == 1:
+                gl.glUniform1fv(loc, len(a), a)
+            elif a.shape == (4, 4):
+                gl.glUniformMatrix4fv(loc, 1, gl.GL_TRUE, a)
+            else:  # (n, 3) vec3 array
+                gl.glUniform3fv(loc, len(a), a)
+
+    # ------------------------------------------------------------------------------------ passes
+    def _geometry(self, program_name: str, fb: _Framebuffer, items: list, matrices: dict, multisample: bool,
+                  cull: bool, clear: tuple, seg: bool, rows: tuple[int, int] | None = None) -> None:
+        """Draw ``items`` (mesh index, model pose (4, 4)) into ``fb`` with a geometry program (only image rows
+        ``rows[0] <= row < rows[1]`` if given)."""
+        gl = self.gl
+        if rows is not None:
+            gl.glEnable(gl.GL_SCISSOR_TEST)  # GL rows are bottom up
+            gl.glScissor(0, self.height - rows[1], self.width, max(rows[1] - rows[0], 0))
+        gl.glBindFramebuffer(gl.GL_DRAW_FRAMEBUFFER, fb.fbo)
+        gl.glViewport(0, 0, self.width, self.height)
+        gl.glEnable(gl.GL_DEPTH_TEST)
+        gl.glDepthMask(gl.GL_TRUE)
+        gl.glDepthFunc(gl.GL_LESS)
+        gl.glDepthRange(0.0, 1.0)
+        gl.glDisable(gl.GL_BLEND)
+        gl.glPolygonMode(gl.GL_FRONT_AND_BACK, gl.GL_FILL)
+        (gl.glEnable if multisample else gl.glDisable)(gl.GL_MULTISAMPLE)
+        if cull:
+            gl.glEnable(gl.GL_CULL_FACE)
+            gl.glCullFace(gl.GL_BACK)
+        else:
+            gl.glDisable(gl.GL_CULL_FACE)
+        gl.glClearColor(*clear)
+        gl.glClear(gl.GL_COLOR_BUFFER_BIT | gl.GL_DEPTH_BUFFER_BIT)
+        self.set_uniforms(program_name, matrices)
+        program = self.programs[program_name]
+        loc_m, loc_colour = self._loc(program, "M"), self._loc(program, "color")
+        for i in range(4):  # inst_m: a constant identity attribute
+            gl.glVertexAttrib4f(2 + i, *(1.0 if j == i else 0.0 for j in range(4)))
+        gl.glBindVertexArray(self.vao)
+        last_pose = None
+        for i, pose in items:
+            r = self.ranges[i]
+            if pose is not last_pose:
+                gl.glUniformMatrix4fv(loc_m, 1, gl.GL_TRUE, np.ascontiguousarray(pose, np.float32))
+                last_pose = pose
+            if seg:
+                gl.glUniform3f(loc_colour, r.class_code / 255.0, 0.0, 0.0)
+            gl.glDrawElements(gl.GL_TRIANGLES, r.count, gl.GL_UNSIGNED_INT, ctypes.c_void_p(4 * r.first))
+        gl.glBindVertexArray(0)
+        gl.glDisable(gl.GL_SCISSOR_TEST)
+
+    def _read(self, fb: int, fmt, dtype, gl_type) -> np.ndarray:
+        """(H, W) image of ``fb``'s colour attachment 0 (or depth), image rows top down (a view)."""
+        gl = self.gl
+        gl.glBindFramebuffer(gl.GL_READ_FRAMEBUFFER, fb)
+        gl.glPixelStorei(gl.GL_PACK_ALIGNMENT, 1)
+        buf = gl.glReadPixels(0, 0, self.width, self.height, fmt, gl_type)
+        return np.frombuffer(buf, dtype=dtype).reshape(self.height, self.width)[::-1]
+
+    def label_pass(self, items: list, matrices: dict, znear: float, zfar: float) -> tuple[np.ndarray, np.ndarray]:
+        """Class code (H, W) uint8 (0 = nothing drawn) and depth (H, W) float32 [m] (0 = nothing hit).
+
+        ``items`` (mesh index, pose) in pyrender's draw order; ``matrices``: ``V``, ``P`` (4, 4).
+        """
+        gl = self.gl
+        self._make_current()
+        self._geometry("label", self.label_ms_fb, items, matrices, False, True, (0.0, 0.0, 0.0, 1.0), True)
+        gl.glBindFramebuffer(gl.GL_READ_FRAMEBUFFER, self.label_ms_fb.fbo)
+        gl.glBindFramebuffer(gl.GL_DRAW_FRAMEBUFFER, self.label_fb.fbo)
+        w, h = self.width, self.height
+        gl.glBlitFramebuffer(0, 0, w, h, 0, 0, w, h, gl.GL_COLOR_BUFFER_BIT, gl.GL_LINEAR)
+        gl.glBlitFramebuffer(0, 0, w, h, 0, 0, w, h, gl.GL_DEPTH_BUFFER_BIT, gl.GL_NEAREST)
+        code = np.ascontiguousarray(self._read(self.label_fb.fbo, gl.GL_RED, np.uint8, gl.GL_UNSIGNED_BYTE))
+        z = self._read(self.label_fb.fbo, gl.GL_DEPTH_COMPONENT, np.float32, gl.GL_FLOAT)
+        # pyrender's linearization (Renderer._read_main_framebuffer): elementwise the same float32 operations
+        far = z == 1.0
+        depth = 2.0 * z  # in place: (2 zn zf) / (zf + zn - (2 z - 1) (zf - zn)), operation by operation
+        depth -= 1.0
+        depth *= zfar - znear
+        np.subtract(zfar + znear, depth, out=depth)
+        np.divide(2.0 * znear * zfar, depth, out=depth)
+        depth[far] = 0.0
+        return code, depth
+
+    def attribute_pass(self, items: list, matrices: dict, rows: tuple[int, int]) -> None:
+        """Draw the multisampled attribute pass of image rows ``rows[0] <= row < rows[1]`` (those where the label
+        pass hit something; ``items`` in any order, best front to back) and resolve it into the attribute
+        texture (stays on the GPU; waits for the GL to finish, so it can be timed)."""
+        gl = self.gl
+        self._make_current()
+        self._geometry("attributes", self.attrib_ms_fb, items, matrices, True, False, (0.0, 0.0, 0.0, 0.0), False,
+                       rows)
+        if self.attrib_ms_fb is not self.attrib_fb:
+            gl.glBindFramebuffer(gl.GL_READ_FRAMEBUFFER, self.attrib_ms_fb.fbo)
+            gl.glBindFramebuffer(gl.GL_DRAW_FRAMEBUFFER, self.attrib_fb.fbo)
+            w, y0, y1 = self.width, self.height - rows[1], self.height - rows[0]
+            gl.glBlitFramebuffer(0, y0, w, y1, 0, y0, w, y1, gl.GL_COLOR_BUFFER_BIT, gl.GL_LINEAR)
+        gl.glFinish()
+
+    def shading_pass(self, uniforms: dict, rows: tuple[int, int]) -> np.ndarray:
+        """Luminance (H, W) float32 [cd m^-2] after :meth:`label_pass` and :meth:`attribute_pass` of a frame.
+
+        Shades image rows ``rows[0] <= row < rows[1]`` (the rest, where nothing was hit, is 0);
+        ``uniforms`` of :data:`nir_glsl.SHADE` (:func:`radiance_uniforms`).
+        """
+        gl = self.gl
+        self._make_current()
+        w, h = self.width, self.height
+        gl.glBindFramebuffer(gl.GL_DRAW_FRAMEBUFFER, self.shade_fb.fbo)
+        gl.glClearColor(0.0, 0.0, 0.0, 0.0)
+        gl.glClear(gl.GL_COLOR_BUFFER_BIT)
+        gl.glEnable(gl.GL_SCISSOR_TEST)  # GL rows are bottom up
+        gl.glScissor(0, h - rows[1], w, max(rows[1] - rows[0], 0))
+        gl.glDisable(gl.GL_DEPTH_TEST)
+        gl.glDisable(gl.GL_CULL_FACE)
+        gl.glDisable(gl.GL_MULTISAMPLE)
+        for unit, tex in enumerate(self.textures.values()):
+            gl.glActiveTexture(gl.GL_TEXTURE0 + unit)
+            gl.glBindTexture(gl.GL_TEXTURE_2D, tex)
+        self.set_uniforms("shade", uniforms)
+        gl.glBindVertexArray(self.vao)
+        gl.glDrawArrays(gl.GL_TRIANGLES, 0, 3)
+        gl.glBindVertexArray(0)
+        gl.glDisable(gl.GL_SCISSOR_TEST)
+        radiance = np.ascontiguousarray(self._read(self.shade_fb.fbo, gl.GL_RED, np.float32, gl.GL_FLOAT))
+        gl.glBindFramebuffer(gl.GL_FRAMEBUFFER, 0)
+        return radiance
+
+    def attributes(self) -> np.ndarray:
+        """(H, W, 4) uint8: the resolved attribute image of the last :meth:`attribute_pass` (diagnostics)."""
+        gl = self.gl
+        self._make_current()
+        gl.glBindFramebuffer(gl.GL_READ_FRAMEBUFFER, self.attrib_fb.fbo)
+        gl.glPixelStorei(gl.GL_PACK_ALIGNMENT, 1)
+        buf = gl.glReadPixels(0, 0, self.width, self.height, gl.GL_RGBA, gl.GL_UNSIGNED_BYTE)
+        return np.ascontiguousarray(np.frombuffer(buf, np.uint8).reshape(self.height, self.width, 4)[::-1])
+
+    def bare_pass(self, items: list, matrices: dict) -> np.ndarray:
+        """The floor: the same geometry, no multisampling, a constant colour; returns the (H, W) uint8 image."""
+        gl = self.gl
+        self._make_current()
+        self._geometry("bare", self.label_fb, items, matrices, False, True, (0.0, 0.0, 0.0, 1.0), False)
+        return np.ascontiguousarray(self._read(self.label_fb.fbo, gl.GL_RED, np.uint8, gl.GL_UNSIGNED_BYTE))
+
+
+def pixel_ray_basis(camera) -> np.ndarray:
+    """(3, 3) columns ``ray_0, ray_u, ray_v`` with the ego-axes ray of pixel (column, row) at unit camera
+    depth ``ray_0 + column * ray_u + row * ray_v`` (as :func:`nir_photometry.shade_geometry`)."""
+    from roadpred.sensors.camera import camera_to_ego_rotation
+
+    r = camera_to_ego_rotation(camera)
+    ray_u, ray_v = r[:, 0] / camera.fx, r[:, 1] / camera.fy
+    return np.column_stack([r[:, 2] - camera.cx * ray_u - camera.cy * ray_v, ray_u, ray_v])
+
+
+def beam_uniform(beam) -> np.ndarray:
+    """The (11,) float32 ``beam`` uniform of :data:`nir_glsl.RADIANCE` from a :class:`LowBeam`."""
+    t = lambda deg: math.tan(math.radians(deg))  # noqa: E731
+    return np.array([t(beam.cutoff_deg), t(beam.step_deg), t(beam.rise_deg), 1.0 / t(beam.edge_deg),
+                     1.0 / t(beam.sigma_h_deg), 1.0 / t(beam.sigma_v_deg), beam.foreground_fraction,
+                     1.0 / t(beam.foreground_sigma_v_deg), 1.0 / t(beam.foreground_sigma_h_deg), beam.above_fraction,
+                     beam.peak_cd], dtype=np.float32)
+
+
+def radiance_uniforms(look, weather, camera, pose, normal_lut: np.ndarray, lamps_cam_ego: np.ndarray,
+                      lane_width_m: float, znear_m: float, zfar_m: float) -> dict:
+    """The uniforms of :data:`nir_glsl.SHADE` for one frame (all but the texture units).
+
+    Parameters
+    ----------
+    look : NirLook; weather : nir_weather.Weather; camera : CameraModel; pose : EgoPose
+    normal_lut : (3, 256) float32   unit normal in ego axes of each normal code (0 = the ground)
+    lamps_cam_ego : (L, 3) [m] lamps minus camera, ego axes (L <= 4)
+    lane_width_m : float [m]
+    znear_m, zfar_m : float [m]   the clipping planes of the label pass
+    """
+    from roadpred.sensors import meshes as mm
+    from roadpred.sensors import nir_photometry as ph
+    from roadpred.sensors import nir_weather as nw
+    c, s = math.cos(pose.heading_rad), math.sin(pose.heading_rad)
+    cam = (camera.mount_x_m, camera.mount_y_m)
+    cam_world = (pose.x_m + c * cam[0] - s * cam[1], pose.y_m + s * cam[0] + c * cam[1])
+    film_mm = nw.film_depth_mm(weather.wetness, weather.rain)
+    verge_start, road_start = nw.snow_starts(weather.snow_cover)
+    lamps = np.zeros((4, 3), np.float32)
+    lamps[:len(lamps_cam_ego)] = lamps_cam_ego
+    return {
+        "clip": (znear_m, zfar_m), "road_code": (mm.CLASS_ROAD + 1) / 255.0,
+        "n_lamps": len(lamps_cam_ego), "lamps": lamps,
+        "beam": beam_uniform(look.beam),
+        "observation": (math.radians(ph.OBSERVATION_DEG[0]), 1.0 / math.radians(ph.OBSERVATION_DEG[1])),
+        "extinction": weather.fog_density_per_m, "retro_max": mm.RETRO_MAX_MCD,
+        "lateral_per_m": mm.LATERAL_CODE_PER_M, "normals": np.ascontiguousarray(normal_lut.T),
+        "cam_world": cam_world, "cos_sin_heading": (c, s),
+        "texture_k": [1.0 / look.fine_cell_m, 1.0 / COARSE_TILE_CELL_M, look.texture_fine, look.texture_coarse,
+                      1.0 / TEXTURE_FADE_M],
+        "wet": [weather.wetness, 2.5 * look.materials.asphalt_retro_mcd, nw.film_cover(film_mm),
+                min(film_mm / nw.BEAD_DIAMETER_MM, 1.0) * nw.SUBMERGED_BEAD_LOSS, nw.WATER_INDEX],
+        "snow": [verge_start, road_start, 1.0 / nw.SNOW_EDGE_SOFT,
+                 0.5 * lane_width_m, nw.SNOW_ALBEDO, nw.SNOW_RETRO_MCD, nw.WHEEL_TRACK_OFFSET_M,
+                 nw.WHEEL_TRACK_HALF_M, nw.WHEEL_TRACK_EDGE_M],
+    }
