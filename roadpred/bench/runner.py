@@ -1,9 +1,10 @@
 """Run a benchmark suite: each scene once, every variant over it, each frame scored against the truth.
 
 Per sequence of a :class:`~roadpred.bench.suite.Suite`: build the world (scene seed, or the suite's
-override), simulate the sensors, open **one** renderer (only if a variant needs images or labels),
-and step one :class:`~roadpred.pipeline.RoadCoursePipeline` per variant in lockstep over the first
-``frames`` camera frames, each frame rendered once. Every estimate's ego-lane centre is scored with
+override), simulate the sensors, open **one** renderer (only if a variant needs images or labels;
+none when the recording cache, :mod:`roadpred.bench.cache`, holds the sequence's frames), and step
+one :class:`~roadpred.pipeline.RoadCoursePipeline` per variant in lockstep over the first ``frames``
+camera frames, each frame rendered (or read from the cache) once. Every estimate's ego-lane centre is scored with
 :mod:`roadpred.bench.metrics` against the true trajectory and the true lane centre (the digital map's
 course is the fallback where the estimate is invalid).
 
@@ -19,26 +20,38 @@ Outputs in ``DIR`` (all deterministic except ``timings.json``):
 * ``curves.json`` - mean error [m] per look-ahead distance, per sequence and variant (vs trajectory);
 * ``overlays/<key>.png`` + ``overlays/<key>.json`` - the NIR image of one frame (the middle one) and
   each variant's estimated lane centre there plus the true camera (the report draws the AR overlay);
-* ``config.json`` - the suite as run; ``timings.json`` - ms per frame per stage, render, wall time;
-* ``sequences/<key>.json`` - each finished sequence with a fingerprint, for ``--resume``.
+* ``config.json`` - the suite as run; ``timings.json`` - ms per frame per stage, render (or cache read),
+  wall time, and per sequence ``frames_cache``: ``hit``, ``miss``, ``off`` (no cache) or ``none``
+  (nothing rendered);
+* ``sequences/<key>.json`` - each finished sequence with a fingerprint, for ``--resume``
+  (:mod:`roadpred.bench.resume`).
 """
 
 from __future__ import annotations
 
 import argparse
-import hashlib
-import json
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from roadpred import __version__
+from roadpred.bench.cache import RecordingCache, add_cache_arguments, cache_from_args, open_frame_source
 from roadpred.bench.metrics import bin_key, frame_errors, method_summary
 from roadpred.bench.plugins import as_course, call_method, is_plugin, needs_images
+from roadpred.bench.resume import (
+    SequenceRun,
+    curve_list,
+    load_sequence,
+    model_ids,
+    png,
+    save_sequence,
+    sequence_fingerprint,
+    source_sha,
+)
 from roadpred.bench.sources import frames_from_suite, sequence_info_from_suite
 from roadpred.bench.suite import Suite, check_variant, load_methods, load_suite, preflight, variant_base
 from roadpred.errors import RoadpredError, positive_int
@@ -46,7 +59,7 @@ from roadpred.io import write_bytes_atomic, write_json_atomic
 from roadpred.parallel import default_workers
 from roadpred.perception.metrics import N_CLASSES
 from roadpred.pipeline import STAGES, PipelineConfig, RoadCoursePipeline, parse_variant
-from roadpred.provenance import checksum_ok, code_fingerprint, with_checksum
+from roadpred.resources import resolve_suite
 from roadpred.sensors.camera import CameraModel
 
 CameraTransform = Callable[[CameraModel], CameraModel]
@@ -57,45 +70,16 @@ SEGMENTATION_EVERY = 10
 
 
 
-@dataclass(frozen=True, eq=False)
-class SequenceRun:
-    """What one sequence gave.
-
-    Attributes
-    ----------
-    key, scene : str
-    frames : int
-    summaries : dict variant -> method_summary dict
-    curves_m : dict variant -> (M,) float [m]   mean error per look-ahead distance (vs trajectory)
-    lookahead_m : (M,) float [m]
-    overlay : dict   frame index, camera (calib dict), per variant the estimated centre (lateral, valid)
-    overlay_image : (H, W) uint8 or None
-    timings : dict
-    confusion : dict variant -> (K, K) nested int lists   cnn class maps vs labels (every n-th frame)
-    """
-
-    key: str
-    scene: str
-    frames: int
-    world_seed: int
-    summaries: dict
-    curves_m: dict
-    lookahead_m: np.ndarray
-    overlay: dict
-    overlay_image: np.ndarray | None
-    timings: dict
-    confusion: dict = field(default_factory=dict)
-
 
 def pitch_error(delta_deg: float) -> CameraTransform:
     """A calibration error: the pipeline's camera pitched by ``delta_deg`` [deg] more than the real one."""
     return lambda cam: replace(cam, pitch_deg=cam.pitch_deg + float(delta_deg))
 
 
-def _config(variant: str, suite: Suite) -> PipelineConfig:
+def _config(variant: str, suite: Suite, device: str = "cpu") -> PipelineConfig:
     base, _ = parse_variant(variant)
     return PipelineConfig(variant=base, seed=suite.seed, detect_every=suite.detect_every,
-                          cnn_inference=suite.cnn_inference)
+                          cnn_inference=suite.cnn_inference, device=device)
 
 
 def _camera_dict(cam: CameraModel) -> dict:
@@ -103,11 +87,15 @@ def _camera_dict(cam: CameraModel) -> dict:
 
 
 def run_sequence(entry, suite: Suite, models: dict, *, methods: dict | None = None,
-                 camera_transform: CameraTransform | None = None, progress=None, backend: str = "egl") -> SequenceRun:
+                 camera_transform: CameraTransform | None = None, progress=None, backend: str = "egl",
+                 cache: RecordingCache | None = None, device: str = "cpu") -> SequenceRun:
     """Run every variant of ``suite`` over one :class:`~roadpred.bench.suite.SceneEntry` (module docstring).
 
     ``models``: ``{cnn variant: RoadModel}``; ``methods``: ``{python: variant: RoadCourseMethod}``
     (:mod:`roadpred.bench.plugins`), scored with the ``no_optical_map`` course as their fallback.
+    ``cache``: the recording cache the rendered frames are read from or stored in
+    (:mod:`roadpred.bench.cache`; the results are the same with or without it); ``device``: where the
+    cnn variants' networks run (:attr:`roadpred.pipeline.PipelineConfig.device`).
     """
     from roadpred.sensors.suite import simulate_sensors
     from roadpred.world.world import build_world
@@ -121,7 +109,7 @@ def run_sequence(entry, suite: Suite, models: dict, *, methods: dict | None = No
         info = replace(info, camera=camera_transform(info.camera))
     n = world.n_frames if suite.frames is None else min(suite.frames, world.n_frames)
     methods = methods or {}
-    pipelines = {v: RoadCoursePipeline(_config(v, suite), model=models.get(v)) for v in suite.variants
+    pipelines = {v: RoadCoursePipeline(_config(v, suite, device), model=models.get(v)) for v in suite.variants
                  if v not in methods}
     fallback = next((v for v in pipelines if variant_base(v) == "none"), None)
     if methods and fallback is None:
@@ -140,20 +128,16 @@ def run_sequence(entry, suite: Suite, models: dict, *, methods: dict | None = No
     plugin_images = any(needs_images(m) for m in methods.values())
     setup_s = time.perf_counter() - t_start
 
-    gl = renderer = None
-    render = None
+    source = render = None
     last_label: list = [None]
     cnn = {v: pipelines[v] for v in suite.variants if v in pipelines and variant_base(v) == "cnn"}
     confusion = {v: np.zeros((N_CLASSES, N_CLASSES), np.int64) for v in cnn}
     if suite.needs_images or suite.needs_labels or plugin_images:
-        from roadpred.sensors.gl import make_offscreen_renderer
-        from roadpred.sensors.nir import NirRenderer
-
-        gl = make_offscreen_renderer(sensors.camera.width_px, sensors.camera.height_px, backend=backend)
-        renderer = NirRenderer(world, sensors.camera_actual, gl)  # the image: the camera as mounted
+        # the image: the camera as mounted (sensors.camera_actual), rendered or read from the cache
+        source = open_frame_source(world, sensors, n, backend=backend, cache=cache)
 
         def render(f: int):
-            nir, label, _ = renderer.render(f)
+            nir, label = source.render(f)
             last_label[0] = label
             return nir, label
 
@@ -220,8 +204,8 @@ def run_sequence(entry, suite: Suite, models: dict, *, methods: dict | None = No
             if progress is not None:
                 progress.update(1)
     finally:
-        if gl is not None:
-            gl.delete()
+        if source is not None:
+            source.close()
 
     t_truth = {k: (np.array(ys, float).reshape(-1, len(x)), np.array(oks, bool).reshape(-1, len(x)))
                for k, (ys, oks) in truth.items()}
@@ -235,6 +219,7 @@ def run_sequence(entry, suite: Suite, models: dict, *, methods: dict | None = No
         cnt = np.isfinite(e).sum(axis=0)
         curves[v] = np.where(cnt > 0, np.nansum(e, axis=0) / np.maximum(cnt, 1), np.nan)
     timings = {"setup_s": round(setup_s, 3), "render_ms_per_frame": round(1e3 * render_s / max(n, 1), 3),
+               "frames_cache": "none" if source is None else source.status,
                "wall_s": round(time.perf_counter() - t_start, 3),
                "stage_ms_per_frame": {v: {s: round(t / max(n, 1), 3) for s, t in st.items()}
                                       for v, st in stage_ms.items()}}
@@ -301,99 +286,6 @@ def summary_table(results: dict) -> str:
     return "\n".join(lines)
 
 
-def _png(image: np.ndarray) -> bytes:
-    import cv2
-
-    ok, buf = cv2.imencode(".png", image)
-    if not ok:
-        raise RuntimeError("PNG encoding failed")
-    return buf.tobytes()
-
-
-def _curve_list(c: np.ndarray) -> list:
-    return [None if not np.isfinite(e) else round(float(e), 6) for e in c]
-
-
-def model_ids(models: dict, suite: Suite, model_override: Path | None, from_files: bool) -> dict:
-    """``{variant: id}`` of the cnn models: the model file's sha256, or (models handed in) their card's."""
-    from roadpred.bench.suite import model_path
-
-    if from_files:
-        return {v: hashlib.sha256(model_path(v, model_override).read_bytes()).hexdigest() for v in models}
-    return {v: hashlib.sha256(json.dumps(getattr(m, "card", repr(m)), sort_keys=True, default=str).encode())
-            .hexdigest() for v, m in models.items()}
-
-
-def _source_sha(method: object) -> str:
-    """sha256 of the file defining a plugin method's class ("" if it has none)."""
-    import inspect
-
-    try:
-        return hashlib.sha256(Path(inspect.getfile(type(method))).read_bytes()).hexdigest()
-    except (TypeError, OSError):
-        return ""
-
-
-def sequence_fingerprint(suite: Suite, entry, models: dict) -> str:
-    """sha256 over what decides a sequence's results: the code (:func:`roadpred.provenance.code_fingerprint`:
-    every package source file, the lock, the numeric libraries), the suite settings, the scene file's
-    bytes, the entry, and the cnn models' and plugins' ids (:func:`model_ids`), for ``--resume``."""
-    head = {k: v for k, v in suite.to_dict().items() if k not in ("scenes", "source", "name", "resolution")}
-    doc = {"code": code_fingerprint(), "suite": head, "key": entry.key, "seed": entry.seed,
-           "overrides": [list(kv) for kv in getattr(entry, "overrides", ())],
-           "scene_sha256": hashlib.sha256(Path(entry.path).read_bytes()).hexdigest(),
-           "models": models}
-    return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
-
-
-def save_sequence(out: Path, run: SequenceRun, fingerprint: str) -> None:
-    """``out/sequences/<key>.json`` (+ the overlay image): what ``--resume`` reloads instead of rerunning."""
-    doc = {"fingerprint": fingerprint, "key": run.key, "scene": run.scene, "frames": run.frames,
-           "world_seed": run.world_seed, "summaries": run.summaries, "lookahead_m": run.lookahead_m.tolist(),
-           "curves_m": {v: _curve_list(c) for v, c in run.curves_m.items()}, "overlay": run.overlay,
-           "timings": run.timings, "confusion": run.confusion, "overlay_png_sha256": None}
-    if run.overlay_image is not None:
-        data = _png(run.overlay_image)
-        doc["overlay_png_sha256"] = hashlib.sha256(data).hexdigest()
-        write_bytes_atomic(out / "overlays" / f"{run.key}.png", data)
-    write_json_atomic(out / "sequences" / f"{run.key}.json", with_checksum(doc))
-
-
-def load_sequence(out: Path, key: str, fingerprint: str) -> SequenceRun | None:
-    """The saved run of ``key`` if its fingerprint matches and its content is intact (else None: it reruns).
-
-    A record is reused only if its own checksum (:func:`roadpred.provenance.checksum_ok`) matches its
-    content and its overlay image matches the sha256 it names: an edited or forged figure is recomputed.
-    """
-    import cv2
-
-    path = out / "sequences" / f"{key}.json"
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return None
-    if not checksum_ok(doc) or doc.get("fingerprint") != fingerprint or doc.get("key") != key:
-        return None
-    image = None
-    png_sha = doc.get("overlay_png_sha256")
-    if png_sha is not None:
-        try:
-            data = (out / "overlays" / f"{key}.png").read_bytes()
-        except OSError:
-            return None
-        if hashlib.sha256(data).hexdigest() != png_sha:
-            return None
-        image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_GRAYSCALE)
-        if image is None:
-            return None
-    return SequenceRun(key=doc["key"], scene=doc["scene"], frames=doc["frames"], world_seed=doc["world_seed"],
-                       summaries=doc["summaries"],
-                       curves_m={v: np.array([np.nan if e is None else e for e in c], float)
-                                 for v, c in doc["curves_m"].items()},
-                       lookahead_m=np.asarray(doc["lookahead_m"], float), overlay=doc["overlay"],
-                       overlay_image=image, timings=doc["timings"] | {"resumed": True},
-                       confusion=doc.get("confusion", {}))
-
 
 @dataclass(frozen=True)
 class _SequenceTask:
@@ -403,11 +295,14 @@ class _SequenceTask:
     suite: Suite
     models: dict
     backend: str
+    cache: RecordingCache | None = None
+    device: str = "cpu"
 
 
 def _run_sequence_task(task: _SequenceTask) -> SequenceRun:
     """Worker side of ``run_suite(..., workers > 1)``: load the suite's plugins here, run one sequence."""
-    return run_sequence(task.entry, task.suite, task.models, methods=load_methods(task.suite), backend=task.backend)
+    return run_sequence(task.entry, task.suite, task.models, methods=load_methods(task.suite), backend=task.backend,
+                        cache=task.cache, device=task.device)
 
 
 def check_workers(workers: object) -> int:
@@ -417,7 +312,8 @@ def check_workers(workers: object) -> int:
 
 def run_suite(suite: Suite, out: Path, *, models: dict | None = None, model_override: Path | None = None,
               camera_transform: CameraTransform | None = None, show_progress: bool | None = None,
-              backend: str = "egl", resume: bool = False, workers: int = 1) -> dict:
+              backend: str = "egl", resume: bool = False, workers: int = 1, cache: RecordingCache | None = None,
+              device: str = "cpu") -> dict:
     """Run ``suite`` into ``out`` (module docstring); returns the results document.
 
     ``models`` (``{variant: RoadModel}``) skips :func:`~roadpred.bench.suite.preflight`'s loading;
@@ -430,21 +326,27 @@ def run_suite(suite: Suite, out: Path, *, models: dict | None = None, model_over
     (:func:`roadpred.parallel.run_tasks`), each pinned to ``max(1, cpus // workers)`` threads (torch, OpenCV,
     llvmpipe) with its own renderer; progress then counts sequences, not frames. The results are the
     same as with one process (tested); a ``camera_transform`` run always stays in this process.
+
+    ``cache``: the recording cache of rendered frames (:mod:`roadpred.bench.cache`; None: render every
+    frame); the results are byte-identical with and without it (tested). ``device``: where the cnn
+    variants run (``"auto"``, ``"cpu"``, ``"cuda"``, ``"cuda:N"``); resolved here, part of the resume
+    fingerprint when it is not the CPU.
     """
     from tqdm import tqdm
 
     out = Path(out)
     check_workers(workers)
+    device = device_for(suite.variants, device)
     loaded = preflight(suite, out, model_override) if models is None else models
     methods = load_methods(suite)
     t0 = time.perf_counter()
     disable = not sys.stderr.isatty() if show_progress is None else not show_progress
-    cache = camera_transform is None
-    ids = model_ids(loaded, suite, model_override, from_files=models is None) if cache else {}
-    ids |= {v: _source_sha(m) for v, m in methods.items()}
-    fps = {entry.key: sequence_fingerprint(suite, entry, ids) if cache else "" for entry in suite.scenes}
+    keep = camera_transform is None  # saved for --resume
+    ids = model_ids(loaded, suite, model_override, from_files=models is None) if keep else {}
+    ids |= {v: source_sha(m) for v, m in methods.items()}
+    fps = {entry.key: sequence_fingerprint(suite, entry, ids, device) if keep else "" for entry in suite.scenes}
     done: dict[str, SequenceRun] = {}
-    if cache and resume:
+    if keep and resume:
         for entry in suite.scenes:
             run = load_sequence(out, entry.key, fps[entry.key])
             if run is not None:
@@ -452,15 +354,15 @@ def run_suite(suite: Suite, out: Path, *, models: dict | None = None, model_over
     todo = [entry for entry in suite.scenes if entry.key not in done]
     used_workers = 1
     if workers > 1 and len(todo) > 1 and camera_transform is None:
-        used_workers = _run_parallel(todo, suite, loaded, out, fps, done, backend=backend, workers=workers,
-                                     disable_progress=disable, cache=cache)
+        tasks = [_SequenceTask(entry, suite, loaded, backend, cache, device) for entry in todo]
+        used_workers = _run_parallel(tasks, out, fps, done, workers=workers, disable_progress=disable, keep=keep)
     else:
         with tqdm(desc=f"bench {suite.name}", unit="frame", disable=disable) as bar:
             for entry in todo:
                 bar.set_postfix_str(entry.key)
                 run = run_sequence(entry, suite, loaded, methods=methods, camera_transform=camera_transform,
-                                   progress=bar, backend=backend)
-                if cache:
+                                   progress=bar, backend=backend, cache=cache, device=device)
+                if keep:
                     save_sequence(out, run, fps[entry.key])
                 done[entry.key] = run
     runs = [done[entry.key] for entry in suite.scenes]
@@ -468,11 +370,11 @@ def run_suite(suite: Suite, out: Path, *, models: dict | None = None, model_over
     write_json_atomic(out / "config.json", suite.to_dict() | {"camera_transform": camera_transform is not None})
     write_json_atomic(out / "curves.json", {
         "lookahead_m": runs[0].lookahead_m.tolist() if runs else [],
-        "error_m": {r.key: {v: _curve_list(c) for v, c in r.curves_m.items()} for r in runs}})
+        "error_m": {r.key: {v: curve_list(c) for v, c in r.curves_m.items()} for r in runs}})
     for r in runs:
         write_json_atomic(out / "overlays" / f"{r.key}.json", r.overlay)
-        if r.overlay_image is not None and not cache:
-            write_bytes_atomic(out / "overlays" / f"{r.key}.png", _png(r.overlay_image))
+        if r.overlay_image is not None and not keep:
+            write_bytes_atomic(out / "overlays" / f"{r.key}.png", png(r.overlay_image))
     write_json_atomic(out / "timings.json", {"total_s": round(time.perf_counter() - t0, 3),
                                              "workers": used_workers,
                                              "sequences": {r.key: r.timings for r in runs}})
@@ -480,9 +382,25 @@ def run_suite(suite: Suite, out: Path, *, models: dict | None = None, model_over
     return results
 
 
-def _run_parallel(todo: list, suite: Suite, models: dict, out: Path, fps: dict, done: dict, *, backend: str,
-                  workers: int, disable_progress: bool, cache: bool) -> int:
-    """Run the ``todo`` sequences in worker processes; each is saved as soon as it finishes.
+def device_for(variants, device: str) -> str:
+    """The device the cnn ``variants`` run on, resolved (``"cpu"``, ``"cuda:0"``); ``"cpu"`` when there is no
+    cnn variant. A bad or absent ``device`` raises a one-line error naming ``--device``, before any work."""
+    from roadpred.perception.device import check_device_spec
+
+    try:
+        check_device_spec(device)
+        if not any(variant_base(v) == "cnn" for v in variants):
+            return "cpu"
+        from roadpred.perception.device import resolve_device
+
+        return str(resolve_device(device))
+    except ValueError as exc:
+        raise RoadpredError(f"--{exc}") from None
+
+
+def _run_parallel(tasks: list[_SequenceTask], out: Path, fps: dict, done: dict, *, workers: int,
+                  disable_progress: bool, keep: bool) -> int:
+    """Run the sequences of ``tasks`` in worker processes; each is saved (``keep``) as soon as it finishes.
 
     Returns the number of workers used (at most one per sequence)."""
     from tqdm import tqdm
@@ -490,18 +408,17 @@ def _run_parallel(todo: list, suite: Suite, models: dict, out: Path, fps: dict, 
     from roadpred.parallel import TaskError, run_tasks, usable_cpus
 
     cpus = usable_cpus()
-    workers = min(workers, len(todo))
-    tasks = [_SequenceTask(entry, suite, models, backend) for entry in todo]
+    workers = min(workers, len(tasks))
     failed: list[str] = []
-    with tqdm(desc=f"bench {suite.name} ({workers} workers)", unit="sequence", total=len(todo),
+    with tqdm(desc=f"bench {tasks[0].suite.name} ({workers} workers)", unit="sequence", total=len(tasks),
               disable=disable_progress) as bar:
 
         def finished(index: int, result) -> None:
-            key = todo[index].key
+            key = tasks[index].entry.key
             if isinstance(result, TaskError):
                 failed.append(f"sequence {key}: {result.kind}: {result.message}")
             else:
-                if cache:
+                if keep:
                     save_sequence(out, result, fps[key])
                 done[key] = result
             bar.set_postfix_str(key)
@@ -534,8 +451,8 @@ def build_parser() -> argparse.ArgumentParser:
         prog="roadpred bench",
         description="Run a benchmark suite (scenes x road-course variants) against the simulation's exact truth; "
         "write DIR/results.json, DIR/timings.json, DIR/report.md with figures; --check compares with a baseline.")
-    p.add_argument("--suite", type=Path, default=Path("bench/quick.toml"), metavar="TOML",
-                   help="suite file (default: bench/quick.toml)")
+    p.add_argument("--suite", default="quick", metavar="NAME|TOML",
+                   help="a shipped suite by name (quick, tiny, full, ...) or a suite file (default: quick)")
     p.add_argument("--model", type=Path, default=None, metavar="PATH", help="model file for every cnn: variant")
     p.add_argument("--method", action="append", default=[], metavar="python:PKG.MOD:NAME",
                    help="add your own road-course method (docs/bench.md, plugin protocol) to the suite's "
@@ -546,11 +463,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true",
                    help="reuse the sequences DIR already holds from an identical run (same suite, scenes, code)")
     p.add_argument("--no-report", action="store_true", help="skip report.md and its figures")
-    p.add_argument("--backend", choices=("egl", "osmesa"), default="egl", help="GL backend of the renderer")
+    p.add_argument("--gl", "--backend", dest="backend", choices=("egl", "osmesa"), default="egl",
+                   help="GL backend of the renderer (--backend: deprecated spelling)")
     p.add_argument("--workers", type=int, default=None, metavar="K",
                    help="sequences run in parallel in K processes, each with max(1, CPUs / K) threads (default: "
                    f"one per CPU, here {default_workers()}, or a few more when that leaves no core idle in the last "
                    "round: 3 for 5 sequences on 2 CPUs); 1 runs them one after another in this process")
+    p.add_argument("--device", default="cpu", metavar="auto|cpu|cuda|cuda:N",
+                   help="where the cnn variants run (default cpu; auto: a CUDA GPU when torch sees one)")
+    add_cache_arguments(p)
     return p
 
 
@@ -560,12 +481,13 @@ def main(argv=None) -> int:
     try:
         from roadpred.bench import gate
 
-        suite = with_methods(load_suite(args.suite), args.method)
+        suite = with_methods(load_suite(resolve_suite(args.suite)), args.method)
         out = args.out if args.out is not None else Path("reports") / suite.name
         baseline = gate.load_baseline(args.check) if args.check is not None else None
         workers = check_workers(args.workers) if args.workers is not None else default_workers(len(suite.scenes))
+        cache = cache_from_args(args)
         results = run_suite(suite, out, model_override=args.model, backend=args.backend, resume=args.resume,
-                            workers=workers)
+                            workers=workers, cache=cache, device=args.device)
         if not args.no_report:
             from roadpred.bench.report import write_report
 
@@ -589,5 +511,5 @@ if __name__ == "__main__":  # pragma: no cover
     raise SystemExit(main())
 
 
-__all__ = ["SequenceRun", "build_parser", "check_workers", "with_methods", "load_sequence", "main", "pitch_error", "results_document", "run_sequence",
-           "run_suite", "save_sequence", "sequence_fingerprint", "summary_table"]
+__all__ = ["build_parser", "check_workers", "device_for", "main", "pitch_error", "results_document", "run_sequence", "run_suite",
+           "summary_table", "with_methods"]

@@ -48,12 +48,14 @@ from pathlib import Path
 from typing import Any
 
 from roadpred import __version__
+from roadpred.bench.cache import RecordingCache, add_cache_arguments, cache_from_args
 from roadpred.bench.metrics import bin_key
 from roadpred.bench.sweepfile import Sweep, load_sweep
 from roadpred.errors import RoadpredError, positive_int
 from roadpred.io import write_bytes_atomic, write_json_atomic
 from roadpred.parallel import BACKENDS, TaskError, check_address, check_backend, run_tasks, usable_cpus
 from roadpred.provenance import code_fingerprint
+from roadpred.resources import resolve_sweep
 
 META_COLUMNS = ("task", "point", "varied")
 RESULT_COLUMNS = ("pipeline", "seed", "status", "frames", "failure_rate")
@@ -70,7 +72,10 @@ class SweepTask:
     """One task: everything :func:`run_task` needs, as plain picklable data.
 
     ``scene`` is the base scene's data with the overrides applied (not yet validated); ``model_paths``
-    maps each ``cnn:`` pipeline to its model file (absolute); ``gl`` is the OpenGL backend.
+    maps each ``cnn:`` pipeline to its model file (absolute); ``gl`` is the OpenGL backend; ``cache`` the
+    recording cache of rendered frames (None: none); ``device`` where the cnn pipelines run (resolved).
+    Neither changes :func:`task_key` (the cache never changes a result; the device is in the sweep's
+    fingerprint, :func:`open_store`).
     """
 
     key: str
@@ -85,6 +90,8 @@ class SweepTask:
     detect_every: int
     model_paths: tuple[tuple[str, str], ...] = ()
     gl: str = "egl"
+    cache: RecordingCache | None = None
+    device: str = "cpu"
 
 
 def task_key(overrides: tuple, seed: int, pipelines: tuple[str, ...]) -> str:
@@ -94,7 +101,8 @@ def task_key(overrides: tuple, seed: int, pipelines: tuple[str, ...]) -> str:
     return hashlib.sha256(doc.encode()).hexdigest()[:12]
 
 
-def plan_tasks(sweep: Sweep, gl: str = "egl") -> list[SweepTask]:
+def plan_tasks(sweep: Sweep, gl: str = "egl", cache: RecordingCache | None = None,
+               device: str = "cpu") -> list[SweepTask]:
     """Every task of ``sweep`` in order: point by point, seed by seed (then pipeline by pipeline)."""
     models = tuple(sweep.model_paths().items())
     groups = [sweep.pipelines] if sweep.share_simulation else [(p,) for p in sweep.pipelines]
@@ -106,7 +114,7 @@ def plan_tasks(sweep: Sweep, gl: str = "egl") -> list[SweepTask]:
                     key=task_key(pt.overrides, seed, pipes), point=pt.index, varied=pt.varied,
                     overrides=pt.overrides, seed=seed, pipelines=pipes, scene=sweep.scene_data(pt.overrides, seed),
                     frames=sweep.frames, distance_bins_m=sweep.distance_bins_m, detect_every=sweep.detect_every,
-                    model_paths=tuple((v, p) for v, p in models if v in pipes), gl=gl))
+                    model_paths=tuple((v, p) for v, p in models if v in pipes), gl=gl, cache=cache, device=device))
     return tasks
 
 
@@ -167,7 +175,8 @@ def run_task(task: SweepTask) -> list[dict]:
 
             models = {v: load_model(p) for v, p in task.model_paths}
         methods = {v: load_method(v, path) for v in task.pipelines if is_plugin(v)}
-        run = run_sequence(entry, suite, models, methods=methods, backend=task.gl)
+        run = run_sequence(entry, suite, models, methods=methods, backend=task.gl, cache=task.cache,
+                           device=task.device)
     worker = f"{socket.gethostname()}:{os.getpid()}"
     out = []
     for v in task.pipelines:
@@ -272,13 +281,16 @@ class RowStore:
         return all((task.key, p) in self.rows for p in task.pipelines)
 
 
-def open_store(out: Path, sweep: Sweep, tasks: list[SweepTask], resume: bool, retry_errors: bool) -> RowStore:
-    """Check ``out`` against the sweep (module docstring) and load what ``--resume`` keeps."""
+def open_store(out: Path, sweep: Sweep, tasks: list[SweepTask], resume: bool, retry_errors: bool,
+               device: str = "cpu") -> RowStore:
+    """Check ``out`` against the sweep (module docstring) and load what ``--resume`` keeps; ``device`` (the
+    resolved one of the cnn pipelines) is part of the sweep's fingerprint when it is not the CPU."""
     from roadpred.bench.suite import check_out_dir
 
     check_out_dir(out)
     code = code_fingerprint()
-    fp = hashlib.sha256(f"{sweep.fingerprint()}:{code}".encode()).hexdigest()
+    fp = hashlib.sha256((f"{sweep.fingerprint()}:{code}" + ("" if device == "cpu" else f":{device}")).encode()
+                        ).hexdigest()
     meta, rows_path = out / "sweep.json", out / ROWS
     rows: list[dict[str, str]] = []
     if meta.exists() or rows_path.exists():
@@ -332,15 +344,22 @@ def preflight(sweep: Sweep, backend: str, address: str | None) -> None:
 
 def run_sweep(sweep: Sweep, out: Path, *, backend: str = "processes", workers: int = 1, address: str | None = None,
               threads_per_worker: int = 1, max_tasks_per_worker: int = 1, resume: bool = False,
-              retry_errors: bool = False, gl: str = "egl", log=None) -> dict:
+              retry_errors: bool = False, gl: str = "egl", log=None, cache: RecordingCache | None = None,
+              device: str = "cpu") -> dict:
     """Run every unfinished task of ``sweep`` into ``out`` (module docstring); returns the timings document.
 
-    ``log``: a callable taking one line of progress (e.g. ``sys.stderr.write``), or None.
+    ``log``: a callable taking one line of progress (e.g. ``sys.stderr.write``), or None; ``cache``: the
+    recording cache of rendered frames (:mod:`roadpred.bench.cache`), shared by every worker on this
+    machine (a Ray worker elsewhere needs the folder at the same path, else it warns and renders);
+    ``device``: where the cnn pipelines run (``auto``, ``cpu``, ``cuda``, ``cuda:N``; resolved here).
     """
+    from roadpred.bench.runner import device_for
+
     out = Path(out)
     preflight(sweep, backend, address)
-    tasks = plan_tasks(sweep, gl)
-    store = open_store(out, sweep, tasks, resume, retry_errors)
+    device = device_for(sweep.pipelines, device)
+    tasks = plan_tasks(sweep, gl, cache, device)
+    store = open_store(out, sweep, tasks, resume, retry_errors, device)
     base = sweep.base_values()
     todo = [t for t in tasks if not store.finished(t)]
     count = [0]
@@ -384,7 +403,8 @@ def build_parser() -> argparse.ArgumentParser:
         prog="roadpred sweep",
         description="Run a scenario sweep (a base scene, parameters to vary, pipelines, seeds) on one machine or "
         "a Ray cluster; write DIR/rows.csv (one row per task and pipeline), DIR/report.md with figures.")
-    p.add_argument("sweep", type=Path, metavar="SWEEP.toml", help="sweep file (e.g. bench/sweeps/weather.toml)")
+    p.add_argument("sweep", metavar="SWEEP.toml|NAME",
+                   help="sweep file (e.g. bench/sweeps/weather.toml) or a shipped sweep by name (weather, markings)")
     p.add_argument("--backend", default="processes", metavar="|".join(BACKENDS),
                    help="sequential (debugging), processes (local pool; default) or ray")
     p.add_argument("--workers", type=int, default=usable_cpus(), metavar="K",
@@ -400,6 +420,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--retry-errors", action="store_true", help="with --resume: run the failed tasks again")
     p.add_argument("--no-report", action="store_true", help="skip report.md and its figures")
     p.add_argument("--gl", choices=("egl", "osmesa"), default="egl", help="OpenGL backend of the renderer")
+    p.add_argument("--device", default="cpu", metavar="auto|cpu|cuda|cuda:N",
+                   help="where the cnn pipelines run (default cpu; auto: a CUDA GPU when torch sees one)")
+    add_cache_arguments(p)
     return p
 
 
@@ -410,11 +433,13 @@ def main(argv=None) -> int:
         check_backend(args.backend)
         for flag in ("workers", "threads_per_worker", "max_tasks_per_worker"):
             positive_int("--" + flag.replace("_", "-"), getattr(args, flag))
-        sweep = load_sweep(args.sweep)
+        sweep = load_sweep(resolve_sweep(args.sweep))
         out = args.out if args.out is not None else Path("reports") / "sweeps" / sweep.name
+        cache = cache_from_args(args)
         timings = run_sweep(sweep, out, backend=args.backend, workers=args.workers, address=args.address,
                             threads_per_worker=args.threads_per_worker, max_tasks_per_worker=args.max_tasks_per_worker,
-                            resume=args.resume, retry_errors=args.retry_errors, gl=args.gl, log=sys.stderr.write)
+                            resume=args.resume, retry_errors=args.retry_errors, gl=args.gl, log=sys.stderr.write,
+                            cache=cache, device=args.device)
         if not args.no_report:
             from roadpred.bench.sweep_report import write_report
 

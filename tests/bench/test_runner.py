@@ -1,7 +1,8 @@
 """The bench end to end: the tiny suite (bench/tiny.toml) against its committed baseline, determinism,
 an injected calibration regression caught by the gate, and one-line errors for bad suite inputs.
 
-Three runs of the tiny suite (~20 s each on 2 cores) are the cost of this module.
+Five runs of the tiny suite (~20 s each on 2 cores; one of them from the recording cache, ~10 s) are
+the cost of this module.
 """
 
 from __future__ import annotations
@@ -54,6 +55,23 @@ def test_tiny_suite_is_deterministic_in_parallel_workers_too(tiny_run, tmp_path)
     assert sorted(p.name for p in (tmp_path / "sequences").glob("*.json")) == ["A.json", "D.json"]
     assert json.loads((tmp_path / "timings.json").read_text())["workers"] == 2
     assert json.loads((out / "timings.json").read_text())["workers"] == 1
+
+
+def test_recording_cache_cold_and_warm_give_the_uncached_results_byte_for_byte(tiny_run, tmp_path) -> None:
+    """bench/tiny.toml through the command line with an empty cache (two workers writing it), then again
+    from the cache: results.json and curves.json are those of the uncached run (tiny_run)."""
+    out, _ = tiny_run
+    cache = tmp_path / "cache"
+    for name, workers, status in (("cold", "2", "miss"), ("warm", "1", "hit")):
+        argv = ["--suite", str(TINY), "--out", str(tmp_path / name), "--no-report", "--workers", workers,
+                "--cache-dir", str(cache)]
+        assert bench_main(argv) == 0
+        for f in ("results.json", "curves.json", "overlays/A.png"):
+            assert (tmp_path / name / f).read_bytes() == (out / f).read_bytes(), (name, f)
+        timings = json.loads((tmp_path / name / "timings.json").read_text())["sequences"]
+        assert {k: t["frames_cache"] for k, t in timings.items()} == {"A": status, "D": status}
+    assert len(list((cache / "frames-v1").glob("*.zip"))) == 2
+    assert {t["frames_cache"] for t in json.loads((out / "timings.json").read_text())["sequences"].values()} == {"off"}
 
 
 def test_cnn_variant_in_worker_processes_matches_one_process(tmp_path) -> None:
@@ -115,11 +133,11 @@ def test_resume_reruns_everything_after_a_code_change(tiny_run, tmp_path, monkey
     """The resume fingerprint follows the code, not the package version (which never changes)."""
     import shutil
 
-    from roadpred.bench import runner
+    from roadpred.bench import resume
 
     out, _ = tiny_run
     shutil.copytree(out, tmp_path / "r")
-    monkeypatch.setattr(runner, "code_fingerprint", lambda: "0" * 64)  # as after an edit of any module
+    monkeypatch.setattr(resume, "code_fingerprint", lambda: "0" * 64)  # as after an edit of any module
     run_suite(load_suite(TINY), tmp_path / "r", show_progress=False, resume=True)
     timings = json.loads((tmp_path / "r" / "timings.json").read_text())["sequences"]
     assert not any(t.get("resumed") for t in timings.values())
