@@ -29,7 +29,8 @@ Steps and conventions
    orientation is read off the sign of the shoelace area in ``(u, v)``). Both cut points belong to both
    chains. Chains are ordered from the bottom cut to the split point (near to far).
 5. **Dropped contour pixels.** A contour pixel is dropped if it lies on the image border (``u == 0``,
-   ``u == W - 1``, ``v == 0`` or ``v == H - 1``) or if a ``VEHICLE`` (2) or ``VRU`` (4) pixel lies
+   ``u == W - 1``, ``v == 0`` or ``v == H - 1``), within ``side_margin_px`` of the image's left or right
+   side (``u <= s`` or ``u >= W - 1 - s``; default 0: none beyond the border itself), or if a ``VEHICLE`` (2) or ``VRU`` (4) pixel lies
    within its ``(2 m + 1) x (2 m + 1)`` neighbourhood, ``m = obstacle_margin_px`` (default 1: the
    8-neighbourhood), computed as a :func:`cv2.dilate` of the obstacle mask with a square kernel.
 6. **Border points** (sub-pixel). Per image row, the outermost pixel of a chain (smallest ``u`` for the
@@ -222,6 +223,7 @@ def segment_road(
     *,
     central_fraction: float = 0.5,
     obstacle_margin_px: int = 1,
+    side_margin_px: int = 0,
     road_class: int = ROAD,
     obstacle_classes: tuple[int, ...] = OBSTACLE_CLASSES,
 ) -> RoadBorders:
@@ -235,6 +237,11 @@ def segment_road(
         Width of the central band for the split point, as a fraction of the image width.
     obstacle_margin_px : int >= 1
         Contour pixels within this Chebyshev distance [px] of a vehicle/VRU pixel are dropped.
+    side_margin_px : int >= 0
+        Contour pixels this near [px] to the image's left or right side are dropped. A CNN's class map
+        there comes from patches that reach beyond the image (padding): where the road runs out of
+        the image at its side, the CNN's road region stops a few pixels short of it, and that inner
+        edge is no road border (the pipeline passes half the CNN's finest-level patch).
 
     Returns
     -------
@@ -246,6 +253,8 @@ def segment_road(
         raise ValueError(f"obstacle_margin_px must be an integer >= 1, got {obstacle_margin_px!r}")
     if obstacle_margin_px < 1:
         raise ValueError(f"obstacle_margin_px must be an integer >= 1, got {obstacle_margin_px}")
+    if isinstance(side_margin_px, bool) or not isinstance(side_margin_px, int | np.integer) or side_margin_px < 0:
+        raise ValueError(f"side_margin_px must be an integer >= 0, got {side_margin_px!r}")
     if not 0.0 < central_fraction <= 1.0:
         raise ValueError(f"central_fraction must be within (0, 1], got {central_fraction!r}")
     height, width = classes.shape
@@ -260,7 +269,7 @@ def segment_road(
     size = 2 * int(obstacle_margin_px) + 1
     near_obstacle = cv2.dilate(obstacles, np.ones((size, size), dtype=np.uint8)) > 0
     u, v = contour[:, 0], contour[:, 1]
-    on_border = (u == 0) | (u == width - 1) | (v == 0) | (v == height - 1)
+    on_border = (u <= side_margin_px) | (u >= width - 1 - side_margin_px) | (v == 0) | (v == height - 1)
     dropped = on_border | near_obstacle[v, u]
 
     left_keep, right_keep = left_idx[~dropped[left_idx]], right_idx[~dropped[right_idx]]

@@ -112,6 +112,24 @@ def test_vehicle_on_the_border_drops_exactly_the_adjacent_contour_pixels(camera,
     np.testing.assert_array_equal(borders.left_px, base.left_px)
 
 
+def test_side_margin_drops_an_edge_that_runs_just_inside_the_image_side():
+    """A road running out of the image at its left side, its region stopping 3 px short of the side (as a
+    CNN's class map there does): with side_margin_px >= 3 that inner edge gives no left border point, the
+    real border further up still does; without it the inner edge is a (wrong) border."""
+    h, w = 60, 80
+    cmap = np.zeros((h, w), dtype=np.uint8)
+    for v in range(20, h):
+        left = max(3, int(40 - (v - 20) * 1.5))  # the border leaves the image side at v ~ 45
+        cmap[v, left:70] = ROAD
+    plain = segment_road(cmap)
+    margin = segment_road(cmap, side_margin_px=4)
+    assert (plain.left_px[:, 0] < 4).sum() > 5
+    assert margin.left_px.size and (margin.left_px[:, 0] < 4).sum() == 0
+    upper = margin.left_px[margin.left_px[:, 1] < 40]
+    assert len(upper) > 10  # the border seen inside the image is kept
+    assert np.array_equal(segment_road(cmap, side_margin_px=0).left_px, plain.left_px)
+
+
 def test_holes_are_filled(straight):
     base = segment_road(straight)
     class_map = straight.copy()
@@ -231,6 +249,8 @@ def test_bad_arguments_raise(camera, straight):
         segment_road(straight, obstacle_margin_px=0)
     with pytest.raises(ValueError, match="central_fraction"):
         segment_road(straight, central_fraction=0.0)
+    with pytest.raises(ValueError, match="side_margin_px"):
+        segment_road(straight, side_margin_px=-1)
     with pytest.raises(ValueError, match="does not match"):
         ground_borders(camera, np.zeros((480, 640), dtype=np.uint8))
     with pytest.raises(ValueError, match=r"\(N, 2\)"):
