@@ -8,10 +8,10 @@ frames (interleaved, so machine load hits both alike):
   labels + depth, read back and linearized), ``attribute_pass`` (GL, 4x multisampled material
   attributes, resolved on the GPU), ``shading`` (GL, once per pixel: headlight photometry, ground
   texture, wet road, water film, lying snow; luminance read back),
-  ``lights_weather`` (numpy: fog veil, oncoming headlamp glare and wet mirror images, falling snow
-  and rain), ``sensor`` (numpy: noise, vignetting, gamma);
+  ``lights_weather`` (GL: falling snow and rain, fog veil; numpy: oncoming headlamp glare and wet
+  mirror images, rain blur, windscreen drops), ``sensor`` (numpy: noise, vignetting, gamma);
 - ``numpy`` (the old path, ``--no-baseline`` skips it): the same stages through pyrender's passes,
-  the attributes read back and the shading in numpy;
+  the attributes read back, the shading, the particles and the fog veil in numpy;
 - ``floor``: the frame's visible geometry drawn once with a constant-colour shader, no
   multisampling, one 8-bit image read back (what any GL pass of this scene costs at least).
 

@@ -29,9 +29,12 @@ and :mod:`roadpred.sensors.nir_glsl` hold the GL side)
    Every material, beam, texture and weather parameter reaches the shader as a uniform, so a
    changed :class:`NirLook` needs no new shader; only the row band where the label pass hit
    something is shaded;
-4. **lights and weather** (numpy): the fog's backscatter veil, oncoming headlamps as point sources
-   with glare and bloom (and their mirror images on a wet road, :mod:`nir_lights`), falling snow
-   and rain (:mod:`nir_weather`);
+4. **lights and weather**: falling snow and rain (:mod:`nir_weather`; with ``shading="gl"`` a GL
+   particle pass moves, lights, projects and depth-tests every particle's streak samples against the
+   label pass's depth and hands them back by transform feedback, their start offsets drawn in numpy
+   from the seed's particle stream as before) and the fog's backscatter veil (a GL pass on the coarse
+   grid with ``shading="gl"``), then in numpy: oncoming headlamps as point sources with glare and
+   bloom (and their mirror images on a wet road, :mod:`nir_lights`), the rain blur and windscreen drops;
 5. a **sensor model** (:func:`expose`): exposure gain, vignetting, shot and read noise, black level,
    gamma, 8-bit quantization.
 
@@ -65,15 +68,13 @@ from scipy.special import ndtr
 
 from roadpred.rng import component_seeds
 from roadpred.sensors import meshes as mm
-from roadpred.sensors import nir_gl, nir_numpy
+from roadpred.sensors import nir_gl, nir_gl_uniforms, nir_numpy
 from roadpred.sensors import nir_lights as nl
 from roadpred.sensors import nir_weather as nw
 from roadpred.sensors.camera import (
     CameraModel,
     EgoPose,
     as_ego_pose,
-    camera_position_ego,
-    ego_to_world_matrix,
 )
 from roadpred.sensors.nir_photometry import (  # noqa: F401 - re-exported: the renderer's public photometry
     LAMP_POSITIONS_EGO,
@@ -90,7 +91,7 @@ from roadpred.sensors.truth import body_pose_at
 #: where the per-pixel shading runs: in the radiance GL pass (fast) or in numpy after an attribute pass
 SHADINGS = ("gl", "numpy")
 #: pixel step of the coarse grid the fog veil is integrated on (then upsampled)
-FOG_GRID_PX = 8
+FOG_GRID_PX = nir_gl.FOG_GRID_PX
 #: cell of the smooth (coarse) ground texture tile [m]; its correlation length is ``NirLook.coarse_cell_m``
 COARSE_TILE_CELL_M = nir_gl.COARSE_TILE_CELL_M
 
@@ -237,7 +238,7 @@ class NirRenderer:
         Where the per-pixel shading runs (see the module docstring); "gl" is the fast default.
     attribute_samples : {4, 1}
         Samples per pixel of the attribute pass: 4 (anti-aliased edges, the look of both paths) or,
-        with ``shading="gl"``, 1 (faster, aliased edges: a look change).
+        with ``shading="gl"``, 1 (faster, aliased edges: a look change; llvmpipe offers no 2x).
     """
 
     def __init__(self, world, camera: CameraModel, renderer, look: NirLook | None = None,
@@ -310,8 +311,19 @@ class NirRenderer:
         meshes += [(b.vertices, b.faces, b.visual.vertex_colors, cid) for b, cid in boxes]
         tiles = {"tex_fine": self._tex_fine, "tex_coarse": self._tex_coarse, "tex_snow": self._tex_snow}
         self._gl = nir_gl.GlPasses(self.renderer, meshes, (self.camera.width_px, self.camera.height_px),
-                                   nir_gl.pixel_ray_basis(self.camera), tiles, self.weather, self.attribute_samples)
+                                   nir_gl_uniforms.pixel_ray_basis(self.camera), tiles, self.weather, self.attribute_samples,
+                                   particles={name: base for name, _, base in self._particle_kinds()})
         self._identity = np.eye(4)
+
+    def _particle_kinds(self) -> list[tuple[str, nw.Particles, np.ndarray]]:
+        """(name, kind, start offsets (M, 3)) of the falling particles of this weather (M by intensity)."""
+        out = []
+        for name, kind, intensity, base in (("snow", nw.SNOWFLAKES, self.weather.snow, self._flake_base),
+                                            ("rain", nw.RAINDROPS, self.weather.rain, self._drop_base)):
+            n = int(round(kind.count * intensity))
+            if n > 0:
+                out.append((name, kind, base[:n]))
+        return out
 
     # ------------------------------------------------------------------------------------ per frame
     def ego_pose(self, frame: int) -> EgoPose:
@@ -429,14 +441,19 @@ class NirRenderer:
         label, depth = self._label_pass()
         clock("label_pass")
         if self.shading == "gl":
-            uniforms = nir_gl.radiance_uniforms(self.look, self.weather, self.camera, pose, self._normal_lut(pose),
+            uniforms = nir_gl_uniforms.radiance_uniforms(self.look, self.weather, self.camera, pose, self._normal_lut(pose),
                                                 self._geometry.lamps_cam_ego, self.world.road.lane_width_m,
                                                 self.znear_m, self.cull_m)
             hit_rows = np.flatnonzero((depth > 0).any(axis=1))
             rows = (int(hit_rows[0]), int(hit_rows[-1]) + 1) if len(hit_rows) else (0, 0)
             self._gl.attribute_pass(self._gl_items(True), self._gl_matrices(), rows)
             clock("attribute_pass")
-            lum = self._gl.shading_pass(uniforms, rows)
+            self._gl.shading_pass(uniforms, rows)
+            clock("shading")
+            samples = self._gl.particle_pass(self._particle_draws(frame, pose))
+            veil = self._gl.fog_pass(uniforms) if self.weather.fog_density_per_m > 0.0 else None
+            clock("lights_weather")
+            lum = self._gl.read_radiance()
             albedo = retro = None
             if attributes:
                 albedo, retro, _ = mm.decode_attributes(self._gl.attributes()[..., :3])
@@ -445,15 +462,25 @@ class NirRenderer:
             attribute_colours = self._pyrender.attribute_pass(self.renderer)
             clock("attribute_pass")
             lum, albedo, retro = nir_numpy.shade_numpy(self, pose, label, depth, attribute_colours)
+            samples = veil = None
         clock("shading")
-        radiance = self._lights_and_weather(lum, depth, label, frame, pose)
+        radiance = self._lights_and_weather(lum, depth, label, frame, pose, samples, veil)
         clock("lights_weather")
         return NirLayers(radiance=radiance, label=label, depth=depth, albedo=albedo, retro_mcd=retro)
 
+    def _particle_draws(self, frame: int, pose: EgoPose) -> list[tuple[str, int, dict]]:
+        """The GL particle pass's draws of ``frame`` (:meth:`nir_gl.GlPasses.particle_pass`)."""
+        t_s, speed = self._time_speed(frame)
+        return [(name, len(base), nir_gl_uniforms.particle_uniforms(
+            kind, t_s, pose, self.camera, speed, self.look.beam, np.asarray(LAMP_POSITIONS_EGO),
+            self.weather.fog_density_per_m, self.znear_m, self.cull_m)) for name, kind, base in self._particle_kinds()]
+
     def _lights_and_weather(self, radiance: np.ndarray, depth: np.ndarray, label: np.ndarray, frame: int,
-                            pose: EgoPose) -> np.ndarray:
+                            pose: EgoPose, samples: list | None = None, veil: np.ndarray | None = None) -> np.ndarray:
         """Fog veil, oncoming headlamps (glare, wet mirror images), falling snow and rain, rain blur,
-        added to ``radiance`` (H, W) (returns a new array)."""
+        added to ``radiance`` (H, W) (returns a new array). ``samples``: the falling particles' streak
+        samples of the GL particle pass (:meth:`nir_gl.GlPasses.particle_pass`), ``veil``: the fog veil
+        on the coarse grid of the GL fog pass; None: computed here in numpy."""
         import cv2
 
         weather = self.weather
@@ -461,20 +488,22 @@ class NirRenderer:
         radiance = radiance.copy()
         sigma = weather.fog_density_per_m
         if sigma > 0.0:
-            step = FOG_GRID_PX
-            ray = self._geometry.ray_ego.reshape(3, h, w)[:, step // 2:: step, step // 2:: step]
-            coarse = depth[step // 2:: step, step // 2:: step]
-            veil = nw.fog_veil(coarse.ravel(), ray.reshape(3, -1), self._geometry.lamps_cam_ego, self.look.beam,
-                               sigma).reshape(coarse.shape)
+            if veil is None:
+                step = FOG_GRID_PX
+                ray = self._geometry.ray_ego.reshape(3, h, w)[:, step // 2:: step, step // 2:: step]
+                coarse = depth[step // 2:: step, step // 2:: step]
+                veil = nw.fog_veil(coarse.ravel(), ray.reshape(3, -1), self._geometry.lamps_cam_ego, self.look.beam,
+                                   sigma).reshape(coarse.shape)
             radiance += cv2.resize(veil, (w, h), interpolation=cv2.INTER_LINEAR)
         self._add_headlamps(radiance, depth, label, frame, pose)
         t_s, speed = self._time_speed(frame)
-        for kind, intensity, base in ((nw.SNOWFLAKES, weather.snow, self._flake_base),
-                                      (nw.RAINDROPS, weather.rain, self._drop_base)):
-            n = int(round(kind.count * intensity))
-            if n > 0:
-                nw.add_particles(radiance, depth, base[:n], kind, t_s, pose, self.camera, speed, self.look.beam,
+        if samples is None:
+            for _, kind, base in self._particle_kinds():
+                nw.add_particles(radiance, depth, base, kind, t_s, pose, self.camera, speed, self.look.beam,
                                  np.asarray(LAMP_POSITIONS_EGO), sigma)
+        else:
+            for flat_index, value in samples:
+                nw.add_samples(radiance, flat_index, value)
         if weather.rain > 0.0:
             radiance = nw.gaussian_blur(radiance, 1.2 * weather.rain * w / 640.0)
             centres, radii = nw.windscreen_drops(lambda *k: render_stream(self.seed, *k), t_s, weather.rain, (h, w))
@@ -483,53 +512,12 @@ class NirRenderer:
 
     def _add_headlamps(self, radiance: np.ndarray, depth: np.ndarray, label: np.ndarray, frame: int,
                        pose: EgoPose) -> None:
-        """Glare of oncoming headlamps and, on a wet road, their mirror images (see :mod:`nir_lights`)."""
+        """Glare of oncoming headlamps and tail lamps and, on a wet road, their mirror images (:mod:`nir_lights`)."""
         idx, poses = self.agent_poses(frame)
         tr = self.world.traffic
-        h, w = depth.shape
-        cam = (ego_to_world_matrix(pose) @ np.append(camera_position_ego(self.camera), 1.0))[:3]
-        tails = nl.tail_lamps(tr.kind[idx], poses, tr.length_m[idx], tr.width_m[idx], pose.heading_rad)
-        if len(tails):  # preceding vehicles' tail lamps: weak point sources facing the ego
-            dist = np.linalg.norm(tails - cam, axis=1)
-            energy = nl.TAIL_LAMP_CD * np.exp(-self.weather.fog_density_per_m * dist) / dist ** 2
-            proj = self.camera.world_to_pixel(tails, pose)
-            ok = proj.valid
-            if ok.any():
-                u = np.clip(np.rint(np.nan_to_num(proj.pixels[:, 0])), 0, w - 1).astype(int)
-                v = np.clip(np.rint(np.nan_to_num(proj.pixels[:, 1])), 0, h - 1).astype(int)
-                behind = depth[v, u]
-                ok &= (behind == 0) | (proj.depth_m < behind + 0.3)
-                nl.add_psf(radiance, proj.pixels[ok], energy[ok] * self.camera.fx * self.camera.fy, self._glare_psf)
-        lamps, yaw = nl.oncoming_lamps(tr.kind[idx], poses, tr.length_m[idx], tr.width_m[idx], pose.heading_rad)
-        if not len(lamps):
-            return
-        dist = np.linalg.norm(lamps - cam, axis=1)
-        illuminance = nl.intensity_towards(lamps, yaw, cam, self.look.beam) * np.exp(
-            -self.weather.fog_density_per_m * dist) / dist ** 2
-        energy = illuminance * self.camera.fx * self.camera.fy
-        proj = self.camera.world_to_pixel(lamps, pose)
-        ok = proj.valid & (energy > 0)
-        if ok.any():
-            u = np.clip(np.rint(np.nan_to_num(proj.pixels[:, 0])), 0, w - 1).astype(int)
-            v = np.clip(np.rint(np.nan_to_num(proj.pixels[:, 1])), 0, h - 1).astype(int)
-            behind = depth[v, u]
-            ok &= (behind == 0) | (proj.depth_m < behind + 0.3)
-            nl.add_psf(radiance, proj.pixels[ok], energy[ok], self._glare_psf)
-        if self.weather.wetness <= 0.0:
-            return
-        mirror = lamps.copy()
-        for i in range(len(lamps)):  # each lamp mirrored at the road height below it
-            j = int(np.argmin(np.linalg.norm(poses[:, :2] - lamps[i, :2], axis=1)))
-            mirror[i, 2] = 2.0 * poses[j, 2] - lamps[i, 2]
-        mp = self.camera.world_to_pixel(mirror, pose)
-        ok = mp.valid & (energy > 0)
-        if not ok.any():
-            return
-        u = np.clip(np.rint(np.nan_to_num(mp.pixels[:, 0])), 0, w - 1).astype(int)
-        v = np.clip(np.rint(np.nan_to_num(mp.pixels[:, 1])), 0, h - 1).astype(int)
-        ok &= np.isin(label[v, u], (mm.CLASS_ROAD, mm.CLASS_BACKGROUND))  # the road surface is what mirrors
-        nl.add_psf(radiance, mp.pixels[ok], energy[ok] * nl.WET_MIRROR_REFLECTANCE * self.weather.wetness,
-                   self._mirror_psf)
+        nl.add_vehicle_lamps(radiance, depth, label, self.camera, pose,
+                             (tr.kind[idx], poses, tr.length_m[idx], tr.width_m[idx]), self.look.beam,
+                             self.weather.fog_density_per_m, self.weather.wetness, (self._glare_psf, self._mirror_psf))
 
     def render(self, frame: int, timings: dict[str, float] | None = None
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -13,7 +13,13 @@ texture tiles, the per-pixel rays, and per frame
    pass writes them, resolved into an RGBA8 texture (not read back);
 3. the **shading pass**: one full-screen triangle (scissored to the rows where the label pass hit
    something), :data:`nir_glsl.SHADE` once per pixel (the photometry of the numpy path on the same
-   inputs), read back as float32 luminance.
+   inputs), read back as float32 luminance;
+4. the **particle pass** (falling snow and rain, :data:`nir_glsl.PARTICLE_VERTEX`): the particles' start
+   offsets sit in static buffers; per frame a vertex shader moves, lights and projects each one, a
+   geometry shader depth-tests its streak samples against the label pass's depth, and transform
+   feedback hands the visible samples (pixel, luminance) back for numpy to add (nothing is rasterized:
+   on llvmpipe a point primitive per sample costs more than the ``bincount``);
+5. the **fog pass** (:data:`nir_glsl.FOG_VEIL`): the fog's backscatter veil on the coarse grid.
 
 :meth:`GlPasses.bare_pass` is the benchmark's floor: the same geometry, a constant colour.
 
@@ -25,7 +31,6 @@ are freed by :meth:`GlPasses.delete`; those of a garbage-collected one are freed
 from __future__ import annotations
 
 import ctypes
-import math
 import weakref
 from dataclasses import dataclass
 
@@ -39,6 +44,8 @@ SAMPLES = 4
 #: (the numpy path's values: nir.COARSE_TILE_CELL_M and the 15 m of NirRenderer._texture)
 COARSE_TILE_CELL_M = 0.25
 TEXTURE_FADE_M = 15.0
+#: pixel step of the coarse grid the fog veil is computed on (then upsampled; nir.FOG_GRID_PX)
+FOG_GRID_PX = 8
 #: attribute of the pyrender OffscreenRenderer holding the GL objects of collected GlPasses (freed on next use)
 _ORPHANS = "_roadpred_gl_orphans"
 
@@ -54,11 +61,27 @@ class MeshRange:
     transparent: bool
 
 
-def _compile(gl, vertex: str, fragment: str) -> int:
+def _compile(gl, vertex: str, fragment: str, geometry: str | None = None, capture: tuple[str, ...] = ()) -> int:
+    """Compile and link a program; ``capture``: outputs recorded by transform feedback (interleaved)."""
     from OpenGL.GL import shaders
 
-    program = shaders.compileProgram(shaders.compileShader(vertex, gl.GL_VERTEX_SHADER),
-                                     shaders.compileShader(fragment, gl.GL_FRAGMENT_SHADER), validate=False)
+    stages = [shaders.compileShader(vertex, gl.GL_VERTEX_SHADER)]
+    if geometry is not None:
+        stages.append(shaders.compileShader(geometry, gl.GL_GEOMETRY_SHADER))
+    stages.append(shaders.compileShader(fragment, gl.GL_FRAGMENT_SHADER))
+    if not capture:
+        return int(shaders.compileProgram(*stages, validate=False))
+    program = gl.glCreateProgram()
+    for stage in stages:
+        gl.glAttachShader(program, stage)
+    names = (ctypes.c_char_p * len(capture))(*(n.encode() for n in capture))
+    gl.glTransformFeedbackVaryings(program, len(capture), ctypes.cast(names, ctypes.POINTER(ctypes.POINTER(
+        ctypes.c_char))), gl.GL_INTERLEAVED_ATTRIBS)
+    gl.glLinkProgram(program)
+    if gl.glGetProgramiv(program, gl.GL_LINK_STATUS) != gl.GL_TRUE:
+        raise RuntimeError(f"GL program link failed: {gl.glGetProgramInfoLog(program)!r}")
+    for stage in stages:
+        gl.glDeleteShader(stage)
     return int(program)
 
 
@@ -109,7 +132,7 @@ class GlPasses:
     size : (width, height) [px]
     rays : (3, 3) float
         Columns ``ray_0, ray_u, ray_v``: each pixel's ray in ego axes at unit camera depth is
-        ``ray_0 + column * ray_u + row * ray_v`` (rows top down; :func:`pixel_ray_basis`).
+        ``ray_0 + column * ray_u + row * ray_v`` (rows top down; :func:`nir_gl_uniforms.pixel_ray_basis`).
     tiles : dict name -> (512, 512) float32
         ``tex_fine``, ``tex_coarse``, ``tex_snow``.
     weather : nir_weather.Weather
@@ -117,10 +140,13 @@ class GlPasses:
     attribute_samples : {4, 1}
         Samples per pixel of the attribute pass: 4 as pyrender (anti-aliased edges), 1 faster
         (aliased edges: a look change, measured by ``bench/perf_nir.py --attribute-samples 1``).
+    particles : dict name -> (M, 3) float, optional
+        Start offsets in [0, 1) of each kind of falling particle (:func:`nir_weather.particle_positions`),
+        uploaded once; :meth:`particle_pass` draws the first ``n`` of a kind.
     """
 
     def __init__(self, context, meshes: list, size: tuple[int, int], rays: np.ndarray, tiles: dict,
-                 weather, attribute_samples: int = SAMPLES) -> None:
+                 weather, attribute_samples: int = SAMPLES, particles: dict | None = None) -> None:
         from OpenGL import GL as gl
 
         from roadpred.sensors import nir_weather as nw
@@ -137,6 +163,12 @@ class GlPasses:
             ("bare", nir_glsl.VERTEX, nir_glsl.BARE), ("shade", nir_glsl.FULLSCREEN, nir_glsl.shade_source(
                 wet=weather.wetness > 0.0, film=nw.film_cover(nw.film_depth_mm(weather.wetness, weather.rain)) > 0.0,
                 snow_cover=weather.snow_cover > 0.0, fog=weather.fog_density_per_m > 0.0)))}
+        vertex, geometry, fragment = nir_glsl.particle_sources(nw.STREAK_SAMPLES)
+        self.programs["particles"] = _compile(gl, vertex, fragment, geometry, nir_glsl.PARTICLE_CAPTURE)
+        self.fog_grid = (len(range(FOG_GRID_PX // 2, w, FOG_GRID_PX)), len(range(FOG_GRID_PX // 2, h, FOG_GRID_PX)))
+        if weather.fog_density_per_m > 0.0:
+            self.programs["fog"] = _compile(gl, nir_glsl.FULLSCREEN, nir_glsl.fog_veil_source())
+        self._upload_particles(particles or {})
         self._locations: dict[tuple[int, str], int] = {}
         t = {"depth_tex": _texture(gl, 0, gl.GL_DEPTH_COMPONENT24, gl.GL_DEPTH_COMPONENT, gl.GL_FLOAT, w, h),
              "label_tex": _texture(gl, 1, gl.GL_R8, gl.GL_RED, gl.GL_UNSIGNED_BYTE, w, h),
@@ -153,13 +185,21 @@ class GlPasses:
         self.attrib_ms_fb = self.attrib_fb if attribute_samples == 1 else _Framebuffer(
             gl, w, h, {}, {c0: gl.GL_RGBA8, depth: gl.GL_DEPTH_COMPONENT24}, attribute_samples)
         self.shade_fb = _Framebuffer(gl, w, h, {}, {c0: gl.GL_R32F})
+        self.fog_fb = _Framebuffer(gl, *self.fog_grid, {}, {c0: gl.GL_R32F})
         gl.glBindFramebuffer(gl.GL_FRAMEBUFFER, 0)
         self.set_uniforms("shade", {name: unit for unit, name in enumerate(t)})
         self.set_uniforms("shade", {"ray_0": rays[:, 0], "ray_u": rays[:, 1], "ray_v": rays[:, 2], "rows": float(h)})
+        if "fog" in self.programs:
+            self.set_uniforms("fog", {"depth_tex": 0, "ray_0": rays[:, 0], "ray_u": rays[:, 1], "ray_v": rays[:, 2],
+                                      "rows": float(h), "grid_step": FOG_GRID_PX, "grid_rows": float(self.fog_grid[1]),
+                                      "veil_k": (16.0, 0.3, nw.FOG_SKY_RANGE_M, nw.FOG_BACKSCATTER_PER_SR)})
         fbs = tuple({id(f): f for f in (self.label_fb, self.label_ms_fb, self.attrib_ms_fb, self.attrib_fb,
-                                        self.shade_fb)}.values())
-        self._resources = {"programs": list(self.programs.values()), "buffers": [self.vbo, self.cbo, self.ibo],
-                           "vaos": [self.vao], "textures": list(t.values()), "framebuffers": [f.fbo for f in fbs],
+                                        self.shade_fb, self.fog_fb)}.values())
+        self.set_uniforms("particles", {"depth_tex": 0, "size": (float(w), float(h))})
+        self._resources = {"programs": list(self.programs.values()),
+                           "buffers": [self.vbo, self.cbo, self.ibo, self._capture,
+                                       *(b for b, _, _ in self._particles.values())], "queries": [self._query],
+                           "vaos": [self.vao, *(a for _, a, _ in self._particles.values())], "textures": list(t.values()), "framebuffers": [f.fbo for f in fbs],
                            "renderbuffers": [b for f in fbs for b in f.renderbuffers]}
         self._finalizer = weakref.finalize(self, getattr(context, _ORPHANS).append, self._resources)
 
@@ -189,12 +229,37 @@ class GlPasses:
                         gl.GL_STATIC_DRAW)
         gl.glBindVertexArray(0)
 
+    def _upload_particles(self, particles: dict) -> None:
+        """One static buffer and vertex array per particle kind: (M, 3) float32 start offsets at location 0;
+        the capture buffer of :meth:`particle_pass`, large enough for every streak sample."""
+        from roadpred.sensors import nir_weather as nw
+
+        gl = self.gl
+        self._particles: dict[str, tuple[int, int, int]] = {}  # name -> (buffer, vertex array, count)
+        most = max((len(b) for b in particles.values()), default=0) * nw.STREAK_SAMPLES
+        self._capture = int(gl.glGenBuffers(1))  # (sample_index, sample_value) float32 of every streak sample
+        gl.glBindBuffer(gl.GL_TRANSFORM_FEEDBACK_BUFFER, self._capture)
+        gl.glBufferData(gl.GL_TRANSFORM_FEEDBACK_BUFFER, max(most, 1) * 8, None, gl.GL_STREAM_READ)
+        gl.glBindBuffer(gl.GL_TRANSFORM_FEEDBACK_BUFFER, 0)
+        self._query = int(np.ravel(gl.glGenQueries(1))[0])
+        for name, base in particles.items():
+            data = np.ascontiguousarray(base, np.float32).reshape(-1, 3)
+            vao, vbo = int(gl.glGenVertexArrays(1)), int(gl.glGenBuffers(1))
+            gl.glBindVertexArray(vao)
+            gl.glBindBuffer(gl.GL_ARRAY_BUFFER, vbo)
+            gl.glBufferData(gl.GL_ARRAY_BUFFER, data, gl.GL_STATIC_DRAW)
+            gl.glEnableVertexAttribArray(0)
+            gl.glVertexAttribPointer(0, 3, gl.GL_FLOAT, gl.GL_FALSE, 0, ctypes.c_void_p(0))
+            gl.glBindVertexArray(0)
+            self._particles[name] = (vbo, vao, len(data))
+
     # ------------------------------------------------------------------------------------ helpers
     def _free(self, res: dict) -> None:
         gl = self.gl
         for program in res["programs"]:
             gl.glDeleteProgram(program)
         gl.glDeleteBuffers(len(res["buffers"]), res["buffers"])
+        gl.glDeleteQueries(len(res["queries"]), res["queries"])
         gl.glDeleteVertexArrays(len(res["vaos"]), res["vaos"])
         gl.glDeleteTextures(res["textures"])
         gl.glDeleteFramebuffers(len(res["framebuffers"]), res["framebuffers"])
@@ -223,8 +288,8 @@ class GlPasses:
         return self._locations[key]
 
     def set_uniforms(self, program_name: str, values: dict) -> None:
-        """Set uniforms of a program: ints, floats, (n,) float arrays (2 and 3: vectors), (n, 3) vec3 arrays,
-        (4, 4) matrices."""
+        """Set uniforms of a program: ints, floats, (n,) float arrays (2 and 3: vectors), (n, 3) vec3 arrays
+        (n != 3), (3, 3) and (4, 4) matrices."""
         gl = self.gl
         program = self.programs[program_name]
         gl.glUseProgram(program)
@@ -244,6 +309,8 @@ class GlPasses:
                 gl.glUniform1fv(loc, len(a), a)
             elif a.shape == (4, 4):
                 gl.glUniformMatrix4fv(loc, 1, gl.GL_TRUE, a)
+            elif a.shape == (3, 3):
+                gl.glUniformMatrix3fv(loc, 1, gl.GL_TRUE, a)
             else:  # (n, 3) vec3 array
                 gl.glUniform3fv(loc, len(a), a)
 
@@ -338,11 +405,12 @@ class GlPasses:
             gl.glBlitFramebuffer(0, y0, w, y1, 0, y0, w, y1, gl.GL_COLOR_BUFFER_BIT, gl.GL_LINEAR)
         gl.glFinish()
 
-    def shading_pass(self, uniforms: dict, rows: tuple[int, int]) -> np.ndarray:
-        """Luminance (H, W) float32 [cd m^-2] after :meth:`label_pass` and :meth:`attribute_pass` of a frame.
+    def shading_pass(self, uniforms: dict, rows: tuple[int, int]) -> None:
+        """Shade the luminance [cd m^-2] after :meth:`label_pass` and :meth:`attribute_pass` of a frame into the
+        shading target (read back by :meth:`read_radiance`; waits for the GL to finish, so it can be timed).
 
         Shades image rows ``rows[0] <= row < rows[1]`` (the rest, where nothing was hit, is 0);
-        ``uniforms`` of :data:`nir_glsl.SHADE` (:func:`radiance_uniforms`).
+        ``uniforms`` of :data:`nir_glsl.SHADE` (:func:`nir_gl_uniforms.radiance_uniforms`).
         """
         gl = self.gl
         self._make_current()
@@ -363,6 +431,71 @@ class GlPasses:
         gl.glDrawArrays(gl.GL_TRIANGLES, 0, 3)
         gl.glBindVertexArray(0)
         gl.glDisable(gl.GL_SCISSOR_TEST)
+        gl.glFinish()
+
+    def particle_pass(self, draws: list[tuple[str, int, dict]]) -> list[tuple[np.ndarray, np.ndarray]]:
+        """The visible streak samples of falling particles after :meth:`label_pass` (its depth hides them).
+
+        ``draws``: (kind name, number of its particles, uniforms of :data:`nir_glsl.PARTICLE_VERTEX`
+        and :data:`nir_glsl.PARTICLE_GEOMETRY`, :func:`nir_gl_uniforms.particle_uniforms`). Returns per draw the samples
+        in :func:`nir_weather.add_particles` order: flat pixel index (K,) int64 (``row * W + column``) and
+        luminance (K,) float32 [cd m^-2] (captured by transform feedback; nothing is rasterized).
+        """
+        gl = self.gl
+        self._make_current()
+        gl.glBindFramebuffer(gl.GL_DRAW_FRAMEBUFFER, self.shade_fb.fbo)  # a complete one (none is drawn to)
+        gl.glEnable(gl.GL_RASTERIZER_DISCARD)
+        gl.glActiveTexture(gl.GL_TEXTURE0)
+        gl.glBindTexture(gl.GL_TEXTURE_2D, self.textures["depth_tex"])
+        gl.glBindBufferBase(gl.GL_TRANSFORM_FEEDBACK_BUFFER, 0, self._capture)
+        out = []
+        for name, count, uniforms in draws:
+            _, vao, size = self._particles[name]
+            self.set_uniforms("particles", uniforms)
+            gl.glBindVertexArray(vao)
+            gl.glBeginQuery(gl.GL_TRANSFORM_FEEDBACK_PRIMITIVES_WRITTEN, self._query)
+            gl.glBeginTransformFeedback(gl.GL_POINTS)
+            gl.glDrawArrays(gl.GL_POINTS, 0, min(int(count), size))
+            gl.glEndTransformFeedback()
+            gl.glEndQuery(gl.GL_TRANSFORM_FEEDBACK_PRIMITIVES_WRITTEN)
+            written = int(gl.glGetQueryObjectuiv(self._query, gl.GL_QUERY_RESULT))
+            data = np.empty((written, 2), np.float32)
+            if written:
+                gl.glGetBufferSubData(gl.GL_TRANSFORM_FEEDBACK_BUFFER, 0, data.nbytes, data.ctypes.data_as(ctypes.c_void_p))
+            out.append((data[:, 0].astype(np.int64), np.ascontiguousarray(data[:, 1])))
+        gl.glBindVertexArray(0)
+        gl.glBindBufferBase(gl.GL_TRANSFORM_FEEDBACK_BUFFER, 0, 0)
+        gl.glDisable(gl.GL_RASTERIZER_DISCARD)
+        return out
+
+    def fog_pass(self, uniforms: dict) -> np.ndarray:
+        """The fog veil [cd m^-2] on the coarse grid, (H', W') float32 (:data:`nir_glsl.FOG_VEIL`), after
+        :meth:`label_pass`; ``uniforms``: those of the shading pass (:func:`nir_gl_uniforms.radiance_uniforms`)."""
+        gl = self.gl
+        self._make_current()
+        gw, gh = self.fog_grid
+        gl.glBindFramebuffer(gl.GL_DRAW_FRAMEBUFFER, self.fog_fb.fbo)
+        gl.glViewport(0, 0, gw, gh)
+        gl.glDisable(gl.GL_SCISSOR_TEST)
+        gl.glDisable(gl.GL_DEPTH_TEST)
+        gl.glDisable(gl.GL_CULL_FACE)
+        gl.glDisable(gl.GL_BLEND)
+        gl.glActiveTexture(gl.GL_TEXTURE0)
+        gl.glBindTexture(gl.GL_TEXTURE_2D, self.textures["depth_tex"])
+        self.set_uniforms("fog", uniforms)
+        gl.glBindVertexArray(self.vao)
+        gl.glDrawArrays(gl.GL_TRIANGLES, 0, 3)
+        gl.glBindVertexArray(0)
+        gl.glViewport(0, 0, self.width, self.height)
+        gl.glBindFramebuffer(gl.GL_READ_FRAMEBUFFER, self.fog_fb.fbo)
+        gl.glPixelStorei(gl.GL_PACK_ALIGNMENT, 1)
+        buf = gl.glReadPixels(0, 0, gw, gh, gl.GL_RED, gl.GL_FLOAT)
+        return np.ascontiguousarray(np.frombuffer(buf, np.float32).reshape(gh, gw)[::-1])
+
+    def read_radiance(self) -> np.ndarray:
+        """Luminance (H, W) float32 [cd m^-2] of the last :meth:`shading_pass` (and :meth:`particle_pass`)."""
+        gl = self.gl
+        self._make_current()
         radiance = np.ascontiguousarray(self._read(self.shade_fb.fbo, gl.GL_RED, np.float32, gl.GL_FLOAT))
         gl.glBindFramebuffer(gl.GL_FRAMEBUFFER, 0)
         return radiance
@@ -383,61 +516,3 @@ class GlPasses:
         self._geometry("bare", self.label_fb, items, matrices, False, True, (0.0, 0.0, 0.0, 1.0), False)
         return np.ascontiguousarray(self._read(self.label_fb.fbo, gl.GL_RED, np.uint8, gl.GL_UNSIGNED_BYTE))
 
-
-def pixel_ray_basis(camera) -> np.ndarray:
-    """(3, 3) columns ``ray_0, ray_u, ray_v`` with the ego-axes ray of pixel (column, row) at unit camera
-    depth ``ray_0 + column * ray_u + row * ray_v`` (as :func:`nir_photometry.shade_geometry`)."""
-    from roadpred.sensors.camera import camera_to_ego_rotation
-
-    r = camera_to_ego_rotation(camera)
-    ray_u, ray_v = r[:, 0] / camera.fx, r[:, 1] / camera.fy
-    return np.column_stack([r[:, 2] - camera.cx * ray_u - camera.cy * ray_v, ray_u, ray_v])
-
-
-def beam_uniform(beam) -> np.ndarray:
-    """The (11,) float32 ``beam`` uniform of :data:`nir_glsl.RADIANCE` from a :class:`LowBeam`."""
-    t = lambda deg: math.tan(math.radians(deg))  # noqa: E731
-    return np.array([t(beam.cutoff_deg), t(beam.step_deg), t(beam.rise_deg), 1.0 / t(beam.edge_deg),
-                     1.0 / t(beam.sigma_h_deg), 1.0 / t(beam.sigma_v_deg), beam.foreground_fraction,
-                     1.0 / t(beam.foreground_sigma_v_deg), 1.0 / t(beam.foreground_sigma_h_deg), beam.above_fraction,
-                     beam.peak_cd], dtype=np.float32)
-
-
-def radiance_uniforms(look, weather, camera, pose, normal_lut: np.ndarray, lamps_cam_ego: np.ndarray,
-                      lane_width_m: float, znear_m: float, zfar_m: float) -> dict:
-    """The uniforms of :data:`nir_glsl.SHADE` for one frame (all but the texture units).
-
-    Parameters
-    ----------
-    look : NirLook; weather : nir_weather.Weather; camera : CameraModel; pose : EgoPose
-    normal_lut : (3, 256) float32   unit normal in ego axes of each normal code (0 = the ground)
-    lamps_cam_ego : (L, 3) [m] lamps minus camera, ego axes (L <= 4)
-    lane_width_m : float [m]
-    znear_m, zfar_m : float [m]   the clipping planes of the label pass
-    """
-    from roadpred.sensors import meshes as mm
-    from roadpred.sensors import nir_photometry as ph
-    from roadpred.sensors import nir_weather as nw
-    c, s = math.cos(pose.heading_rad), math.sin(pose.heading_rad)
-    cam = (camera.mount_x_m, camera.mount_y_m)
-    cam_world = (pose.x_m + c * cam[0] - s * cam[1], pose.y_m + s * cam[0] + c * cam[1])
-    film_mm = nw.film_depth_mm(weather.wetness, weather.rain)
-    verge_start, road_start = nw.snow_starts(weather.snow_cover)
-    lamps = np.zeros((4, 3), np.float32)
-    lamps[:len(lamps_cam_ego)] = lamps_cam_ego
-    return {
-        "clip": (znear_m, zfar_m), "road_code": (mm.CLASS_ROAD + 1) / 255.0,
-        "n_lamps": len(lamps_cam_ego), "lamps": lamps,
-        "beam": beam_uniform(look.beam),
-        "observation": (math.radians(ph.OBSERVATION_DEG[0]), 1.0 / math.radians(ph.OBSERVATION_DEG[1])),
-        "extinction": weather.fog_density_per_m, "retro_max": mm.RETRO_MAX_MCD,
-        "lateral_per_m": mm.LATERAL_CODE_PER_M, "normals": np.ascontiguousarray(normal_lut.T),
-        "cam_world": cam_world, "cos_sin_heading": (c, s),
-        "texture_k": [1.0 / look.fine_cell_m, 1.0 / COARSE_TILE_CELL_M, look.texture_fine, look.texture_coarse,
-                      1.0 / TEXTURE_FADE_M],
-        "wet": [weather.wetness, 2.5 * look.materials.asphalt_retro_mcd, nw.film_cover(film_mm),
-                min(film_mm / nw.BEAD_DIAMETER_MM, 1.0) * nw.SUBMERGED_BEAD_LOSS, nw.WATER_INDEX],
-        "snow": [verge_start, road_start, 1.0 / nw.SNOW_EDGE_SOFT,
-                 0.5 * lane_width_m, nw.SNOW_ALBEDO, nw.SNOW_RETRO_MCD, nw.WHEEL_TRACK_OFFSET_M,
-                 nw.WHEEL_TRACK_HALF_M, nw.WHEEL_TRACK_EDGE_M],
-    }

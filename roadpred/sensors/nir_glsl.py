@@ -73,6 +73,29 @@ void main()
 }
 """
 
+#: the low-beam pattern (:meth:`roadpred.sensors.nir_photometry.LowBeam.intensity_cd`) and its uniform
+BEAM = """
+// LowBeam: tan(cutoff), tan(step), tan(rise), 1/tan(edge), 1/tan(sigma_h), 1/tan(sigma_v),
+// foreground fraction, 1/tan(fg sigma_v), 1/tan(fg sigma_h), above fraction, peak [cd]
+uniform float beam[11];
+
+float intensity_cd(float tan_h, float tan_v)
+{
+    float cutoff = beam[0] + clamp(-tan_h * beam[1], 0.0, beam[2]);
+    float below = tan_v - cutoff;
+    float edge = clamp(0.5 - below * beam[3], 0.0, 1.0);
+    float a = tan_h * beam[4];
+    float b = below * beam[5];
+    float horizontal = exp(-(a * a));
+    float core = exp(-(b * b));
+    float c = below * beam[7];
+    float d = tan_h * beam[8];
+    float broad = beam[6] * exp(-(c * c) - (d * d));
+    float shape = (core * horizontal + broad) * edge + beam[9] * horizontal * (1.0 - edge);
+    return beam[10] * shape;
+}
+"""
+
 SHADE = """
 #version 330 core
 FEATURES
@@ -92,9 +115,6 @@ uniform vec2 clip;              // znear, zfar [m]
 uniform float road_code;        // class code of the road (class id + 1) / 255
 uniform int n_lamps;
 uniform vec3 lamps[4];          // lamp minus camera, ego axes [m]
-// LowBeam: tan(cutoff), tan(step), tan(rise), 1/tan(edge), 1/tan(sigma_h), 1/tan(sigma_v),
-// foreground fraction, 1/tan(fg sigma_v), 1/tan(fg sigma_h), above fraction, peak [cd]
-uniform float beam[11];
 uniform vec2 observation;       // (ref, 1 / width) [rad, 1/rad]
 uniform float extinction;       // fog [1/m]
 uniform float retro_max;        // meshes.RETRO_MAX_MCD
@@ -112,22 +132,7 @@ uniform float snow[9];
 
 const float PI = 3.141592653589793;
 
-float intensity_cd(float tan_h, float tan_v)
-{
-    float cutoff = beam[0] + clamp(-tan_h * beam[1], 0.0, beam[2]);
-    float below = tan_v - cutoff;
-    float edge = clamp(0.5 - below * beam[3], 0.0, 1.0);
-    float a = tan_h * beam[4];
-    float b = below * beam[5];
-    float horizontal = exp(-(a * a));
-    float core = exp(-(b * b));
-    float c = below * beam[7];
-    float d = tan_h * beam[8];
-    float broad = beam[6] * exp(-(c * c) - (d * d));
-    float shape = (core * horizontal + broad) * edge + beam[9] * horizontal * (1.0 - edge);
-    return beam[10] * shape;
-}
-
+BEAM_FUNCTIONS
 float water_transmission(float cos_incidence)
 {
     float n = wet[4];
@@ -235,4 +240,216 @@ void main()
 def shade_source(wet: bool, film: bool, snow_cover: bool, fog: bool) -> str:
     """:data:`SHADE` with the weather features that are present compiled in."""
     names = [n for n, on in (("WET", wet or film), ("FILM", film), ("SNOW_COVER", snow_cover), ("FOG", fog)) if on]
-    return SHADE.replace("FEATURES", "".join(f"#define {n} 1\n" for n in names))
+    return SHADE.replace("FEATURES", "".join(f"#define {n} 1\n" for n in names)).replace("BEAM_FUNCTIONS", BEAM)
+
+
+#: falling snow and rain (:func:`roadpred.sensors.nir_weather.add_particles`, the same float32 steps): the
+#: vertex shader moves each particle (its start offset in a static buffer) with the box, lights it and
+#: projects both ends of its streak; the geometry shader emits one point per streak sample at the
+#: centre of its nearest pixel where it is in front of the scene; the fragments are added to the
+#: radiance (additive blending)
+PARTICLE_VERTEX = """
+#version 330 core
+layout(location = 0) in vec3 base;  // start offset in [0, 1)^3
+uniform vec3 box;                   // box size [m]
+uniform vec3 offset;                // (velocity t - box centre + box / 2) mod box, world axes [m]
+uniform mat3 world_to_ego;          // rotation, world axes to ego axes
+uniform vec3 centre_ego;            // box centre in the ego frame [m]
+uniform mat3 ego_to_cam;            // p_cam = ego_to_cam p_ego + cam_t
+uniform vec3 cam_t;
+uniform vec2 focal;                 // fx, fy [px]
+uniform vec2 principal;             // cx, cy [px]
+uniform vec2 size;                  // image width, height [px]
+uniform vec3 streak_back;           // ego displacement from the streak's start to its end [m]
+uniform int n_lamps;
+uniform vec3 lamps[4];              // headlamps, ego frame [m]
+uniform vec3 cam_ego;               // optical centre, ego frame [m]
+uniform float extinction;           // fog [1/m]
+uniform float coverage_k;           // diameter / 2 * fx [m px]
+uniform float albedo_pi;            // albedo / pi
+out vec2 p0;
+out vec2 p1;
+out float z0;
+out float z1;
+out float value;
+out float keep;
+
+BEAM_FUNCTIONS
+
+vec3 project(vec3 c)
+{
+    return vec3(focal.x * c.x / c.z + principal.x, focal.y * c.y / c.z + principal.y, c.z);
+}
+
+bool inside(vec3 q)
+{
+    return q.z > 0.0 && q.x >= -0.5 && q.x < size.x - 0.5 && q.y >= -0.5 && q.y < size.y - 0.5;
+}
+
+void main()
+{
+    vec3 rel = mod(base * box + offset, box) - 0.5 * box;
+    vec3 ego = centre_ego + world_to_ego * rel;
+    vec3 c0 = ego_to_cam * ego + cam_t;
+    vec3 c1 = c0 - ego_to_cam * streak_back;
+    vec3 q0 = project(c0);
+    vec3 q1 = project(c1);
+    keep = (c0.z > 0.3 && c1.z > 0.3 && (inside(q0) || inside(q1))) ? 1.0 : 0.0;
+    p0 = q0.xy;
+    p1 = q1.xy;
+    z0 = c0.z;
+    z1 = c1.z;
+    gl_Position = vec4(0.0, 0.0, 0.0, 1.0);
+    value = 0.0;
+    if (keep < 0.5) {  // out of view: no light to compute
+        return;
+    }
+    float cam_dist = length(ego - cam_ego);
+    float light = 0.0;
+    for (int i = 0; i < n_lamps; ++i) {
+        vec3 r = ego - lamps[i];
+        float intensity = 0.0;
+        if (r.x > 0.05) {
+            float inv_x = 1.0 / r.x;
+            intensity = intensity_cd(r.y * inv_x, r.z * inv_x);
+        }
+        float r2 = max(dot(r, r), 1e-4);
+        light += intensity / r2 * exp(-extinction * (sqrt(r2) + cam_dist));
+    }
+    float k = coverage_k / c0.z;
+    value = light * albedo_pi * min(PI * k * k, 1.0);
+}
+"""
+
+PARTICLE_GEOMETRY = """
+#version 330 core
+layout(points) in;
+layout(points, max_vertices = STREAK_SAMPLES) out;
+in vec2 p0[];
+in vec2 p1[];
+in float z0[];
+in float z1[];
+in float value[];
+in float keep[];
+out float sample_index;              // captured by transform feedback: row * width + column
+out float sample_value;             // [cd m^-2]
+uniform sampler2D depth_tex;        // label pass depth buffer (window z)
+uniform vec2 clip;                  // znear, zfar [m]
+uniform vec2 size;                  // image width, height [px]
+uniform int streaked;               // 1: rain streaks (samples along p0..p1), 0: one point
+
+void emit(vec2 p, float z, float v)
+{
+    if (!(z > 0.3 && p.x > -0.5 && p.x < size.x - 0.5 && p.y > -0.5 && p.y < size.y - 0.5)) {
+        return;
+    }
+    ivec2 px = ivec2(roundEven(p));
+    float w = texelFetch(depth_tex, ivec2(px.x, int(size.y) - 1 - px.y), 0).r;
+    if (w < 1.0) {  // a surface: the particle shows only in front of it
+        float behind = (2.0 * clip.x * clip.y) / (clip.y + clip.x - (2.0 * w - 1.0) * (clip.y - clip.x));
+        if (!(z < behind)) {
+            return;
+        }
+    }
+    gl_Position = vec4(0.0, 0.0, 0.0, 1.0);  // not rasterized
+    sample_index = float(px.y * int(size.x) + px.x);
+    sample_value = v;
+    EmitVertex();  // points: each vertex is a primitive of its own
+}
+
+void main()
+{
+    if (keep[0] < 0.5) {
+        return;
+    }
+    if (streaked == 0) {
+        emit(p0[0], z0[0], value[0]);
+        return;
+    }
+    int n = int(clamp(ceil(length(p1[0] - p0[0])), 1.0, float(STREAK_SAMPLES)));
+    float denom = float(max(n - 1, 1));
+    for (int i = 0; i < n; ++i) {
+        float a = float(i) / denom;
+        emit(p0[0] + a * (p1[0] - p0[0]), z0[0] + a * (z1[0] - z0[0]), value[0] / float(n));
+    }
+}
+"""
+
+PARTICLE_FRAGMENT = """
+#version 330 core
+layout(location = 0) out float radiance;
+void main()
+{
+    radiance = 0.0;  // never run: the rasterizer is off while the samples are captured
+}
+"""
+#: the particle pass's outputs captured by transform feedback, in buffer order
+PARTICLE_CAPTURE = ("sample_index", "sample_value")
+
+
+def particle_sources(streak_samples: int) -> tuple[str, str, str]:
+    """(vertex, geometry, fragment) GLSL of the particle pass with at most ``streak_samples`` per streak."""
+    vertex = PARTICLE_VERTEX.replace("BEAM_FUNCTIONS", "const float PI = 3.141592653589793;\n" + BEAM)
+    return vertex, PARTICLE_GEOMETRY.replace("STREAK_SAMPLES", str(int(streak_samples))), PARTICLE_FRAGMENT
+
+
+#: the fog's backscatter veil (:func:`roadpred.sensors.nir_weather.fog_veil`, the same float32 steps) on the
+#: coarse grid of pixels ``(step / 2 + step * i, step / 2 + step * j)``, one fragment per grid point
+FOG_VEIL = """
+#version 330 core
+layout(location = 0) out float veil;
+uniform sampler2D depth_tex;        // label pass depth buffer (window z)
+uniform vec3 ray_u;                 // ray_ego = ray_0 + column * ray_u + row * ray_v (rows top down)
+uniform vec3 ray_v;
+uniform vec3 ray_0;
+uniform float rows;                 // image height [px]
+uniform vec2 clip;                  // znear, zfar [m]
+uniform int n_lamps;
+uniform vec3 lamps[4];              // lamp minus camera, ego axes [m]
+uniform float extinction;           // fog [1/m]
+uniform int grid_step;              // pixels between grid points
+uniform float grid_rows;            // rows of the grid
+uniform float veil_k[4];            // samples, nearest sample [m], range where nothing is hit [m], backscatter [1/sr]
+
+BEAM_FUNCTIONS
+
+void main()
+{
+    int column = grid_step / 2 + grid_step * int(gl_FragCoord.x);
+    int row = grid_step / 2 + grid_step * (int(grid_rows) - 1 - int(gl_FragCoord.y));
+    float w = texelFetch(depth_tex, ivec2(column, int(rows) - 1 - row), 0).r;
+    float depth = w == 1.0 ? 0.0
+        : (2.0 * clip.x * clip.y) / (clip.y + clip.x - (2.0 * w - 1.0) * (clip.y - clip.x));
+    vec3 ray = ray_0 + float(column) * ray_u + float(row) * ray_v;
+    float ray_len = sqrt(dot(ray, ray));
+    float far = depth > 0.0 ? depth : veil_k[2] / ray_len;
+    float near = veil_k[1];
+    float ratio = max(far / near, 1.0001);
+    float log_ratio = log(ratio);
+    int n = int(veil_k[0]);
+    float sum = 0.0;
+    for (int k = 0; k < n; ++k) {
+        float z = near * pow(ratio, (float(k) + 0.5) / float(n));
+        vec3 p = z * ray;
+        float s = z * ray_len;
+        float v = 0.0;
+        for (int i = 0; i < n_lamps; ++i) {
+            vec3 d = p - lamps[i];
+            float r2 = max(dot(d, d), 0.01);
+            float intensity = 0.0;
+            if (d.x > 0.05) {
+                float inv_x = 1.0 / d.x;
+                intensity = intensity_cd(d.y * inv_x, d.z * inv_x);
+            }
+            v += intensity / r2 * exp(-extinction * (sqrt(r2) + s));
+        }
+        sum += v * (z * log_ratio / float(n)) * ray_len;
+    }
+    veil = extinction * veil_k[3] * sum;
+}
+"""
+
+
+def fog_veil_source() -> str:
+    """:data:`FOG_VEIL` with the beam pattern filled in."""
+    return FOG_VEIL.replace("BEAM_FUNCTIONS", BEAM)

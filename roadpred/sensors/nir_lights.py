@@ -127,3 +127,67 @@ def tail_lamps(kind: np.ndarray, poses: np.ndarray, length_m: np.ndarray, width_
             fx, fy = -(0.5 * length + 0.05), side
             out.append((x + c * fx - s * fy, y + s * fx + c * fy, z + height))
     return np.array(out, dtype=float).reshape(-1, 3)
+
+
+def _pixel_index(pixels: np.ndarray, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """Nearest pixel (row, column) int arrays of ``pixels`` (M, 2) [px], clipped into ``shape`` (H, W)."""
+    h, w = shape
+    u = np.clip(np.rint(np.nan_to_num(pixels[:, 0])), 0, w - 1).astype(int)
+    v = np.clip(np.rint(np.nan_to_num(pixels[:, 1])), 0, h - 1).astype(int)
+    return v, u
+
+
+def add_vehicle_lamps(radiance: np.ndarray, depth: np.ndarray, label: np.ndarray, camera, pose, agents: tuple,
+                      beam, sigma_per_m: float, wetness: float, psfs: tuple[np.ndarray, np.ndarray]) -> None:
+    """Add other road users' lamps to ``radiance`` (H, W) [cd m^-2] in place: tail lamps of vehicles driving
+    away, glare of oncoming headlamps and, on a wet road, their mirror images.
+
+    Parameters
+    ----------
+    depth : (H, W) float32 [m]      the scene's depth (0 = sky): a lamp behind a surface is hidden
+    label : (H, W) uint8            class ids: mirror images only on the road and the verge
+    camera : CameraModel; pose : EgoPose
+    agents : (kind (K,), poses (K, 4), length_m (K,), width_m (K,))   as :func:`oncoming_lamps`
+    beam : LowBeam                  the oncoming lamps' pattern
+    sigma_per_m : float             fog extinction [1/m]; wetness : float 0..1
+    psfs : (glare PSF, mirror PSF)  patches of :meth:`Psf.patch`
+    """
+    from roadpred.sensors import meshes as mm
+    from roadpred.sensors.camera import camera_position_ego, ego_to_world_matrix
+
+    kind, poses, length_m, width_m = agents
+    glare_psf, mirror_psf = psfs
+    cam = (ego_to_world_matrix(pose) @ np.append(camera_position_ego(camera), 1.0))[:3]
+    tails = tail_lamps(kind, poses, length_m, width_m, pose.heading_rad)
+    if len(tails):  # preceding vehicles' tail lamps: weak point sources facing the ego
+        dist = np.linalg.norm(tails - cam, axis=1)
+        energy = TAIL_LAMP_CD * np.exp(-sigma_per_m * dist) / dist ** 2
+        proj = camera.world_to_pixel(tails, pose)
+        ok = proj.valid
+        if ok.any():
+            behind = depth[_pixel_index(proj.pixels, depth.shape)]
+            ok &= (behind == 0) | (proj.depth_m < behind + 0.3)
+            add_psf(radiance, proj.pixels[ok], energy[ok] * camera.fx * camera.fy, glare_psf)
+    lamps, yaw = oncoming_lamps(kind, poses, length_m, width_m, pose.heading_rad)
+    if not len(lamps):
+        return
+    dist = np.linalg.norm(lamps - cam, axis=1)
+    energy = intensity_towards(lamps, yaw, cam, beam) * np.exp(-sigma_per_m * dist) / dist ** 2 * camera.fx * camera.fy
+    proj = camera.world_to_pixel(lamps, pose)
+    ok = proj.valid & (energy > 0)
+    if ok.any():
+        behind = depth[_pixel_index(proj.pixels, depth.shape)]
+        ok &= (behind == 0) | (proj.depth_m < behind + 0.3)
+        add_psf(radiance, proj.pixels[ok], energy[ok], glare_psf)
+    if wetness <= 0.0:
+        return
+    mirror = lamps.copy()
+    for i in range(len(lamps)):  # each lamp mirrored at the road height below it
+        j = int(np.argmin(np.linalg.norm(poses[:, :2] - lamps[i, :2], axis=1)))
+        mirror[i, 2] = 2.0 * poses[j, 2] - lamps[i, 2]
+    mp = camera.world_to_pixel(mirror, pose)
+    ok = mp.valid & (energy > 0)
+    if not ok.any():
+        return
+    ok &= np.isin(label[_pixel_index(mp.pixels, depth.shape)], (mm.CLASS_ROAD, mm.CLASS_BACKGROUND))
+    add_psf(radiance, mp.pixels[ok], energy[ok] * WET_MIRROR_REFLECTANCE * wetness, mirror_psf)

@@ -228,12 +228,14 @@ class Particles:
     box_m: tuple[float, float, float] = (40.0, 40.0, 12.0)
 
 
+#: wind that drifts the falling particles (x, y, world axes) [m/s]
+WIND_MPS = (1.0, 0.5)
 SNOWFLAKES = Particles(count=60000, fall_mps=1.0, diameter_m=0.006, albedo=0.9, streak_s=0.0)
 RAINDROPS = Particles(count=60000, fall_mps=8.0, diameter_m=0.003, albedo=0.6, streak_s=0.008)
 
 
 def particle_positions(base: np.ndarray, kind: Particles, t_s: float, centre_world: np.ndarray,
-                       wind_mps: tuple[float, float] = (1.0, 0.5)) -> np.ndarray:
+                       wind_mps: tuple[float, float] = WIND_MPS) -> np.ndarray:
     """World positions (M, 3) [m] at time ``t_s`` of particles with start offsets ``base`` (M, 3) in [0, 1).
 
     Each falls at ``kind.fall_mps`` and drifts with the wind; positions wrap in a box of
@@ -244,6 +246,30 @@ def particle_positions(base: np.ndarray, kind: Particles, t_s: float, centre_wor
     velocity = np.array([wind_mps[0], wind_mps[1], -kind.fall_mps])
     p = base * box + velocity * t_s
     return np.mod(p - centre_world + 0.5 * box, box) - 0.5 * box + centre_world
+
+
+def particle_box_offset(kind: Particles, t_s: float, centre_world: np.ndarray,
+                        wind_mps: tuple[float, float] = WIND_MPS) -> np.ndarray:
+    """(3,) float64 [m]: ``(velocity t_s - centre_world + box / 2) mod box``, so that a particle's offset from
+    the box centre is ``(base * box + offset) mod box - box / 2`` (:func:`particle_positions` in small
+    numbers, as the GL particle pass computes it in float32)."""
+    box = np.asarray(kind.box_m)
+    velocity = np.array([wind_mps[0], wind_mps[1], -kind.fall_mps])
+    return np.mod(velocity * t_s - np.asarray(centre_world, float) + 0.5 * box, box)
+
+
+def particle_box_centre(kind: Particles, pose, camera) -> np.ndarray:
+    """World position (3,) [m] of the centre of ``kind``'s particle box: at camera height, ahead of the
+    camera so most of the box lies in view."""
+    c, s = math.cos(pose.heading_rad), math.sin(pose.heading_rad)
+    forward = np.array([c, s, 0.0])
+    return np.array([pose.x_m, pose.y_m, pose.z_m + camera.mount_height_m]) + (
+        camera.mount_x_m + 0.4 * kind.box_m[0] - 2.0) * forward
+
+
+def particle_velocity_ego(kind: Particles, ego_speed_mps: float) -> np.ndarray:
+    """(3,) [m/s] a particle's velocity relative to the camera, ego axes (the camera drives, it falls)."""
+    return np.array([-ego_speed_mps, 0.0, -kind.fall_mps])
 
 
 def splat(radiance: np.ndarray, pixels: np.ndarray, depth_m: np.ndarray, value: np.ndarray,
@@ -258,8 +284,15 @@ def splat(radiance: np.ndarray, pixels: np.ndarray, depth_m: np.ndarray, value: 
     d, val = depth_m[ok], value[ok]
     behind = scene_depth[v, u]
     visible = (behind == 0) | (d < behind)
-    flat = v[visible] * w + u[visible]
-    radiance += np.bincount(flat, weights=val[visible], minlength=h * w).reshape(h, w).astype(np.float32)
+    add_samples(radiance, v[visible] * w + u[visible], val[visible])
+
+
+def add_samples(radiance: np.ndarray, flat_index: np.ndarray, value: np.ndarray) -> None:
+    """Add ``value`` (K,) [cd m^-2] at pixels ``flat_index`` (K,) int (``row * W + column``) to ``radiance``
+    (H, W) float32 in place (summed per pixel in float64 first)."""
+    h, w = radiance.shape
+    if len(flat_index):
+        radiance += np.bincount(flat_index, weights=value, minlength=h * w).reshape(h, w).astype(np.float32)
 
 
 def add_particles(radiance: np.ndarray, depth: np.ndarray, base: np.ndarray, kind: Particles, t_s: float,
@@ -277,12 +310,9 @@ def add_particles(radiance: np.ndarray, depth: np.ndarray, base: np.ndarray, kin
     sigma_per_m : float             fog extinction
     """
     f32 = np.float32
-    c, s = math.cos(pose.heading_rad), math.sin(pose.heading_rad)
-    forward = np.array([c, s, 0.0])
-    centre = np.array([pose.x_m, pose.y_m, pose.z_m + camera.mount_height_m]) + (
-        camera.mount_x_m + 0.4 * kind.box_m[0] - 2.0) * forward
+    centre = particle_box_centre(kind, pose, camera)
     ego = world_to_ego(particle_positions(base, kind, t_s, centre), pose)
-    rel_v = np.array([-ego_speed_mps, 0.0, -kind.fall_mps])
+    rel_v = particle_velocity_ego(kind, ego_speed_mps)
     proj = camera.ego_to_pixel(ego)
     # keep particles whose image (streak end or start) can fall inside the image
     start = camera.ego_to_pixel(ego - rel_v * kind.streak_s) if kind.streak_s > 0.0 else proj
@@ -355,15 +385,19 @@ def apply_windscreen_drops(radiance: np.ndarray, centres: np.ndarray, radii: np.
     if len(radii) == 0:
         return radiance
     h, w = radiance.shape
-    blurred = gaussian_blur(radiance, 0.012 * w) * np.float32(1.15)
-    yy, xx = np.mgrid[0:h, 0:w]
+    blurred = gaussian_blur(radiance, 0.012 * w)
     mask = np.zeros((h, w), np.float32)
     for (u, v), r in zip(centres, radii, strict=True):
         u0, u1 = max(0, int(u - r - 2)), min(w, int(u + r + 3))
         v0, v1 = max(0, int(v - r - 2)), min(h, int(v + r + 3))
         if u0 >= u1 or v0 >= v1:
             continue
-        d = np.hypot(xx[v0:v1, u0:u1] - u, yy[v0:v1, u0:u1] - v)
+        d = np.hypot(np.arange(u0, u1)[None, :] - u, np.arange(v0, v1)[:, None] - v)
         disc = np.clip(r + 1.0 - d, 0.0, 1.0).astype(np.float32)
         np.maximum(mask[v0:v1, u0:u1], disc, out=mask[v0:v1, u0:u1])
-    return radiance * (np.float32(1.0) - mask) + blurred * mask
+    # only the pixels under a drop change (elsewhere the blend is radiance * 1 + blurred * 0, exactly radiance)
+    out = radiance.copy()
+    inside = np.flatnonzero(mask)
+    m = mask.ravel()[inside]
+    out.ravel()[inside] = radiance.ravel()[inside] * (np.float32(1.0) - m) + blurred.ravel()[inside] * np.float32(1.15) * m
+    return out

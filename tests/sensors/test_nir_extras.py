@@ -37,6 +37,29 @@ def test_drops_blur_only_inside_their_discs():
     assert out[inside].std() < 0.5 * image[inside].std()
 
 
+def _drops_full_frame(radiance, centres, radii):
+    """The whole-image blend (every pixel computed), the reference for apply_windscreen_drops."""
+    h, w = radiance.shape
+    blurred = nw.gaussian_blur(radiance, 0.012 * w) * np.float32(1.15)
+    yy, xx = np.mgrid[0:h, 0:w]
+    mask = np.zeros((h, w), np.float32)
+    for (u, v), r in zip(centres, radii, strict=True):
+        disc = np.clip(r + 1.0 - np.hypot(xx - u, yy - v), 0.0, 1.0).astype(np.float32)
+        np.maximum(mask, disc, out=mask)
+    return radiance * (np.float32(1.0) - mask) + blurred * mask
+
+
+def test_drops_equal_the_whole_image_blend_bit_for_bit():
+    rng = np.random.default_rng(1)
+    image = (rng.random((240, 320)) ** 4 * 30.0).astype(np.float32)
+    centres, radii = nw.windscreen_drops(_stream, 1.1, 1.0, image.shape)
+    centres = np.vstack([centres, [[-3.0, 5.0], [318.0, 238.0]]])  # and two over the image border
+    radii = np.append(radii, [6.0, 9.0])
+    out = nw.apply_windscreen_drops(image, centres, radii)
+    assert out.dtype == np.float32 and len(radii) > 20
+    assert out.tobytes() == _drops_full_frame(image, centres, radii).tobytes()
+
+
 def test_tail_lamps_only_on_vehicles_driving_away():
     kind = np.array([0, 0, 2, 3])  # car away, car oncoming, pedestrian, cyclist away
     poses = np.array([[20.0, 0.0, 0.0, 0.0], [40.0, 3.0, 0.0, np.pi], [10.0, -5.0, 0.0, 0.0], [30.0, -4.0, 0.0, 0.0]])

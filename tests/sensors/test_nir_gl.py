@@ -24,7 +24,9 @@ from tests.sensors.test_nir import CAMERA, SCENE
 REPO = Path(__file__).resolve().parents[2]
 FRAMES = (5, 60, 100)
 VARIANTS = {"clear": {}, "wet_rain": {"wetness": 1.0, "rain": 1.0}, "cover": {"snow_cover": 0.6},
-            "fog": {"fog_density_per_m": 0.03}}
+            "fog": {"fog_density_per_m": 0.03}, "snowfall": {"snow": 0.9}}
+#: variants whose GL particle and fog passes are compared with numpy before the sensor (luminance)
+LAYER_VARIANTS = ("clear", "wet_rain", "fog", "snowfall")
 
 CHILD = textwrap.dedent(
     """
@@ -56,6 +58,8 @@ CHILD = textwrap.dedent(
                     nir, label, depth = nr.render(f)
                     key = f"{{name}}{{suffix}}_{{shading}}_{{f}}"
                     out.update({{"nir_" + key: nir, "label_" + key: label, "depth_" + key: depth}})
+                    if name in {layer_variants!r}:
+                        out["radiance_" + key] = nr.render_layers(f).radiance
                 del nr
                 gc.collect()  # a collected renderer's GL objects are freed on the next use of the context
     out["orphans_left"] = np.array(len(getattr(renderer, nir_gl._ORPHANS, [])))
@@ -70,11 +74,9 @@ CHILD = textwrap.dedent(
 )
 
 
-@pytest.fixture(scope="module")
-def rendered(tmp_path_factory: pytest.TempPathFactory) -> dict:
-    out = tmp_path_factory.mktemp("nir_gl") / "render.npz"
-    source = CHILD.format(camera={f: getattr(CAMERA, f) for f in CAMERA.__dataclass_fields__}, variants=VARIANTS,
-                          scene=SCENE, frames=FRAMES)
+def _render_in_child(out: Path, variants: dict, frames: tuple[int, ...]) -> dict:
+    source = CHILD.format(camera={f: getattr(CAMERA, f) for f in CAMERA.__dataclass_fields__}, variants=variants,
+                          scene=SCENE, frames=frames, layer_variants=LAYER_VARIANTS)
     env = {k: v for k, v in os.environ.items() if k != "PYOPENGL_PLATFORM"}
     env["PYTHONPATH"] = os.pathsep.join([str(REPO), *filter(None, [env.get("PYTHONPATH")])])
     result = subprocess.run([sys.executable, "-c", source, str(out)], cwd=REPO, env=env, capture_output=True,
@@ -82,6 +84,20 @@ def rendered(tmp_path_factory: pytest.TempPathFactory) -> dict:
     assert result.returncode == 0, result.stderr[-3000:]
     with np.load(out) as data:
         return {key: data[key] for key in data.files}
+
+
+@pytest.fixture(scope="module")
+def rendered(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    return _render_in_child(tmp_path_factory.mktemp("nir_gl") / "render.npz", VARIANTS, FRAMES)
+
+
+def test_gl_particles_are_deterministic_across_processes(rendered: dict, tmp_path: Path) -> None:
+    # a second process rendering only one frame of the particle weathers: byte-identical outputs
+    f = FRAMES[1]
+    other = _render_in_child(tmp_path / "again.npz", {k: VARIANTS[k] for k in ("wet_rain", "snowfall")}, (f,))
+    for case in ("wet_rain", "snowfall"):
+        for key in ("nir", "label", "depth", "radiance"):
+            assert rendered[f"{key}_{case}_gl_{f}"].tobytes() == other[f"{key}_{case}_gl_{f}"].tobytes(), (case, key)
 
 
 def _cases() -> list[str]:
@@ -100,6 +116,28 @@ def test_gl_shading_matches_the_numpy_path(rendered: dict, case: str) -> None:
     ddn = np.concatenate([d.ravel() for d in ddn])
     assert ddn.mean() <= 0.5, (case, ddn.mean())
     assert np.percentile(ddn, 99.9) <= 3, (case, np.percentile(ddn, 99.9))
+
+
+@pytest.mark.parametrize("case", LAYER_VARIANTS)
+def test_gl_particles_and_fog_veil_match_numpy_in_luminance(rendered: dict, case: str) -> None:
+    # before the sensor's noise and quantization: the GL particle and fog passes compute the numpy
+    # formulas in float32 (a particle landing on the neighbouring pixel is the rare exception)
+    for f in FRAMES:
+        a, b = rendered[f"radiance_{case}_gl_{f}"], rendered[f"radiance_{case}_numpy_{f}"]
+        close = np.abs(a - b) <= 1e-3 * np.abs(b) + 1e-4
+        assert close.mean() >= 0.995, (case, f, close.mean())
+        assert abs(float(a.sum()) - float(b.sum())) <= 0.01 * float(b.sum()), (case, f)
+
+
+def test_gl_snowflakes_match_the_numpy_ones(rendered: dict) -> None:
+    # the flakes' own light (snowfall minus the clear frame): present, and where and how bright numpy draws it
+    for f in FRAMES:
+        flakes = {p: rendered[f"radiance_snowfall_{p}_{f}"] - rendered[f"radiance_clear_{p}_{f}"] for p in ("gl", "numpy")}
+        lit = {p: flakes[p] > 0.05 for p in flakes}
+        assert lit["numpy"].sum() >= 20, f
+        assert (lit["gl"] != lit["numpy"]).sum() <= max(2, 0.02 * lit["numpy"].sum()), f
+        both = lit["gl"] & lit["numpy"]
+        np.testing.assert_allclose(flakes["gl"][both], flakes["numpy"][both], rtol=2e-3, atol=1e-3)
 
 
 def test_a_changed_look_changes_the_gl_image(rendered: dict) -> None:
