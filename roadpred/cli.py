@@ -16,6 +16,7 @@ from pathlib import Path
 
 from roadpred import __version__
 from roadpred.errors import RoadpredError, Terminated, check_path_name, describe_os_error, one_line
+from roadpred.resources import resolve_named, scenes_dir
 
 #: the five evaluation sequences of the paper, as shipped scene files
 SEQUENCES = ("A_regular", "B_wet", "C_rain", "D_snow", "E_bad_markings")
@@ -63,12 +64,12 @@ def build_parser() -> argparse.ArgumentParser:
         "an overlay. With several scenes, each goes to DIR/<scene name>/ and DIR/contact_sheet.png shows them "
         "side by side.",
     )
-    p.add_argument("--scene", action="append", type=Path, metavar="TOML", default=[],
-                   help="scene file (repeatable), e.g. scenes/A_regular.toml")
+    p.add_argument("--scene", action="append", type=Path, metavar="TOML|NAME", default=[],
+                   help="scene file or shipped scene name (repeatable), e.g. scenes/A_regular.toml or A_regular")
     p.add_argument("--all-sequences", action="store_true",
                    help=f"all five evaluation sequences {', '.join(SEQUENCES)} from --scenes-dir")
-    p.add_argument("--scenes-dir", type=Path, default=Path("scenes"), metavar="DIR",
-                   help="where --all-sequences finds the scene files (default: scenes)")
+    p.add_argument("--scenes-dir", type=Path, default=None, metavar="DIR",
+                   help="where --all-sequences finds the scene files (default: the shipped scenes)")
     p.add_argument("--seed", type=_seed, default=None, help="override the scene's seed")
     p.add_argument("--frame-ids", type=_frame_ids, default=(0, 100, 200), metavar="I,J,...",
                    help="camera frames to mark and report (default: 0,100,200)")
@@ -85,19 +86,23 @@ def build_parser() -> argparse.ArgumentParser:
         "mix (sequences drawn from it). Interrupted runs continue with --resume; corrupted files are detected "
         "by their checksums and regenerated. Output does not depend on --workers.",
     )
-    g.add_argument("--scene", type=Path, required=True, metavar="FILE", help="scene or training-mix TOML file")
+    g.add_argument("--scene", type=Path, required=True, metavar="FILE|NAME",
+                   help="scene or training-mix TOML file, or a shipped one by name (A_regular ... E_bad_markings, "
+                   "train_mix)")
     g.add_argument("--frames", type=int, required=True, metavar="N", help="number of frames to export")
     g.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder (empty, or this data set)")
     g.add_argument("--seed", type=_seed, default=None,
                    help="scene: override its seed; mix: seed of the draw of sequences (default: the mix's seed_min)")
     g.add_argument("--workers", type=int, default=1, metavar="K", help="parallel render workers (default 1)")
     g.add_argument("--backend", default=None, metavar="sequential|processes|ray",
-                   help="where the render tasks run (default: sequential with 1 worker, else processes)")
+                   help="task backend: where the render tasks run (default: sequential with 1 worker, else "
+                   "processes); the GL backend is --gl")
     g.add_argument("--address", default=None, metavar="ADDR",
                    help="ray: join this cluster (its nodes must see --out); default: a local instance")
     g.add_argument("--frames-per-sequence", type=int, default=50, metavar="M",
                    help="mix only: frames taken from each drawn sequence, spread over its drive (default 50)")
     g.add_argument("--resume", action="store_true", help="continue (or verify and repair) a data set in DIR")
+    g.add_argument("--gl", choices=("egl", "osmesa"), default="egl", help="GL backend of the renderer (default egl)")
     g.set_defaults(func=_cmd_generate)
 
     # train / evaluate: their parsers live with the code (torch loads only when they run)
@@ -110,6 +115,8 @@ def build_parser() -> argparse.ArgumentParser:
          "each regression)"),
         ("budget", "roadpred.bench.budget", "error budget of a bench/error_budget.toml run: each error source's "
          "share of each method's error"),
+        ("run", "roadpred.run", "the pipeline on a recorded data set: per-frame courses (JSON Lines) and, where "
+         "the records carry the truth, the bench's figures"),
         ("export-lanes", "roadpred.dataset.openlane", "a data set's lanes and the lane baseline's detections in "
          "OpenLane's format, for its official 3D lane evaluator"),
     ):
@@ -125,11 +132,10 @@ DELEGATED: dict[str, str] = {}
 def _cmd_generate(args: argparse.Namespace) -> int:
     from roadpred.dataset.generate import generate
 
-    if not args.scene.is_file():
-        raise RoadpredError(f"--scene {args.scene}: no such file")
-    manifest = generate(args.scene, args.frames, args.out, seed=args.seed, workers=args.workers,
+    scene = resolve_named(args.scene, "scene", "scenes", "--scene")
+    manifest = generate(scene, args.frames, args.out, seed=args.seed, workers=args.workers,
                         resume=args.resume, frames_per_sequence=args.frames_per_sequence,
-                        parallel=args.backend, address=args.address)
+                        parallel=args.backend, address=args.address, backend=args.gl)
     print(f"{args.out}: {manifest['frame_count']} frames, {len(manifest['files'])} files, "
           f"{len(manifest['sequences'])} sequence(s)")
     return 0
@@ -143,9 +149,10 @@ def _cmd_preview(args: argparse.Namespace) -> int:
     from roadpred.world.plot import plot_world
     from roadpred.world.world import build_world
 
-    paths = list(args.scene)
+    paths = [resolve_named(p, "scene", "scenes", "--scene") for p in args.scene]
     if args.all_sequences:
-        paths += [args.scenes_dir / f"{name}.toml" for name in SEQUENCES]
+        folder = scenes_dir() if args.scenes_dir is None else args.scenes_dir
+        paths += [folder / f"{name}.toml" for name in SEQUENCES]
     if not paths:
         raise RoadpredError("preview: give --scene TOML (repeatable) or --all-sequences")
     scenes = [load_scene(p) for p in paths]  # validate every file before building anything

@@ -57,6 +57,7 @@ import numpy as np
 from gymnasium import logger, spaces
 
 from roadpred.errors import PATH_NAME_PATTERN, ConfigError
+from roadpred.resources import scenes_dir
 from roadpred.rng import component_seeds
 from roadpred.scene import SceneConfig, load_scene
 from roadpred.sensors.gnss import fix_position, simulate_gnss
@@ -75,7 +76,7 @@ ENV_ID = "roadpred/RuralNight-v0"
 #: twice the longest shipped drive; the environment itself truncates when the recorded traffic ends
 MAX_EPISODE_STEPS = 1000
 #: the shipped scene files, found by name (``options={"scene": "D_snow"}``)
-SCENES_DIR = Path(__file__).resolve().parents[1] / "scenes"
+SCENES_DIR = scenes_dir()
 #: readings past the recorded drive (an episode's last step may run beyond it) [s]
 _MARGIN_S = 2.0
 

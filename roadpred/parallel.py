@@ -444,7 +444,7 @@ def _run_ray(fn, tasks, done, workers, address, threads, max_tasks) -> None:
     try:
         import ray
     except ImportError:
-        raise RoadpredError("--backend ray: Ray is not installed (it comes with `make`; pip install ray)") from None
+        raise RoadpredError("--backend ray: Ray is not installed (an extra: pip install 'roadpred[ray]'; `make setup` has it)") from None
     import logging
 
     started = False

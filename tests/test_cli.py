@@ -100,3 +100,36 @@ def test_every_command_explains_itself():
     for name in sub.choices:
         r = _run(name, "--help")
         assert r.returncode == 0 and len(r.stdout) > 200, name
+
+
+def test_python_dash_m_roadpred_is_the_cli(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "roadpred", "gate", str(tmp_path / "r.json"), str(tmp_path / "b.json")],
+                       cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and r.stderr.startswith("roadpred: error: ") and r.stderr.count("\n") == 1
+    r = subprocess.run([sys.executable, "-m", "roadpred", "--help"], cwd=tmp_path, capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0 and all(c in r.stdout for c in ("run", "gate", "bench", "export-lanes"))
+
+
+def test_gl_flag_means_the_gl_backend_everywhere_and_backend_is_its_old_alias_in_bench():
+    from roadpred.bench.runner import build_parser as bench_parser
+    from roadpred.bench.sweep import build_parser as sweep_parser
+
+    assert bench_parser().parse_args(["--gl", "osmesa"]).backend == "osmesa"
+    assert bench_parser().parse_args(["--backend", "osmesa"]).backend == "osmesa"  # deprecated spelling
+    assert sweep_parser().parse_args(["weather", "--gl", "osmesa"]).gl == "osmesa"
+    gen = build_parser().parse_args(["generate", "--scene", "A_regular", "--frames", "1", "--out", "x", "--gl", "osmesa"])
+    assert gen.gl == "osmesa" and gen.backend is None  # --backend there: the task backend
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["bench", "--suite", "no_such_suite"], "--suite no_such_suite: no such file, nor a shipped suite"),
+    (["sweep", "no_such_sweep"], "sweep no_such_sweep: no such file, nor a shipped sweep"),
+    (["generate", "--scene", "B_dry", "--frames", "1", "--out", "X"], "--scene B_dry: no such file, nor a shipped scene"),
+])
+def test_shipped_names_and_one_error_prefix(args, needle, tmp_path, capsys):
+    args = [a if a != "X" else str(tmp_path / "out") for a in args]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"roadpred: error: {needle}") and err.count("\n") == 1
+    assert "A_regular" in err or "quick" in err or "weather" in err  # the shipped names are listed

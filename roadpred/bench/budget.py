@@ -159,7 +159,8 @@ def write_budget(run_dir: Path) -> dict:
     if not isinstance(results, dict):
         raise RoadpredError(f"{path}: not a bench results document")
     doc = budget(results)
-    write_json_atomic(Path(run_dir) / "budget.json", doc)
+    # resolved: the checkout's reports/error_budget/budget.json links to the shipped copy the report reads
+    write_json_atomic((Path(run_dir) / "budget.json").resolve(), doc)
     write_bytes_atomic(Path(run_dir) / "budget.md", budget_markdown(doc).encode("utf-8"))
     write_bytes_atomic(Path(run_dir) / "figures" / "budget.png", budget_figure(doc))
     return doc
@@ -173,6 +174,6 @@ def main(argv: list[str] | None = None) -> int:
     try:
         write_budget(args.run)
     except RoadpredError as exc:
-        sys.stderr.write(f"roadpred budget: error: {exc}\n")
+        sys.stderr.write(f"roadpred: error: {exc}\n")
         return 2
     return 0

@@ -187,7 +187,8 @@ def main(argv=None) -> int:
         if args.write_baseline:
             from roadpred.io import write_json_atomic
 
-            write_json_atomic(args.baseline, make_baseline(results))
+            # resolved: a checkout's bench/baseline_tiny.json links to the shipped file, which is updated
+            write_json_atomic(Path(args.baseline).resolve(), make_baseline(results))
             return 0
         regressions = check(results, load_baseline(args.baseline))
     except RoadpredError as exc:

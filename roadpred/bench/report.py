@@ -22,6 +22,7 @@ import numpy as np
 
 from roadpred.bench.ar import OVERLAY_PREFERENCE, ar_overlay, colour_of
 from roadpred.io import write_bytes_atomic
+from roadpred.resources import data_path
 
 #: the paper's Table II (real data): mean lateral error at 0-30 m [m], and lane-based failure rates
 PAPER_ERROR_0_30_M = {
@@ -300,7 +301,7 @@ def _write_png(path: Path, image: np.ndarray) -> None:
 def _budget(out: Path) -> dict | None:
     """The error budget to explain gaps with: the run's own ``budget.json``, else the committed one."""
     for path in (out / "budget.json",
-                 Path(__file__).resolve().parents[2] / "reports" / "error_budget" / "budget.json"):
+                 data_path("reports/error_budget/budget.json")):
         doc = _read(path.parent, path.name)
         if isinstance(doc, dict) and "share" in doc:
             return doc
@@ -338,7 +339,7 @@ def write_report(out: Path | str) -> Path:
           "", "| criterion | result | detail |", "| --- | --- | --- |",
           *[f"| {c} | {r} | {d} |" for c, r, d in checks],
           ""]
-    misses = Path(__file__).resolve().parents[2] / "bench" / "pattern_misses.md"
+    misses = data_path("bench/pattern_misses.md")
     if any(r == "MISS" for _, r, _ in checks) and misses.is_file():
         md += ["#### Why the misses", "",
                "The analysis written for the committed reference run (`reports/quick/`, "
@@ -374,7 +375,7 @@ def write_report(out: Path | str) -> Path:
         _write_png(out / "figures" / "contact_sheet.png", overlay_sheet([(k, ar) for k, _, ar in shown]))
         md += ["All sequences side by side: ![contact sheet](figures/contact_sheet.png)", ""]
         md += [f"**{key}** (frame {frame})\n\n![AR {key}](figures/ar_{key}.png)\n" for key, frame, _ in shown]
-    changes = Path(__file__).resolve().parents[2] / "bench" / "scene_changes.md"
+    changes = data_path("bench/scene_changes.md")
     if changes.is_file():
         md += ["## Changes to the scenes and sensor models", "", changes.read_text(encoding="utf-8").strip(), ""]
     md += ["## Run", "", "Config:", "", "```json", json.dumps(config, indent=2, sort_keys=True), "```", "",

@@ -45,6 +45,7 @@ from roadpred.bench.plugins import check_spec, is_plugin, load_method
 from roadpred.errors import PATH_NAME_PATTERN, PATH_NAME_RULE, ConfigError, RoadpredError
 from roadpred.io import unwritable_reason
 from roadpred.pipeline import CNN_INFERENCE, parse_variant
+from roadpred.resources import shipped_fallback
 from roadpred.scene import read_toml
 
 BUILTIN_VARIANTS = ("no_optical_map", "labels", "lane_based", "cnn:<model file or topology>",
@@ -268,11 +269,12 @@ def load_suite(path: str | Path) -> Suite:
 
 # --------------------------------------------------------------------------------------- preflight
 def model_path(variant: str, model_override: Path | None = None, models_dir: Path = Path("models")) -> Path:
-    """The model file of a ``cnn:`` variant: the override, ``models/<topology>.pt``, or the named file."""
+    """The model file of a ``cnn:`` variant: the override, ``models/<topology>.pt``, or the named file
+    (relative to the working folder, else the shipped file of that path: ``models/default.pt``)."""
     _, arg = parse_variant(variant)
     if model_override is not None:
         return Path(model_override)
-    return models_dir / f"{arg}.pt" if _TOPOLOGY.match(arg or "") else Path(arg)
+    return models_dir / f"{arg}.pt" if _TOPOLOGY.match(arg or "") else shipped_fallback(arg)
 
 
 def load_models(suite: Suite, model_override: Path | None = None) -> dict:
