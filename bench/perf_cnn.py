@@ -21,6 +21,16 @@ default) with random weights (seed 0; timing does not depend on their values):
   in the same run (median of 5 products of 2048 x 2048 matrices with the same thread count).
 
 Targets (issue 6): measured speed-up >= half the MAC ratio, and dense time <= 2x the floor.
+
+``--settings FRAMES_DIR`` instead measures the inference settings of one model file (``--model``,
+default models/default.pt) on the NIR frames of a data set (``FRAMES_DIR/images/*_nir.png``, resized
+to the model's input size), issue 22: dense vs strided, torch threads 1 vs 2, channels_last vs
+contiguous weights, float32 vs bfloat16 autocast, batches of B = 1, 2, 4 frames. Each setting's
+median ms/frame (settings timed round-robin, so a change of the machine's load hits all alike) is
+put beside its FLOP floor (``2 * MACs`` of its mode over the float32 matmul rate) and the ratio; its
+class maps on all frames are compared with the float32 / contiguous / 2-thread / B = 1 maps of the
+same mode (pixels that differ; MCC of the setting's map against the reference map); the results
+are in ``reports/perf/cnn_settings.md``.
 """
 
 from __future__ import annotations
@@ -42,6 +52,7 @@ from roadpred.perception.network import build_network, extract_patches, normaliz
 from roadpred.perception.strided import strided_logits
 
 DEFAULT_TOPOLOGIES = ("topo-1-1-16", "topo-3-3-32", "topo-4-3-32")
+CPU = torch.device("cpu")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -55,6 +66,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--markdown", type=Path, default=None, help="also write the report here (appends "
                         "if --append)")
     parser.add_argument("--append", action="store_true", help="append to --markdown instead of replacing it")
+    parser.add_argument("--settings", type=Path, default=None, metavar="FRAMES_DIR",
+                        help="instead: measure the inference settings of --model on the frames in "
+                        "FRAMES_DIR/images; --markdown gets the table")
+    parser.add_argument("--model", type=Path, default=None, help="--settings: model file (default the shipped one)")
+    parser.add_argument("--max-frames", type=int, default=20, help="--settings: frames compared (default 20)")
+    parser.add_argument("--no-bf16", action="store_true", help="--settings: leave out the bfloat16 rows")
     parser.add_argument("--strided-cost", type=Path, default=None, metavar="DIR",
                         help="instead of timing: compare DIR/eval_<set>.json (dense) with DIR/strided_eval_<set>.json "
                         "(`roadpred evaluate --strided`) and write DIR/strided_cost.{json,md}")
@@ -92,38 +109,51 @@ def strided_cost(folder: Path) -> str:
     return text
 
 
-def _timed(fn) -> float:
+def _sync(device: torch.device) -> None:
+    """Wait for the device's queued work (CUDA runs asynchronously; a no-op on the CPU)."""
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def _timed(fn, device: torch.device = CPU) -> float:
+    _sync(device)
     start = time.perf_counter()
     fn()
+    _sync(device)
     return time.perf_counter() - start
 
 
-def matmul_gflops(n: int = 2048, repeats: int = 5) -> float:
-    """Measured float32 matmul throughput [GFLOP/s] (``2 n**3`` FLOPs per product, median run)."""
+def matmul_gflops(n: int = 2048, repeats: int = 5, device: torch.device = CPU) -> float:
+    """Measured float32 matmul throughput [GFLOP/s] (``2 n**3`` FLOPs per product, median run) on ``device``."""
     gen = torch.Generator().manual_seed(2)
-    a, b = torch.randn(n, n, generator=gen), torch.randn(n, n, generator=gen)
+    a, b = torch.randn(n, n, generator=gen).to(device), torch.randn(n, n, generator=gen).to(device)
     a @ b  # warm-up
-    seconds = statistics.median(_timed(lambda: a @ b) for _ in range(repeats))
+    seconds = statistics.median(_timed(lambda: a @ b, device) for _ in range(repeats))
     return 2.0 * n**3 / seconds / 1e9
 
 
-def bench_topology(name: str, height: int, width: int, repeats: int, patch_pixels: int, gflops: float) -> dict:
-    """Timings [ms/frame], MAC counts and the two targets of one topology."""
-    net = build_network(name, generator=0)
+def bench_topology(name: str, height: int, width: int, repeats: int, patch_pixels: int, gflops: float,
+                   device: torch.device = CPU) -> dict:
+    """Timings [ms/frame] on ``device``, MAC counts and the two targets of one topology."""
+    net = build_network(name, generator=0).to(device)
     gen = torch.Generator().manual_seed(1)
-    image = torch.rand((1, 1, height, width), generator=gen)
-    rows = torch.randint(0, height, (patch_pixels,), generator=gen)
-    cols = torch.randint(0, width, (patch_pixels,), generator=gen)
+    image = torch.rand((1, 1, height, width), generator=gen).to(device)
+    rows = torch.randint(0, height, (patch_pixels,), generator=gen).to(device)
+    cols = torch.randint(0, width, (patch_pixels,), generator=gen).to(device)
     batch = torch.zeros_like(rows)
     size = net.topology.patch_size
+
+    def timed(fn) -> float:
+        return _timed(fn, device)
+
     with torch.inference_mode():
         dense_logits(net, image)  # warm-up
-        dense_s = statistics.median(_timed(lambda: dense_logits(net, image)) for _ in range(repeats))
+        dense_s = statistics.median(timed(lambda: dense_logits(net, image)) for _ in range(repeats))
         strided_logits(net, image)
-        strided_s = statistics.median(_timed(lambda: strided_logits(net, image)) for _ in range(repeats))
+        strided_s = statistics.median(timed(lambda: strided_logits(net, image)) for _ in range(repeats))
 
         padded: list[torch.Tensor] = []
-        pre_s = _timed(lambda: padded.extend(pad_levels(normalized_pyramid(image, net.topology.n_levels), size)))
+        pre_s = timed(lambda: padded.extend(pad_levels(normalized_pyramid(image, net.topology.n_levels), size)))
 
         def run_patches() -> None:
             for i in range(0, patch_pixels, 256):
@@ -131,7 +161,7 @@ def bench_topology(name: str, height: int, width: int, repeats: int, patch_pixel
                 net(extract_patches(padded, batch[sl], rows[sl], cols[sl], size))
 
         run_patches()  # warm-up
-        patch_s = _timed(run_patches)
+        patch_s = timed(run_patches)
     patch_frame_s = pre_s + patch_s * (height * width) / patch_pixels
     macs_dense = dense_macs(name, height, width)
     macs_patch = height * width * patch_macs(name)
@@ -162,10 +192,145 @@ def report(results: list[dict], header: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+# --- inference settings of one model (--settings) -------------------------------------------------
+
+SETTINGS = (  # name, mode, threads, channels_last, bfloat16, batch; the first of each mode is its reference
+    ("dense", "dense", 2, False, False, 1),
+    ("dense, 1 thread", "dense", 1, False, False, 1),
+    ("dense, channels_last", "dense", 2, True, False, 1),
+    ("dense, 1 thread, channels_last", "dense", 1, True, False, 1),
+    ("dense, bfloat16 autocast", "dense", 2, False, True, 1),
+    ("dense, 1 thread, bfloat16 autocast", "dense", 1, False, True, 1),
+    ("dense, B=2", "dense", 2, False, False, 2),
+    ("dense, B=4", "dense", 2, False, False, 4),
+    ("dense, 1 thread, B=2", "dense", 1, False, False, 2),
+    ("dense, 1 thread, B=4", "dense", 1, False, False, 4),
+    ("strided", "strided", 2, False, False, 1),
+    ("strided, 1 thread", "strided", 1, False, False, 1),
+    ("strided, channels_last", "strided", 2, True, False, 1),
+    ("strided, 1 thread, channels_last", "strided", 1, True, False, 1),
+    ("strided, bfloat16 autocast", "strided", 2, False, True, 1),
+    ("strided, 1 thread, bfloat16 autocast", "strided", 1, False, True, 1),
+    ("strided, B=2", "strided", 2, False, False, 2),
+    ("strided, B=4", "strided", 2, False, False, 4),
+    ("strided, 1 thread, B=2", "strided", 1, False, False, 2),
+    ("strided, 1 thread, B=4", "strided", 1, False, False, 4),
+)
+
+
+def load_frames(folder: Path, max_frames: int) -> list:
+    """Up to ``max_frames`` NIR frames (H, W) uint8 of a data set, evenly spaced over its images."""
+    import cv2
+
+    paths = sorted((folder / "images").glob("*_nir.png"))
+    if not paths:
+        raise SystemExit(f"--settings {folder}: no images/*_nir.png there (a `roadpred generate` folder)")
+    picks = sorted({round(i * len(paths) / max_frames) for i in range(min(max_frames, len(paths)))})
+    return [cv2.imread(str(paths[i]), cv2.IMREAD_GRAYSCALE) for i in picks]
+
+
+def _class_maps(nets: dict, x, setting: tuple, batch: int | None = None):
+    """Class maps (N, h, w) uint8 of prepared frames ``x`` (N, 1, h, w) under one setting."""
+    from contextlib import nullcontext
+
+    from roadpred.perception.inference import frame_batch_logits
+
+    _, mode, threads, channels_last, bf16, b = setting
+    b = b if batch is None else batch
+    torch.set_num_threads(threads)
+    net = nets["channels_last" if channels_last else "contiguous"]
+    out = []
+    for i in range(0, x.shape[0], b):
+        chunk = x[i : i + b]
+        if channels_last:
+            chunk = chunk.contiguous(memory_format=torch.channels_last)
+        with torch.autocast("cpu", dtype=torch.bfloat16) if bf16 else nullcontext():
+            logits = frame_batch_logits(net, chunk, mode)
+        out.append(logits.float().argmax(1).to(torch.uint8))
+    return torch.cat(out).numpy()
+
+
+def _agreement(pred, ref) -> tuple[int, float]:
+    """Pixels that differ and the multi-class MCC of ``pred`` against ``ref`` (both (N, h, w) uint8)."""
+    from roadpred.perception.metrics import confusion_matrix, mcc
+
+    return int((pred != ref).sum()), float(mcc(confusion_matrix(ref, pred)))
+
+
+def run_settings(folder: Path, *, model_path: Path | None, max_frames: int, repeats: int,
+                 bf16: bool = True) -> str:
+    """Time every entry of :data:`SETTINGS` against its floor and compare its class maps (Markdown).
+
+    ``bf16=False`` leaves out the bfloat16 rows (on a CPU without bfloat16 instructions they take
+    most of the run's time).
+    """
+    settings = [s for s in SETTINGS if bf16 or not s[4]]
+    import copy
+    import datetime
+
+    from roadpred.perception.inference import prepare_batch
+    from roadpred.perception.modelfile import load_model
+
+    model = load_model(model_path)
+    frames = load_frames(folder, max_frames)
+    x = prepare_batch(model, frames)
+    width, height = model.input_size
+    nets = {"contiguous": model.net,
+            "channels_last": copy.deepcopy(model.net).to(memory_format=torch.channels_last)}
+    start_threads = torch.get_num_threads()
+    torch.set_num_threads(2)
+    gflops = matmul_gflops()
+    load_before = os.getloadavg()[0]
+    timing_batch = x[:4]
+    for setting in settings:  # warm-up
+        _class_maps(nets, timing_batch[: setting[5]], setting)
+    times: dict[str, list[float]] = {s[0]: [] for s in settings}
+    for _ in range(repeats):  # round-robin: load changes hit every setting alike
+        for setting in settings:
+            b = setting[5]
+            seconds = _timed(lambda s=setting, b=b: _class_maps(nets, timing_batch[:b], s))
+            times[setting[0]].append(seconds / b)
+    refs = {mode: _class_maps(nets, x, ("ref", mode, 2, False, False, 1)) for mode in ("dense", "strided")}
+    torch.set_num_threads(2)
+    gflops_after = matmul_gflops()
+    torch.set_num_threads(start_threads)
+    macs = {"dense": dense_macs(model.name, height, width), "strided": strided_macs(model.name, height, width)}
+    rows = []
+    for setting in settings:
+        name, mode = setting[0], setting[1]
+        pred = refs[mode] if setting[2:] == (2, False, False, 1) else _class_maps(nets, x, setting)
+        changed, agreement = _agreement(pred, refs[mode])
+        ms = 1e3 * statistics.median(times[name])
+        floor_ms = 2e3 * macs[mode] / (gflops * 1e9)
+        rows.append(f"| {name} | {ms:.0f} | {macs[mode] / 1e9:.2f} | {floor_ms:.0f} | {ms / floor_ms:.2f} | "
+                    f"{changed} | {agreement:.4f} |")
+    stamp = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
+    header = (f"### {model.name} ({model_path or 'models/default.pt'}), {width}x{height}, {len(frames)} frames of "
+              f"{folder}, {stamp}\n\ntorch {torch.__version__}, {platform.processor() or platform.machine()}, "
+              f"{os.cpu_count()} CPUs; matmul (float32, 2048^2, 2 threads) {gflops:.0f} GFLOP/s before, "
+              f"{gflops_after:.0f} after (floor from the first); load average {load_before:.2f} at start, "
+              f"{os.getloadavg()[0]:.2f} at end (a shared machine). Timed on the first 4 frames, median of "
+              f"{repeats} round-robin runs after a warm-up; class maps compared on all {len(frames)} frames "
+              f"({x.shape[0] * width * height} pixels) with the float32 / contiguous / 2-thread / B=1 maps "
+              "of the same mode.")
+    titles = ["setting", "ms/frame", "GMAC/frame", "floor ms", "time / floor", "pixels changed",
+              "MCC vs reference"]
+    lines = [header, "", "| " + " | ".join(titles) + " |", "|" + "|".join(" --- " for _ in titles) + "|", *rows]
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.strided_cost is not None:
         print(strided_cost(args.strided_cost), end="")
+        return 0
+    if args.settings is not None:
+        text = run_settings(args.settings, model_path=args.model, max_frames=args.max_frames, repeats=args.repeats,
+                            bf16=not args.no_bf16)
+        print(text, end="")
+        if args.markdown is not None:
+            args.markdown.parent.mkdir(parents=True, exist_ok=True)
+            args.markdown.write_text(text, encoding="utf-8")
         return 0
     if args.threads is not None:
         torch.set_num_threads(args.threads)

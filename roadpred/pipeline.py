@@ -77,6 +77,7 @@ from roadpred.fusion.tracking import BorderTracker
 from roadpred.localization.digital_map import RoadMeta
 from roadpred.localization.localizer import LocalizationFrame, LocalizerConfig
 from roadpred.localization.streaming import StreamingLocalizer
+from roadpred.perception.device import check_device_spec
 from roadpred.perception.segmentation import borders_to_ground, segment_road
 from roadpred.recording import FrameInput, SequenceInfo
 from roadpred.road_course import (  # noqa: F401 - re-exported: the pipeline's output
@@ -149,6 +150,13 @@ class PipelineConfig:
         Border points farther ahead are not used.
     central_fraction, obstacle_margin_px
         Segmentation parameters (:func:`~roadpred.perception.segmentation.segment_road`).
+    side_margin_px : int >= 0, optional
+        Border pixels this near the class map's left or right side are dropped
+        (:func:`~roadpred.perception.segmentation.segment_road`). None (default): half the CNN's
+        finest-level patch for ``cnn`` (its class map there comes from padded patches: measured on A
+        and on a reseeded E, its left-border points within 3 % of the image side lay 1.8-1.9 m
+        inside the road, where the road runs out of the image; exact labels have no such edge), 0
+        for the other class maps.
     detect_every : int
         Run road detection on every n-th frame only (class-map variants; the tracker carries the
         borders in between). ``lane_based`` runs on every frame.
@@ -157,6 +165,14 @@ class PipelineConfig:
         ``"dense-nearest"``: the same with nearest upscaling (exactly the patch-wise network, as
         trained); ``"strided"``: the fast approximate mode (:mod:`roadpred.perception.dense`,
         :mod:`roadpred.perception.strided`).
+    device : str
+        Where the CNN of the ``cnn`` variant runs: ``"cpu"`` (default), ``"auto"`` (a CUDA GPU when
+        torch sees one, else the CPU), ``"cuda"`` or ``"cuda:N"``
+        (:func:`roadpred.perception.device.resolve_device`). Checked for spelling here, for presence
+        when the pipeline is built, which places its own copy of the model there (the caller's model
+        is not moved). A GPU gives the same class maps up to float rounding (logits ~1e-4 apart), so
+        results on ``cuda`` are not byte-identical to ``cpu`` ones; the other stages always run on
+        the CPU.
     lane_config : object, optional
         Passed to the lane-marking detector as its ``config``.
     """
@@ -178,8 +194,10 @@ class PipelineConfig:
     max_range_m: float = 150.0
     central_fraction: float = 0.5
     obstacle_margin_px: int = 1
+    side_margin_px: int | None = None
     detect_every: int = 1
     cnn_inference: str = "dense"
+    device: str = "cpu"
     lane_config: object | None = None
 
     def __post_init__(self) -> None:
@@ -189,6 +207,10 @@ class PipelineConfig:
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise ValueError(f"PipelineConfig.{name} must be one of {allowed}, got {getattr(self, name)!r}")
+        try:
+            check_device_spec(self.device)
+        except ValueError as exc:
+            raise ValueError(f"PipelineConfig.device: {exc}") from None
         if not isinstance(self.fusion_anchor, bool | np.bool_):
             raise ValueError(f"PipelineConfig.fusion_anchor must be true or false, got {self.fusion_anchor!r}")
         for name in ("seed", "tracker_max_frames", "width_history", "obstacle_margin_px", "detect_every"):
@@ -196,6 +218,9 @@ class PipelineConfig:
             low = 0 if name == "seed" else 1
             if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low:
                 raise ValueError(f"PipelineConfig.{name} must be an integer >= {low}, got {value!r}")
+        m = self.side_margin_px
+        if m is not None and (isinstance(m, bool) or not isinstance(m, int | np.integer) or m < 0):
+            raise ValueError(f"PipelineConfig.side_margin_px must be None or an integer >= 0, got {m!r}")
         for name in ("tracker_max_age_s", "ramp_end_m", "default_gps_sigma_m", "max_range_m"):
             value = getattr(self, name)
             if not np.isfinite(value) or value <= 0.0:
@@ -216,7 +241,9 @@ class ClassMapModel(Protocol):
     input_size: tuple[int, int]
     net: object
 
-    def logits(self, image: np.ndarray, *, resize: bool = False, upscale: str = "linear"): ...
+    def prepare(self, image: np.ndarray, *, resize: bool = False): ...
+
+    def to(self, device: str) -> ClassMapModel: ...
 
 
 class LaneResultLike(Protocol):
@@ -264,21 +291,15 @@ def scaled_camera(camera: CameraModel, width_px: int, height_px: int) -> CameraM
 def cnn_class_map(model: ClassMapModel, image: np.ndarray, inference: str = "dense") -> np.ndarray:
     """Class map (h, w) uint8 at the model's input size ``(w, h)`` from an NIR image (H, W) uint8.
 
-    ``inference``: one of :data:`CNN_INFERENCE` (:class:`PipelineConfig`, ``cnn_inference``).
+    ``inference``: one of :data:`CNN_INFERENCE` (:class:`PipelineConfig`, ``cnn_inference``). Runs on
+    the device the model's network lives on; one frame of
+    :func:`roadpred.perception.inference.segment_batch` (the same code path as batches).
     """
-    import torch
+    from roadpred.perception.inference import segment_batch
 
     if inference not in CNN_INFERENCE:
         raise ValueError(f"inference must be one of {', '.join(CNN_INFERENCE)}, got {inference!r}")
-    if inference == "strided":
-        from roadpred.perception.strided import strided_logits
-
-        x = model.prepare(image, resize=True)
-        with torch.inference_mode():
-            logits = strided_logits(model.net, x)
-    else:
-        logits = model.logits(image, resize=True, upscale="nearest" if inference == "dense-nearest" else "linear")
-    return logits[0].argmax(dim=0).to(torch.uint8).numpy()
+    return segment_batch(model, image[None], inference, resize=True)[0]
 
 
 def digital_variance(lookahead_m: np.ndarray, pose: np.ndarray, std: np.ndarray, map_sigma_m: float) -> np.ndarray:
@@ -310,6 +331,17 @@ def _check_image(image: object, shape: tuple[int, int] | None) -> bool:
             and min(image.shape) >= 3 and (shape is None or image.shape == shape))
 
 
+def _model_on_device(model: ClassMapModel, device: str) -> ClassMapModel:
+    """``model`` placed on ``device`` (:attr:`PipelineConfig.device`): ``model.to(device)`` (a copy when
+    it lives elsewhere); a model without ``to`` is used as it is on ``"cpu"`` and refused elsewhere."""
+    if hasattr(model, "to"):
+        return model.to(device)
+    if device != "cpu":
+        raise ValueError(f"PipelineConfig.device {device!r}: the model ({type(model).__name__}) cannot be moved "
+                         "to another device (it has no .to(device)); use device 'cpu'")
+    return model
+
+
 # ------------------------------------------------------------------------------------ the pipeline
 class RoadCoursePipeline:
     """Runs sequences frame by frame (module docstring): :meth:`run`, or :meth:`reset` + :meth:`step`.
@@ -330,6 +362,8 @@ class RoadCoursePipeline:
         if self.config.variant == "cnn" and model is None:
             raise ValueError("the 'cnn' variant needs a model (RoadCoursePipeline(config, model=load_model(...)))")
         self.model = model
+        if self.config.variant == "cnn":
+            self.model = _model_on_device(model, self.config.device)
         self.lane_factory = lane_detector
         self.info: SequenceInfo | None = None
         self._warned: set[str] = set()
@@ -465,6 +499,15 @@ class RoadCoursePipeline:
         finally:
             times["detection"] = time.perf_counter() - t0
 
+    def _side_margin_px(self) -> int:
+        """:attr:`PipelineConfig.side_margin_px`, None resolved: half the CNN's finest patch, else 0."""
+        if self.config.side_margin_px is not None:
+            return int(self.config.side_margin_px)
+        topology = getattr(getattr(self.model, "net", None), "topology", None)
+        if self.config.variant != "cnn" or topology is None:
+            return 0
+        return int(topology.patch_size) // 2
+
     def _class_map_chain(self, frame, loc, pose, faults, times):
         """Detection -> segmentation/ground -> tracking -> shaping; returns (optical, detected, new, tracked)."""
         cfg, clock = self.config, time.perf_counter
@@ -479,7 +522,8 @@ class RoadCoursePipeline:
                 t0 = clock()
                 try:
                     borders = segment_road(class_map, central_fraction=cfg.central_fraction,
-                                           obstacle_margin_px=cfg.obstacle_margin_px)
+                                           obstacle_margin_px=cfg.obstacle_margin_px,
+                                           side_margin_px=self._side_margin_px())
                     t1 = clock()
                     left = borders_to_ground(self.detection_camera, borders.left_px, cfg.max_range_m)
                     right = borders_to_ground(self.detection_camera, borders.right_px, cfg.max_range_m)

@@ -62,8 +62,8 @@ def crop_logits(net: MultiScaleCNN, level_crops: list[torch.Tensor], height: int
         h_l, w_l = height >> level, width >> level
         features = dense_branch_features(blocks, x)[..., :h_l, :w_l]
         level_logits = F.conv2d(features, weight[:, level])
-        rows = torch.arange(height) >> level
-        cols = torch.arange(width) >> level
+        rows = torch.arange(height, device=level_logits.device) >> level
+        cols = torch.arange(width, device=level_logits.device) >> level
         logits = logits + level_logits.index_select(-2, rows).index_select(-1, cols)
     return logits
 

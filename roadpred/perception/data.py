@@ -1,7 +1,7 @@
 """Read ``roadpred generate`` data sets for training and evaluation, and class-balanced sampling.
 
 :class:`RoadpredDataset` is a public PyTorch ``Dataset`` over one or more data-set folders in the
-layout of DESIGN.md (``manifest.json``, ``calib.json``, ``frames.jsonl``, ``images/``, ``labels/``).
+layout of docs/dataset.md (``manifest.json``, ``calib.json``, ``frames.jsonl``, ``images/``, ``labels/``).
 Each item is one camera frame::
 
     from torch.utils.data import DataLoader

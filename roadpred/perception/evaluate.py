@@ -21,6 +21,7 @@ from roadpred.errors import RoadpredError
 from roadpred.io import unwritable_reason, write_atomic, write_json_atomic
 from roadpred.perception.data import DataError, RoadpredDataset
 from roadpred.perception.dense import UPSCALE_MODES, dense_logits
+from roadpred.perception.device import DEVICE_CHOICES, module_device
 from roadpred.perception.metrics import (
     N_CLASSES,
     confusion_matrix,
@@ -35,16 +36,17 @@ from roadpred.perception.strided import strided_logits
 
 def frame_logits(net: MultiScaleCNN, dataset: RoadpredDataset, index: int, *, strided: bool = False,
                  upscale: str = "nearest") -> torch.Tensor:
-    """``(6, H, W)`` float32 logits of one frame (no gradients): dense, or the strided fast mode.
+    """``(6, H, W)`` float32 logits of one frame (no gradients), on the CPU: dense, or the strided fast mode.
 
-    ``upscale`` (dense only): ``"nearest"`` (exact patch-wise network; training's validation uses it)
-    or ``"linear"`` (:mod:`roadpred.perception.dense`).
+    The network runs on its own device (the frame is moved there). ``upscale`` (dense only):
+    ``"nearest"`` (exact patch-wise network; training's validation uses it) or ``"linear"``
+    (:mod:`roadpred.perception.dense`).
     """
-    image = dataset[index]["image"][None]
+    image = dataset[index]["image"][None].to(module_device(net))
     with torch.inference_mode():
         if strided:
-            return strided_logits(net, image)[0]
-        return dense_logits(net, image, upscale=upscale)[0]
+            return strided_logits(net, image)[0].cpu()
+        return dense_logits(net, image, upscale=upscale)[0].cpu()
 
 
 def dataset_confusion(
@@ -150,8 +152,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", type=Path, default=None, metavar="PATH", help="model file (default: the shipped one)")
     p.add_argument("--split", choices=("all", "train", "val", "eval"), default="all",
                    help="which drives of the data to score (default all)")
-    p.add_argument("--resize", action="store_true",
-                   help="resize frames to the model's input size instead of refusing another size")
+    p.add_argument("--no-resize", action="store_true",
+                   help="refuse frames of another size than the model's input instead of resizing them (the "
+                   "default resizes, as the pipeline does)")
+    p.add_argument("--resize", action="store_true", help="the default (kept for old command lines)")
     p.add_argument("--strided", action="store_true",
                    help="score the strided fast mode (ordinary pooling, upsampled logits) instead of dense inference")
     p.add_argument("--upscale", choices=UPSCALE_MODES, default="linear",
@@ -160,6 +164,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, required=True, metavar="FILE.json")
     p.add_argument("--threads", type=int, default=None, metavar="N",
                    help="torch CPU threads (default torch's choice; 1 is much faster on a busy shared machine)")
+    p.add_argument("--device", default="cpu", metavar="|".join(DEVICE_CHOICES),
+                   help="where the network runs: cpu (default), auto (a CUDA GPU if torch sees one, else cpu), "
+                   "cuda or cuda:N; a GPU needs the CUDA build of torch (docs/cnn.md, 'GPU')")
     p.add_argument("--markdown", type=Path, default=None, metavar="FILE.md", help="also write the table here")
     p.add_argument("--no-verify", action="store_true",
                    help="do not check the data sets' files against their manifest sha256 checksums")
@@ -191,18 +198,19 @@ def run(args: argparse.Namespace) -> tuple[dict, str]:
     verify = not getattr(args, "no_verify", False)
     if not verify:
         sys.stderr.write("roadpred evaluate: --no-verify: the data sets' checksums are not checked\n")
-    model = load_model(args.model)
-    native = None if args.resize else RoadpredDataset(args.data, split=args.split, verify=verify)
+    model = load_model(args.model, device=getattr(args, "device", "cpu"))
+    native = RoadpredDataset(args.data, split=args.split, verify=verify) if getattr(args, "no_resize", False) else None
     if native is not None and native.resolution != model.input_size:
         raise DataError(
             f"{model.name} expects {model.input_size[0]}x{model.input_size[1]} images, the data set has "
-            f"{native.resolution[0]}x{native.resolution[1]}; add --resize or use a matching model"
+            f"{native.resolution[0]}x{native.resolution[1]}; drop --no-resize or use a matching model"
         )
     dataset = RoadpredDataset(args.data, split=args.split, resolution=model.input_size, verify=verify)
     dataset.verify_files()
     result = evaluate(model, dataset, strided=args.strided, upscale=getattr(args, "upscale", "linear"))
     result["model"] = {"path": str(args.model) if args.model else "default", "topology": model.name,
                        "card": model.card}
+    result["device"] = str(model.device)
     result["data"] = {"folders": [str(d) for d in args.data], "split": args.split, "seeds": dataset.seeds,
                       "verified": verify}
     table = results_table(model.name, result)
@@ -218,7 +226,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         _, table = run(args)
     except RoadpredError as exc:
-        sys.stderr.write(f"roadpred evaluate: error: {exc}\n")
+        sys.stderr.write(f"roadpred: error: {exc}\n")
         return 2
     sys.stdout.write(table)
     return 0

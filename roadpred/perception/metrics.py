@@ -29,7 +29,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 CLASS_NAMES: tuple[str, ...] = ("background", "road", "vehicle", "sky", "vru", "infrastructure")
-"""Class ids 0..5 of DESIGN.md, in order."""
+"""Class ids 0..5 of docs/frames.md, in order."""
 N_CLASSES = len(CLASS_NAMES)
 IGNORE_LABEL = 255
 """Label value of pixels that are not scored."""

@@ -4,7 +4,7 @@ A model file (``torch.save`` of a plain dict, loaded with ``weights_only=True``)
 
     format "roadpred.cnn", version 1
     topology      "topo-{nl}-{nc}-{nf}"        n_pool   pooling layers per branch
-    classes       ["background", "road", ...]   the output channels, DESIGN.md ids 0..5
+    classes       ["background", "road", ...]   the output channels, docs/frames.md ids 0..5
     input_size    {"width_px", "height_px"}     the image size the network was trained at
     normalization input scaling, pyramid and local-normalization constants
     state_dict    the weights
@@ -16,8 +16,9 @@ code, and :meth:`RoadModel.logits` refuses images of another size unless ``resiz
 
 from __future__ import annotations
 
+import copy
 import io
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import cv2
@@ -28,12 +29,14 @@ from roadpred.errors import RoadpredError
 from roadpred.io import write_bytes_atomic
 from roadpred.perception import network
 from roadpred.perception.dense import dense_logits
+from roadpred.perception.device import module_device, resolve_device
 from roadpred.perception.metrics import CLASS_NAMES
 from roadpred.perception.network import MultiScaleCNN, build_network
+from roadpred.resources import default_model_path
 
 MODEL_FORMAT = "roadpred.cnn"
 MODEL_VERSION = 1
-DEFAULT_MODEL = Path(__file__).resolve().parents[2] / "models" / "default.pt"
+DEFAULT_MODEL = default_model_path()
 """The shipped default model, used when no model is named."""
 
 
@@ -65,6 +68,20 @@ class RoadModel:
         """Topology name, e.g. ``"topo-4-3-32"``."""
         return self.net.topology.name
 
+    @property
+    def device(self) -> torch.device:
+        """Where the network's weights live (inputs are moved there)."""
+        return module_device(self.net)
+
+    def to(self, device: str | torch.device) -> RoadModel:
+        """This model on ``device`` (a name for :func:`~roadpred.perception.device.resolve_device`, or a
+        ``torch.device``): itself when already there, else a copy -- the original keeps its device, so
+        pipelines sharing one loaded model each get their own."""
+        target = resolve_device(device) if isinstance(device, str) else torch.device(device)
+        if self.device == target:
+            return self
+        return replace(self, net=copy.deepcopy(self.net).to(target))
+
     def prepare(self, image: np.ndarray | torch.Tensor, *, resize: bool = False) -> torch.Tensor:
         """Check (and optionally resize) input images.
 
@@ -77,7 +94,8 @@ class RoadModel:
 
         Returns
         -------
-        (B, 1, H, W) float32 at :attr:`input_size`.
+        (B, 1, H, W) float32 at :attr:`input_size`, on the CPU for an array, on the tensor's device
+        for a tensor.
         """
         width, height = self.input_size
         if isinstance(image, np.ndarray):
@@ -101,12 +119,12 @@ class RoadModel:
 
     def logits(self, image: np.ndarray | torch.Tensor, *, resize: bool = False, upscale: str = "linear"
                ) -> torch.Tensor:
-        """Dense class logits ``(B, 6, H, W)`` at :attr:`input_size` (no gradients).
+        """Dense class logits ``(B, 6, H, W)`` at :attr:`input_size` (no gradients), on :attr:`device`.
 
         ``upscale``: how the lower pyramid levels reach full resolution (``"linear"``, the default for
         inference, or the exact patch-wise ``"nearest"``; :mod:`roadpred.perception.dense`).
         """
-        x = self.prepare(image, resize=resize)
+        x = self.prepare(image, resize=resize).to(self.device)
         with torch.inference_mode():
             return dense_logits(self.net, x, upscale=upscale)
 
@@ -122,7 +140,7 @@ def save_model(path: Path | str, net: MultiScaleCNN, *, input_size: tuple[int, i
         "classes": list(CLASS_NAMES),
         "input_size": {"width_px": int(input_size[0]), "height_px": int(input_size[1])},
         "normalization": normalization_spec(),
-        "state_dict": {k: v.detach().clone() for k, v in net.state_dict().items()},
+        "state_dict": {k: v.detach().cpu().clone() for k, v in net.state_dict().items()},
         "card": card,
     }
     buffer = io.BytesIO()
@@ -130,7 +148,7 @@ def save_model(path: Path | str, net: MultiScaleCNN, *, input_size: tuple[int, i
     write_bytes_atomic(path, buffer.getvalue())
 
 
-def load_model(path: Path | str | None = None, *, topology: str | None = None) -> RoadModel:
+def load_model(path: Path | str | None = None, *, topology: str | None = None, device: str = "cpu") -> RoadModel:
     """Load a model file (default :data:`DEFAULT_MODEL`), refusing anything that does not match.
 
     Parameters
@@ -138,7 +156,13 @@ def load_model(path: Path | str | None = None, *, topology: str | None = None) -
     path : path, optional
     topology : str, optional
         Also refuse a file of another topology.
+    device : str
+        Where the network is placed: ``"cpu"`` (default), ``"auto"``, ``"cuda"`` or ``"cuda:N"``
+        (:func:`~roadpred.perception.device.resolve_device`; a one-line
+        :class:`~roadpred.perception.device.DeviceError` when that device is not here). The file is
+        always read onto the CPU first.
     """
+    target = resolve_device(device)  # before reading the file: a bad --device fails at once
     path = DEFAULT_MODEL if path is None else Path(path)
     if not path.is_file():
         hint = " (no default model is shipped yet; pass --model)" if path == DEFAULT_MODEL else ""
@@ -171,7 +195,7 @@ def load_model(path: Path | str | None = None, *, topology: str | None = None) -
         msg = " ".join(str(exc).split())
         raise ModelError(f"{path}: weights do not fit {name} (n_pool {net.topology.n_pool}): {msg}") from None
     net.eval()
-    return RoadModel(net=net, input_size=input_size, card=card)
+    return RoadModel(net=net.to(target), input_size=input_size, card=card)
 
 
 def _checked_fields(path: Path, payload: dict) -> tuple[str, int, dict, dict, tuple[int, int]]:

@@ -256,10 +256,24 @@ def branch_features(blocks: nn.ModuleList, x: torch.Tensor) -> torch.Tensor:
     """
     for k, convs in enumerate(blocks):
         if k > 0:
-            x = F.max_pool2d(x, kernel_size=2, stride=2)
+            x = max_pool_2x2(x)
         for conv in convs:
             x = F.relu(conv(x))
     return x
+
+
+def max_pool_2x2(x: torch.Tensor) -> torch.Tensor:
+    """2x2 max pooling with stride 2 (odd last rows/columns dropped): ``(N, C, H, W)`` -> ``(N, C, H//2, W//2)``.
+
+    The values of ``F.max_pool2d(x, 2, stride=2)``. Without gradients two elementwise maxima of
+    strided views (no argmax indices: torch's CPU kernel computes them even in inference mode, 15 %
+    of the strided mode's time on the default model); with gradients ``F.max_pool2d`` itself.
+    """
+    if torch.is_grad_enabled() and x.requires_grad:
+        return F.max_pool2d(x, kernel_size=2, stride=2)
+    x = x[..., : x.shape[-2] // 2 * 2, : x.shape[-1] // 2 * 2]
+    rows = torch.maximum(x[..., 0::2, :], x[..., 1::2, :])
+    return torch.maximum(rows[..., 0::2], rows[..., 1::2])
 
 
 def init_weights(net: MultiScaleCNN, *, generator: torch.Generator | int) -> None:

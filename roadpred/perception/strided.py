@@ -31,7 +31,7 @@ from roadpred.perception.network import (
 def _interpolate_axis(x: torch.Tensor, n_out: int, stride: int, dim: int) -> torch.Tensor:
     """Linear interpolation along ``dim`` from grid points ``k * stride`` to positions ``0 .. n_out-1``."""
     n_grid = x.shape[dim]
-    position = torch.arange(n_out, dtype=torch.float64) / stride
+    position = torch.arange(n_out, dtype=torch.float64, device=x.device) / stride
     k0 = position.floor().long().clamp(max=n_grid - 1)
     k1 = (k0 + 1).clamp(max=n_grid - 1)
     t = (position - k0.double()).clamp(0.0, 1.0).to(x.dtype)
@@ -67,8 +67,8 @@ def strided_logits(net: MultiScaleCNN, image: torch.Tensor) -> torch.Tensor:
         grid = F.conv2d(branch_features(blocks, level_input), weight[:, level])
         n_rows, n_cols = (h_l - 1) // stride + 1, (w_l - 1) // stride + 1
         grid = grid[..., :n_rows, :n_cols]
-        rows = torch.arange(height) // 2**level
-        cols = torch.arange(width) // 2**level
+        rows = torch.arange(height, device=image.device) // 2**level
+        cols = torch.arange(width, device=image.device) // 2**level
         full = _interpolate_axis(_interpolate_axis(grid, h_l, stride, -2), w_l, stride, -1)
         logits = logits + full.index_select(-2, rows).index_select(-1, cols)
     return logits

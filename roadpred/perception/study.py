@@ -67,6 +67,8 @@ class StudyTask:
     outdir : str
     threads : int
         torch CPU threads of the task.
+    device : str
+        Where the task trains and evaluates (``--device``; :mod:`roadpred.perception.device`).
     """
 
     config: dict
@@ -79,6 +81,7 @@ class StudyTask:
     eval_frames: int
     outdir: str
     threads: int = 1
+    device: str = "cpu"
 
     @property
     def name(self) -> str:
@@ -109,7 +112,8 @@ def spaced_subset(dataset: RoadpredDataset, max_frames: int) -> RoadpredDataset:
 
 def study_tasks(base: dict, *, topologies: Sequence[str], repeats: int, data: Sequence[Path | str],
                 val_data: Sequence[Path | str], eval_data: Sequence[Path | str], resolution: tuple[int, int],
-                val_frames: int, eval_frames: int, outdir: Path | str, threads: int = 1) -> list[StudyTask]:
+                val_frames: int, eval_frames: int, outdir: Path | str, threads: int = 1,
+                device: str = "cpu") -> list[StudyTask]:
     """One task per ``(topology, repeat)``, repeat-major (all topologies of repeat 0 first)."""
     if repeats < 1:
         raise DataError(f"--repeats must be >= 1, got {repeats}")
@@ -126,7 +130,7 @@ def study_tasks(base: dict, *, topologies: Sequence[str], repeats: int, data: Se
                       data=tuple(map(str, data)), val_data=tuple(map(str, val_data)),
                       eval_data=tuple(map(str, eval_data)), resolution=tuple(resolution),
                       val_frames=int(val_frames), eval_frames=int(eval_frames), outdir=str(outdir),
-                      threads=int(threads))
+                      threads=int(threads), device=str(device))
             for k in range(repeats) for name in topologies]
 
 
@@ -170,18 +174,18 @@ def run_study_task(task: StudyTask) -> dict:
         model_path, checkpoint = outdir / f"{task.name}.pt", outdir / f"{task.name}.ckpt"
         resumed = checkpoint.is_file()
         if model_path.is_file():  # trained earlier, not yet evaluated
-            model = load_model(model_path, topology=cfg.topology)
+            model = load_model(model_path, topology=cfg.topology, device=task.device)
             card, train_wall = model.card, float(model.card.get("study", {}).get("train_wall_s", float("nan")))
         else:
             start = time.perf_counter()
-            result = train(cfg, train_data, val_data, checkpoint=checkpoint, resume=True)
+            result = train(cfg, train_data, val_data, checkpoint=checkpoint, resume=True, device=task.device)
             train_wall = time.perf_counter() - start
             card = model_card(cfg, result, train_data, val_data)
             card["study"] = {"repeat": task.repeat, "train_wall_s": train_wall, "resumed": resumed,
                              "threads": task.threads}
             save_model(model_path, result.net, input_size=train_data.resolution, card=card)
             checkpoint.unlink(missing_ok=True)
-            model = load_model(model_path, topology=cfg.topology)
+            model = load_model(model_path, topology=cfg.topology, device=task.device)
         start = time.perf_counter()
         metrics = evaluate(model, eval_data)
         eval_wall = time.perf_counter() - start
@@ -292,7 +296,8 @@ def compatible_records(outdir: Path | str, records: Sequence[dict]) -> list[dict
 
 
 def describe(base: dict, *, topologies: Sequence[str], repeats: int, resolution: tuple[int, int],
-             data: Sequence, eval_data: Sequence, val_frames: int, eval_frames: int, threads: int) -> dict:
+             data: Sequence, eval_data: Sequence, val_frames: int, eval_frames: int, threads: int,
+             device: str = "cpu") -> dict:
     """The budget and data of a study, as written into ``table1.json`` / ``table1.md``."""
     cfg = dict(base)
     return {"topologies": len(topologies), "repeats": repeats,
@@ -303,7 +308,7 @@ def describe(base: dict, *, topologies: Sequence[str], repeats: int, resolution:
                            f"best of {list(cfg['lr_grid'])} by {cfg['mini_steps']}-step mini-trainings"),
             "seeds": f"{cfg['seed']} + repeat", "validation_frames": val_frames or "all",
             "training_data": [str(d) for d in data], "evaluation_data": [str(d) for d in eval_data],
-            "evaluation_frames": eval_frames or "all", "torch_threads_per_model": threads}
+            "evaluation_frames": eval_frames or "all", "torch_threads_per_model": threads, "device": device}
 
 
 def default_topologies() -> tuple[str, ...]:

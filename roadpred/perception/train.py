@@ -1,4 +1,4 @@
-"""``roadpred train``: train a ``topo-{nl}-{nc}-{nf}`` network as the paper does, on the CPU.
+"""``roadpred train``: train a ``topo-{nl}-{nc}-{nf}`` network as the paper does, on the CPU or a GPU.
 
 Limmer et al. (ITSC 2016), "Training of the CNN":
 
@@ -29,6 +29,15 @@ checkpoint (weights, momentum buffers, step, loss history) ends with the same we
 uninterrupted one; ``torch.use_deterministic_algorithms`` is on while training. Bit-identical
 results need the same torch thread count (``--threads``); other counts differ by float rounding.
 ``resume`` with a checkpoint file that does not exist yet starts a fresh run (which writes it).
+
+Device (``--device``, :mod:`roadpred.perception.device`): the network, every batch and the
+validation run on it; the batches are drawn and cut on the CPU exactly as before (same numpy
+streams), so a CUDA run sees the same examples as a CPU run but its weights differ by float rounding
+(cuDNN and cuBLAS sum in other orders; ``warn_only`` determinism), and a run resumed on another
+device than it started on continues from the checkpoint (state read onto the CPU, then moved). The
+model card records the device. Not yet run on a GPU in this project: the CUDA path is tested for
+agreement with the CPU where a GPU is present (``tests/perception/test_device.py``) and skipped
+elsewhere.
 """
 
 from __future__ import annotations
@@ -47,7 +56,7 @@ import torch
 
 from roadpred.errors import RoadpredError
 from roadpred.io import unwritable_reason, write_bytes_atomic, write_json_atomic
-from roadpred.perception.crops import BALANCE_MODES, CropBatches, batch_loss
+from roadpred.perception.crops import BALANCE_MODES, CropBatch, CropBatches, batch_loss
 from roadpred.perception.data import (
     DataError,
     RoadpredDataset,
@@ -55,6 +64,7 @@ from roadpred.perception.data import (
     inverse_frequency_weights,
     weighted_cross_entropy,
 )
+from roadpred.perception.device import DEVICE_CHOICES, module_device, resolve_device
 from roadpred.perception.evaluate import collect_logits, evaluate, frame_logits
 from roadpred.perception.metrics import N_CLASSES, mcc
 from roadpred.perception.modelfile import save_model
@@ -150,13 +160,25 @@ def make_optimizer(net: MultiScaleCNN, cfg: TrainConfig, lr: float) -> torch.opt
     return torch.optim.SGD(net.parameters(), lr=lr, momentum=cfg.momentum, weight_decay=cfg.weight_decay)
 
 
+def batch_to(batch: CropBatch, device: torch.device) -> CropBatch:
+    """The batch's tensors (crops, labels, weights) on ``device``; itself when already there."""
+    if batch.labels.device == device:
+        return batch
+    return CropBatch(crops=[c.to(device) for c in batch.crops], labels=batch.labels.to(device),
+                     weights=batch.weights.to(device), frames=batch.frames, rows=batch.rows, cols=batch.cols)
+
+
 def run_steps(net, optimizer, source: CropBatches, cfg: TrainConfig, lr: float, *, total: int, start: int,
               stop: int, losses: list[float], on_step: Callable[[int], None] | None = None) -> None:
-    """SGD steps ``start .. stop - 1`` of a run of ``total`` steps; appends each step's loss."""
+    """SGD steps ``start .. stop - 1`` of a run of ``total`` steps; appends each step's loss.
+
+    Batches are drawn on the CPU and moved to the network's device.
+    """
+    device = module_device(net)
     for step in range(start, stop):
         for group in optimizer.param_groups:
             group["lr"] = learn_rate(lr, step, total, cfg.final_lr_fraction)
-        batch = source.batch(_stream(cfg.seed, _BATCH, step))
+        batch = batch_to(source.batch(_stream(cfg.seed, _BATCH, step)), device)
         optimizer.zero_grad(set_to_none=True)
         loss = batch_loss(net, batch)
         loss.backward()
@@ -174,7 +196,7 @@ def validation_scores(net: MultiScaleCNN, val_data: RoadpredDataset, max_frames:
     for i in range(n):
         logits = frame_logits(net, val_data, i)
         label = val_data.load_label(i)
-        pred = logits.argmax(0).numpy()
+        pred = logits.argmax(0).numpy()  # frame_logits returns CPU tensors on any device
         valid = label != 255
         cm += np.bincount(label[valid].astype(np.int64) * N_CLASSES + pred[valid],
                           minlength=N_CLASSES * N_CLASSES).reshape(N_CLASSES, N_CLASSES)
@@ -184,11 +206,14 @@ def validation_scores(net: MultiScaleCNN, val_data: RoadpredDataset, max_frames:
     return mcc(cm), loss_sum / max(n, 1)
 
 
-def choose_learning_rate(cfg: TrainConfig, source: CropBatches, val_data: RoadpredDataset) -> tuple[float, list[dict]]:
-    """Mini-trainings over ``cfg.lr_grid``; returns the chosen rate and one record per rate."""
+def choose_learning_rate(cfg: TrainConfig, source: CropBatches, val_data: RoadpredDataset,
+                         device: torch.device | None = None) -> tuple[float, list[dict]]:
+    """Mini-trainings over ``cfg.lr_grid`` on ``device`` (default CPU); returns the chosen rate and one
+    record per rate."""
+    device = torch.device("cpu") if device is None else device
     records = []
     for lr in cfg.lr_grid:
-        net = initial_network(cfg)
+        net = initial_network(cfg).to(device)
         losses: list[float] = []
         run_steps(net, make_optimizer(net, cfg, lr), source, cfg, lr, total=cfg.mini_steps, start=0,
                   stop=cfg.mini_steps, losses=losses)
@@ -262,6 +287,7 @@ class TrainResult:
     val_mcc_before_bias: float | None = None
     val_mcc_after_bias: float | None = None
     val_metrics: dict | None = None
+    device: str = "cpu"
 
 
 def _save_checkpoint(path: Path, cfg: TrainConfig, lr: float, lr_search, net, optimizer, step: int,
@@ -288,8 +314,13 @@ def _load_checkpoint(path: Path, cfg: TrainConfig) -> dict:
 
 def train(cfg: TrainConfig, train_data: RoadpredDataset, val_data: RoadpredDataset, *,
           checkpoint: Path | None = None, resume: bool = False, stop_after: int | None = None,
-          on_step: Callable[[int, float], None] | None = None, init: MultiScaleCNN | None = None) -> TrainResult:
+          on_step: Callable[[int, float], None] | None = None, init: MultiScaleCNN | None = None,
+          device: str | torch.device = "cpu") -> TrainResult:
     """Train, optionally resuming from / writing ``checkpoint``; see the module docstring.
+
+    ``device``: where the network, the batches and the validation run (a name for
+    :func:`~roadpred.perception.device.resolve_device`, or a ``torch.device``); the returned network
+    lives there.
 
     ``init``: start from this network's weights instead of the Gaussian initialization (a warm start,
     e.g. more training of a shipped model; same topology and pooling). A resumed checkpoint wins.
@@ -301,6 +332,7 @@ def train(cfg: TrainConfig, train_data: RoadpredDataset, val_data: RoadpredDatas
     check_not_evaluation(val_data.seeds, purpose="validation")
     if len(val_data) == 0:
         raise DataError("the validation split holds no frames (use more drives, or pass separate validation data)")
+    target = resolve_device(device) if isinstance(device, str) else torch.device(device)
     with deterministic_torch():
         source = make_batches(cfg, train_data)
         state = _load_checkpoint(Path(checkpoint), cfg) if resume and checkpoint and Path(checkpoint).exists() else None
@@ -310,11 +342,12 @@ def train(cfg: TrainConfig, train_data: RoadpredDataset, val_data: RoadpredDatas
                 raise DataError(f"--init model is {init.topology.name} with n_pool {init.topology.n_pool}; this run trains "
                                 f"{cfg.topology} with n_pool {cfg.n_pool}")
             net.load_state_dict(init.state_dict())
-        probe = source.batch(_stream(cfg.seed, _PROBE))
+        net = net.to(target)
+        probe = batch_to(source.batch(_stream(cfg.seed, _PROBE)), target)
         with torch.no_grad():
             probe_start = float(batch_loss(net, probe))
         if state is None:
-            lr, lr_search = (cfg.lr, []) if cfg.lr is not None else choose_learning_rate(cfg, source, val_data)
+            lr, lr_search = (cfg.lr, []) if cfg.lr is not None else choose_learning_rate(cfg, source, val_data, target)
             optimizer = make_optimizer(net, cfg, lr)
             start, losses = 0, []
         else:
@@ -335,7 +368,7 @@ def train(cfg: TrainConfig, train_data: RoadpredDataset, val_data: RoadpredDatas
         run_steps(net, optimizer, source, cfg, lr, total=cfg.steps, start=start, stop=stop, losses=losses,
                   on_step=after_step)
         result = TrainResult(net=net, lr=lr, lr_search=lr_search, losses=losses, steps_done=max(stop, start),
-                             complete=stop >= cfg.steps, probe_loss_start=probe_start)
+                             complete=stop >= cfg.steps, probe_loss_start=probe_start, device=str(target))
         with torch.no_grad():
             result.probe_loss_end = float(batch_loss(net, probe))
         if not result.complete:
@@ -343,7 +376,7 @@ def train(cfg: TrainConfig, train_data: RoadpredDataset, val_data: RoadpredDatas
         logits, truth = collect_logits(net, val_data, max_pixels=cfg.bias_max_pixels, rng=_stream(cfg.seed, _BIAS))
         offsets, before, after = adjust_biases(logits, truth)
         with torch.no_grad():
-            net.classifier.bias += torch.as_tensor(offsets, dtype=net.classifier.bias.dtype)
+            net.classifier.bias += torch.as_tensor(offsets, dtype=net.classifier.bias.dtype, device=target)
         result.bias_offsets = [float(v) for v in offsets]
         result.val_mcc_before_bias, result.val_mcc_after_bias = before, after
         result.val_metrics = evaluate(net, val_data)
@@ -366,6 +399,7 @@ def model_card(cfg: TrainConfig, result: TrainResult, train_data: RoadpredDatase
     return _json_safe({"config": cfg.to_dict(), "training_mode": cfg.mode, "seed": cfg.seed, "steps": result.steps_done,
             "lr": result.lr, "lr_search": result.lr_search,
             "probe_loss": [result.probe_loss_start, result.probe_loss_end],
+            "device": result.device,
             "bias_offsets": result.bias_offsets, "val_mcc_before_bias": result.val_mcc_before_bias,
             "val_mcc_after_bias": result.val_mcc_after_bias, "val_metrics": metrics,
             "data": {"train": data_summary(train_data), "val": data_summary(val_data)}})
@@ -422,6 +456,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=int, default=None, metavar="N",
                    help="torch CPU threads (default torch's choice; 1 is much faster on a busy shared machine); "
                    "with --all per model (default 1)")
+    p.add_argument("--device", default="cpu", metavar="|".join(DEVICE_CHOICES),
+                   help="where the network trains: cpu (default), auto (a CUDA GPU if torch sees one, else cpu), "
+                   "cuda or cuda:N; a GPU needs the CUDA build of torch (docs/cnn.md, 'GPU')")
     p.add_argument("--no-verify", action="store_true",
                    help="do not check the data sets' files against their manifest sha256 checksums (not with --all)")
     s = p.add_argument_group("topology study (--all): every topology at an equal budget, the Table I analog")
@@ -459,6 +496,8 @@ def run_all(args: argparse.Namespace, on_result: Callable[[int, dict], None] | N
     except ValueError as exc:  # the crop must suit nl = 5 too: every topology gets the same crops
         raise DataError(f"{exc} (with --all one crop size serves every topology)") from None
     threads = args.threads if args.threads is not None else 1
+    device = getattr(args, "device", "cpu")
+    resolve_device(device)  # a bad or absent device fails before any data is read
     if args.resolution is None:
         resolution = RoadpredDataset(args.data, split="all", require_labels=False).resolution
     else:
@@ -467,10 +506,10 @@ def run_all(args: argparse.Namespace, on_result: Callable[[int, dict], None] | N
     tasks = study.study_tasks(base, topologies=topologies, repeats=args.repeats, data=args.data,
                               val_data=args.val_data or [], eval_data=args.eval_data or [],
                               resolution=resolution, val_frames=args.val_frames, eval_frames=args.eval_frames,
-                              outdir=args.out, threads=threads)
+                              outdir=args.out, threads=threads, device=device)
     description = study.describe(base, topologies=topologies, repeats=args.repeats, resolution=resolution,
                                  data=args.data, eval_data=args.eval_data, val_frames=args.val_frames,
-                                 eval_frames=args.eval_frames, threads=threads)
+                                 eval_frames=args.eval_frames, threads=threads, device=device)
     return study.run_study(tasks, args.out, description=description, backend=args.backend,
                            workers=args.workers, address=args.address, on_result=on_result)
 
@@ -505,6 +544,7 @@ def run(args: argparse.Namespace, on_step: Callable[[int, float], None] | None =
         raise DataError(str(exc)) from None
     if args.resume and args.checkpoint is None:
         raise DataError("--resume needs --checkpoint")
+    device = resolve_device(getattr(args, "device", "cpu"))
     check_model_out(args.out)
     verify = not getattr(args, "no_verify", False)
     if not verify:
@@ -528,7 +568,7 @@ def run(args: argparse.Namespace, on_step: Callable[[int, float], None] | None =
         init_card = {"path": str(args.init), "sha256": hashlib.sha256(Path(args.init).read_bytes()).hexdigest(), "steps": start.card.get("steps"),
                      "init": start.card.get("init")}
     result = train(cfg, train_data, val_data, checkpoint=args.checkpoint, resume=args.resume, on_step=on_step,
-                   init=init)
+                   init=init, device=device)
     card = model_card(cfg, result, train_data, val_data)
     if init_card is not None:
         card["init"] = init_card
@@ -550,7 +590,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         card = run(args, on_step=report)
     except RoadpredError as exc:
-        sys.stderr.write(f"roadpred train: error: {exc}\n")
+        sys.stderr.write(f"roadpred: error: {exc}\n")
         return 2
     sys.stdout.write(f"{args.out}: {card['steps']} steps, lr {card['lr']:g}, validation MCC "
                      f"{card['val_mcc_before_bias']:.3f} -> {card['val_mcc_after_bias']:.3f} after bias adjustment\n")
@@ -568,7 +608,7 @@ def _main_all(args: argparse.Namespace) -> int:
     try:
         rows, failures = run_all(args, on_result=report)
     except RoadpredError as exc:
-        sys.stderr.write(f"roadpred train: error: {exc}\n")
+        sys.stderr.write(f"roadpred: error: {exc}\n")
         return 2
     sys.stdout.write(f"{args.out}: {len(rows)} topologies -> table1.json, table1.md, mcc_vs_levels.png"
                      f"{f'; {len(failures)} model(s) failed' if failures else ''}\n")

@@ -31,3 +31,16 @@ def test_strided_rejects_bad_images():
     net = build_network("topo-1-1-16", generator=0)
     with pytest.raises(ValueError, match="float"):
         strided_logits(net, torch.zeros(1, 1, 8, 8, dtype=torch.uint8))
+
+
+def test_max_pool_2x2_equals_torch_max_pool():
+    import torch.nn.functional as F
+
+    from roadpred.perception.network import max_pool_2x2
+
+    x = torch.randn((2, 3, 9, 12), generator=torch.Generator().manual_seed(0))
+    with torch.inference_mode():
+        assert torch.equal(max_pool_2x2(x), F.max_pool2d(x, 2, stride=2))
+        assert torch.equal(max_pool_2x2(x[..., :8, :11]), F.max_pool2d(x[..., :8, :11], 2, stride=2))
+    y = x.clone().requires_grad_(True)
+    assert torch.equal(max_pool_2x2(y), F.max_pool2d(y, 2, stride=2))  # training keeps torch's kernel

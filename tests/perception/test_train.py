@@ -204,8 +204,10 @@ def test_train_and_evaluate_commands(tiny_data, tmp_path, capsys):
     assert card["steps"] == 3 and card["data"]["train"]["seeds"] and card["training_mode"] == "dense-crops"
     assert not set(card["data"]["train"]["seeds"]) & set(card["data"]["val"]["seeds"])
     out = tmp_path / "metrics.json"
-    rc = evaluate_cli.main(["--data", str(tiny_data[2]), "--model", str(model), "--out", str(out)])
-    assert rc == 2 and "--resize" in capsys.readouterr().err and not out.exists()
+    rc = evaluate_cli.main(["--data", str(tiny_data[2]), "--model", str(model), "--no-resize", "--out", str(out)])
+    assert rc == 2 and "drop --no-resize" in capsys.readouterr().err and not out.exists()
+    rc = evaluate_cli.main(["--data", str(tiny_data[2]), "--model", str(model), "--out", str(out)])  # resizes
+    assert rc == 0 and json.loads(out.read_text())["resolution"] == {"width_px": 80, "height_px": 60}
     rc = evaluate_cli.main(["--data", str(tiny_data[2]), "--model", str(model), "--resize", "--out", str(out),
                             "--markdown", str(tmp_path / "table.md")])
     assert rc == 0
