@@ -66,9 +66,16 @@ Scheme and conventions
   where both are measured, over at least ``min_overlap_m``), else the caller's ``road_width_m``
   (:class:`OpticalMapper` passes the median of recent frames' measurements), else the map's
   ``lane_count * lane_width_m``. The other border's own near-range extension is used the same way
-  when neither border is measured there; with ``near_carry`` it comes before the border's own
-  extension when the other border's nearest shape point is nearer the ego (the shorter
-  extrapolation, continuous with the stretch taken from the other's measurement).
+  when neither border is measured there. With ``near_carry``, where neither border is measured the
+  border's own near-range extension and the other's extension moved by the width are compared by
+  their mean variance over that stretch (the offset one carries the width's variance,
+  ``width_sigma_m^2`` when measured; a candidate that does not cover the whole stretch loses, so the
+  course comes from one source there), and the more certain comes first; when neither covers it, the
+  one whose nearest shape point is nearer the ego (the shorter extrapolation). A short extension of
+  the border's own points so beats the other border moved by an 8 m road width whose error is the far
+  range's (on A the nearest shape points of both borders are tracked ones about 1 m ahead; taking the
+  other's extension by a mere 0.1 m nearer point put the ego-lane centre 0.05 m further off at 0 m
+  than at 1 m). Without ``near_carry`` the fixed order above (the former shaping).
 * **Tracks** from the borders and the map's meta-information, for a track at centreline offset ``o``
   [m] (left positive, :class:`~roadpred.localization.digital_map.RoadMeta`): the ego-lane centre
   (right-hand traffic, lane ``ego_lane_from_right``, default 0 = the rightmost lane) and the
@@ -486,6 +493,28 @@ def _tracks(x_grid, left: BorderCourse, right: BorderCourse, both: np.ndarray, m
     return centre_y, centre_var, lanes
 
 
+def _other_extension_first(own_ext, other_ext, region: np.ndarray, first_own: float, first_other: float) -> bool:
+    """Near range (``near_carry``): does the other border's extension, moved by the road width, come
+    before the border's own extension where neither border is measured (``region`` (M,))?
+
+    ``own_ext``, ``other_ext``: ``(mask (M,), var (M,))``. The one of smaller mean variance over the
+    region wins, a candidate that does not cover all of it counting as infinitely uncertain (the
+    course then comes from one source over the whole stretch: no jump where one ends); when neither
+    covers it, the one whose nearest shape point is nearer the ego (the shorter extrapolation).
+    """
+    if not region.any():
+        return first_other < first_own
+
+    def mean_var(mask: np.ndarray, var: np.ndarray) -> float:
+        v = np.where(mask & np.isfinite(var), var, np.inf)[region]
+        return float(np.mean(v))
+
+    own, other = mean_var(*own_ext), mean_var(*other_ext)
+    if np.isinf(own) and np.isinf(other):
+        return first_other < first_own
+    return other < own
+
+
 def shape_borders(
     left_points: np.ndarray,
     right_points: np.ndarray,
@@ -560,7 +589,9 @@ def shape_borders(
             (tay_o, y_o, var_o, False),
             (ok_tay, off_tay, var_t + width_var, True),
         )
-        if cfg.near_carry and first_t < first_o:
+        region = ~meas_o & ~ok_meas & (tay_o | ok_tay)
+        if cfg.near_carry and _other_extension_first((tay_o, var_o), (ok_tay, var_t + width_var), region,
+                                                     first_o, first_t):
             choices = choices[:2] + choices[:1:-1]
         for mask, values, variance, other_flag in choices[::-1]:
             y = np.where(mask, values, y)
