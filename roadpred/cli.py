@@ -80,7 +80,7 @@ def build_parser() -> argparse.ArgumentParser:
     g = sub.add_parser(
         "generate",
         help="export a labelled data set (NIR images, labels, depth, lanes, all sensor readings, truth)",
-        description="Simulate and render a data set in the layout of DESIGN.md: images/, labels/, depth/, lanes/ "
+        description="Simulate and render a data set in the layout of docs/dataset.md: images/, labels/, depth/, lanes/ "
         "(OpenLane-style), frames.jsonl (odometry, GPS, radar and the truth road course per frame), map.json, "
         "calib.json and manifest.json (sha256 of every file). FILE is a scene (its first N frames) or a training "
         "mix (sequences drawn from it). Interrupted runs continue with --resume; corrupted files are detected "

@@ -1,6 +1,6 @@
 """The recorded sequence: what the road-course pipeline reads, frame by frame, and a reader of data sets.
 
-This is the seam between simulation and estimation (DESIGN.md): a sequence is a
+This is the seam between simulation and estimation (docs/dataset.md): a sequence is a
 :class:`SequenceInfo` (once: camera, map database, radar mount, vehicle geometry, UTM origin) and a
 stream of :class:`FrameInput` records (per camera frame: the sensor readings since the previous
 frame, and the image). A real car's recording in the data-set layout reads exactly the same way.

@@ -12,7 +12,7 @@ import numpy as np
 
 from roadpred.io import write_bytes_atomic
 
-#: BGR colours of the class ids (DESIGN.md): background, road, vehicle, sky, vru, infrastructure
+#: BGR colours of the class ids (docs/frames.md): background, road, vehicle, sky, vru, infrastructure
 CLASS_BGR = np.array([[40, 110, 40], [128, 128, 128], [200, 90, 20], [70, 30, 10], [0, 140, 255], [160, 40, 160]],
                      dtype=np.uint8)
 

@@ -1,1 +1,1 @@
-"""Data sets: resumable, checksummed export of simulated sequences (layout in DESIGN.md)."""
+"""Data sets: resumable, checksummed export of simulated sequences (layout in docs/dataset.md)."""

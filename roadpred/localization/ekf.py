@@ -8,7 +8,7 @@ Frames and state
 ----------------
 The state lives in a local *odometry frame*: a right-handed x/y plane [m] fixed to the ground, whose
 origin and axes are the ego pose at filter start (by default). The ego reference point is the rear
-axle centre (DESIGN.md ego frame), which moves along the vehicle's longitudinal axis for a
+axle centre (docs/frames.md body frame), which moves along the vehicle's longitudinal axis for a
 front-steered car, so the CTRV velocity vector points along the heading.
 
 Symbols (used only inside this module)

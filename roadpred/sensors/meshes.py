@@ -16,7 +16,7 @@ A        ground: lateral offset from the centreline, ``A = round(128 + LATERAL_C
 =======  ==================================================================================
 
 Static geometry is cut into chunks of :data:`CHUNK_M` metres of road station so the renderer can
-hide chunks far from the camera; each chunk holds one mesh per class id (DESIGN.md), because the label
+hide chunks far from the camera; each chunk holds one mesh per class id (docs/frames.md), because the label
 pass colours whole meshes.
 
 Geometry (lateral offsets from the centreline, left positive, as in :mod:`roadpred.world.road`):

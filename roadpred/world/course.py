@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: default look-ahead distances [m]: 0..100 m in 1 m steps (DESIGN.md)
+#: default look-ahead distances [m]: 0..100 m in 1 m steps (docs/frames.md)
 DEFAULT_LOOKAHEAD_M = np.arange(0.0, 101.0, 1.0)
 COURSE_CURVES = ("left_border", "right_border", "ego_lane_centre", "trajectory")
 

@@ -1,6 +1,6 @@
 """Roadside: verge, curbs, guardrails, delineator posts, trees, signs, buildings.
 
-Each thing has a class id (DESIGN.md: 0 background, 1 road, 2 vehicle, 3 sky, 4 vru,
+Each thing has a class id (docs/frames.md: 0 background, 1 road, 2 vehicle, 3 sky, 4 vru,
 5 infrastructure) and a radar reflectivity. Point-like objects are rows of :class:`RoadsideObjects`;
 things that run along the road (guardrails, curbs) are rows of :class:`LinearFeatures`.
 
