@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import logging
 import signal
 import sys
 import threading
@@ -16,7 +17,11 @@ from pathlib import Path
 
 from roadpred import __version__
 from roadpred.errors import RoadpredError, Terminated, check_path_name, describe_os_error, one_line
+from roadpred.logs import add_verbosity_arguments, cli_logging, split_verbosity
+from roadpred.progress import Progress
 from roadpred.resources import resolve_named, scenes_dir
+
+log = logging.getLogger(__name__)
 
 #: the five evaluation sequences of the paper, as shipped scene files
 SEQUENCES = ("A_regular", "B_wet", "C_rain", "D_snow", "E_bad_markings")
@@ -51,6 +56,7 @@ def build_parser() -> argparse.ArgumentParser:
         "on simulated rural roads with exact ground truth.",
     )
     parser.add_argument("--version", action="version", version=f"roadpred {__version__}")
+    add_verbosity_arguments(parser)  # also on every command: `roadpred -v bench` = `roadpred bench -v`
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
 
@@ -75,6 +81,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="camera frames to mark and report (default: 0,100,200)")
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
     p.add_argument("--no-camera", action="store_true", help="skip the NIR/label/overlay images (no GL needed)")
+    add_verbosity_arguments(p)
     p.set_defaults(func=_cmd_preview)
 
     g = sub.add_parser(
@@ -103,6 +110,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="mix only: frames taken from each drawn sequence, spread over its drive (default 50)")
     g.add_argument("--resume", action="store_true", help="continue (or verify and repair) a data set in DIR")
     g.add_argument("--gl", choices=("egl", "osmesa"), default="egl", help="GL backend of the renderer (default egl)")
+    add_verbosity_arguments(g)
     g.set_defaults(func=_cmd_generate)
 
     # train / evaluate: their parsers live with the code (torch loads only when they run)
@@ -162,7 +170,12 @@ def _cmd_preview(args: argparse.Namespace) -> int:
     check_out_dir(args.out)
     # every world is built and every frame id checked before anything is written: a bad id in the
     # last scene must not leave the earlier scenes' files replaced
-    worlds = [build_world(scene, args.seed) for scene in scenes]
+    with Progress("preview: building worlds", len(scenes), "world", logger=log) as progress:
+        worlds = []
+        for scene in scenes:
+            progress.detail(scene.name)
+            worlds.append(build_world(scene, args.seed))
+            progress.update()
     for scene, world in zip(scenes, worlds, strict=True):
         bad = [f for f in args.frame_ids if f >= world.n_frames]
         if bad:
@@ -188,7 +201,7 @@ def _cmd_preview(args: argparse.Namespace) -> int:
             sheet_rows.append((scene.name, render_frames(world, args.frame_ids, out)))
             shown = ", frame_*_{nir,label,overlay}.png"
         print(f"{scene.name}: {summary['length_m']:.0f} m, min radius {summary['min_radius_m']} m, "
-              f"{summary['n_frames']} frames -> {out}/world.png, world.json{shown}")
+              f"{summary['n_frames']} frames -> {out}/world.png, world.json{shown}", flush=True)  # a log sees it now
     if len(sheet_rows) > 1:
         write_bytes_atomic(args.out / "contact_sheet.png", png(contact_sheet(sheet_rows, args.frame_ids)))
         print(f"contact sheet -> {args.out}/contact_sheet.png")
@@ -270,13 +283,20 @@ def main(argv: list[str] | None = None) -> int:
     """``roadpred COMMAND ...``: 0 ok, 1 a regression (bench --check, gate), 2 a user error (one line),
     130 interrupted, 128 + N terminated by signal N."""
     parser = build_parser()
-    argv = sys.argv[1:] if argv is None else list(argv)
+    # -v/-q before the command move behind it, where every command's own parser accepts them
+    flags, argv = split_verbosity(sys.argv[1:] if argv is None else list(argv))
+    argv = argv[:1] + flags + argv[1:]
     if argv and argv[0] in DELEGATED:
         import importlib
 
         return run_guarded(lambda: importlib.import_module(DELEGATED[argv[0]]).main(argv[1:]))
     args = parser.parse_args(argv)
-    return run_guarded(lambda: args.func(args))
+
+    def command() -> int:
+        with cli_logging(args.log_level):
+            return args.func(args)
+
+    return run_guarded(command)
 
 
 if __name__ == "__main__":

@@ -30,6 +30,12 @@ before anything heavy is imported, and before each task ``torch.set_num_threads`
 ``on_result(index, result_or_error)`` is called in the calling process as each task finishes (in
 completion order), so a caller can append a row atomically and resume after an interruption.
 
+Progress inside a task. A task may call :func:`report_progress` (or use a :class:`TaskProgress`,
+which has the ``update`` / ``add_total`` of :class:`roadpred.progress.Progress`): with ``sequential``
+and ``processes`` each report reaches ``on_progress(index, kind, n)`` in the calling process (a pool
+worker sends it down the pipe its result takes), so a bench counts frames across workers. Ray tasks'
+reports are dropped (their progress is their completion). Reports change nothing a task computes.
+
 No orphans (``processes``). A worker dies with the process that spawned it, however that ends: it
 first asks Linux for ``SIGKILL`` when its parent goes (``prctl(PR_SET_PDEATHSIG)``), then checks that
 the parent has not gone already (the race before the ``prctl``), and a daemon thread watches the
@@ -117,14 +123,55 @@ def _pin_loaded_libraries(threads: int) -> None:
         cv2.setNumThreads(threads)
 
 
-def _call(fn: Callable, task: Any, index: int, threads: int | None) -> tuple[bool, Any]:
-    """Run one task: ``(True, result)`` or ``(False, TaskError)``; never raises (but for interrupts)."""
+#: where :func:`report_progress` sends, per thread, while a task runs (``fn(kind, n)``; unset: nowhere)
+_SINK = threading.local()
+#: the kinds of progress report: more units expected, more units done
+PROGRESS_KINDS = ("total", "done")
+
+
+def report_progress(kind: str, n: int = 1) -> None:
+    """From inside a task: ``n`` more units expected (``kind="total"``) or done (``"done"``); reaches the
+    caller's ``on_progress`` (module docstring, "Progress inside a task"), nowhere outside a task."""
+    if kind not in PROGRESS_KINDS:
+        raise ValueError(f"progress kind {kind!r}: expected one of {', '.join(PROGRESS_KINDS)}")
+    sink = getattr(_SINK, "fn", None)
+    if sink is not None:
+        sink(kind, int(n))
+
+
+class TaskProgress:
+    """A progress counter for code that runs as a task: :func:`report_progress` behind the
+    ``update(n)`` / ``add_total(n)`` of :class:`roadpred.progress.Progress`."""
+
+    def update(self, n: int = 1) -> None:
+        report_progress("done", n)
+
+    def add_total(self, n: int) -> None:
+        report_progress("total", n)
+
+
+@dataclass(frozen=True)
+class _Report:
+    """A progress report of task ``index``, sent by a pool worker ahead of the task's result."""
+
+    index: int
+    kind: str
+    n: int
+
+
+def _call(fn: Callable, task: Any, index: int, threads: int | None, sink: Callable | None = None) -> tuple[bool, Any]:
+    """Run one task: ``(True, result)`` or ``(False, TaskError)``; never raises (but for interrupts).
+
+    ``sink(kind, n)`` receives the task's :func:`report_progress` calls."""
     if threads is not None:
         _pin_loaded_libraries(threads)
+    _SINK.fn = sink
     try:
         return True, fn(task)
     except Exception as exc:  # noqa: BLE001 - every task error becomes a row, the sweep goes on
         return False, TaskError(index, type(exc).__name__, _one_line(exc))
+    finally:
+        _SINK.fn = None
 
 
 def rounds_makespan(tasks: int, workers: int, cpus: int) -> float:
@@ -167,7 +214,8 @@ def _check_args(workers: int, threads_per_worker: int, max_tasks_per_worker: int
 
 def run_tasks(fn: Callable[[Any], Any], tasks: Sequence[Any], *, backend: str = "sequential", workers: int = 1,
               address: str | None = None, threads_per_worker: int = 1, max_tasks_per_worker: int = 1,
-              on_result: Callable[[int, Any], None] | None = None) -> list:
+              on_result: Callable[[int, Any], None] | None = None,
+              on_progress: Callable[[int, str, int], None] | None = None) -> list:
     """Run ``fn(task)`` for every task (module docstring); returns results (or TaskError) in task order.
 
     Parameters
@@ -186,6 +234,8 @@ def run_tasks(fn: Callable[[Any], Any], tasks: Sequence[Any], *, backend: str = 
         Tasks a worker process runs before it is replaced (``processes``; Ray's ``max_calls``).
     on_result : callable(index, result_or_error), optional
         Called in this process as each task finishes.
+    on_progress : callable(index, kind, n), optional
+        Called in this process with each :func:`report_progress` of a task (not on Ray).
     """
     check_backend(backend)
     _check_args(workers, threads_per_worker, max_tasks_per_worker)
@@ -205,9 +255,10 @@ def run_tasks(fn: Callable[[Any], Any], tasks: Sequence[Any], *, backend: str = 
         pass
     elif backend == "sequential":
         for i, task in enumerate(tasks):
-            done(i, _call(fn, task, i, None)[1])
+            sink = None if on_progress is None else (lambda kind, n, i=i: on_progress(i, kind, n))
+            done(i, _call(fn, task, i, None, sink)[1])
     else:
-        _run_processes(fn, tasks, done, workers, threads_per_worker, max_tasks_per_worker)
+        _run_processes(fn, tasks, done, workers, threads_per_worker, max_tasks_per_worker, on_progress)
     return results
 
 
@@ -279,7 +330,7 @@ def _worker_main(conn, threads: int, parent_pid: int) -> None:
             return
         index, fn, task = msg
         try:
-            ok, value = _call(fn, task, index, threads)
+            ok, value = _call(fn, task, index, threads, lambda kind, n, i=index: conn.send(_Report(i, kind, n)))
         except KeyboardInterrupt:  # Ctrl-C reaches the whole process group: the parent reports it
             return
         try:
@@ -328,7 +379,7 @@ def _retire(slot: _Slot) -> None:
     slot.conn.close()
 
 
-def _run_processes(fn, tasks, done, workers, threads, max_tasks) -> None:
+def _run_processes(fn, tasks, done, workers, threads, max_tasks, on_progress=None) -> None:
     import multiprocessing as mp
 
     ctx = mp.get_context("spawn")
@@ -363,7 +414,7 @@ def _run_processes(fn, tasks, done, workers, threads, max_tasks) -> None:
         for s in slots:
             while s.index is None and pending:
                 feed(s)
-        _serve(slots, pending, done, max_tasks, spawn, feed)
+        _serve(slots, pending, done, max_tasks, spawn, feed, on_progress)
     except BaseException:  # interrupted (Ctrl-C, Terminated) or on_result raised: stop every worker now
         _stop(list(dict.fromkeys(started + [s.process for s in slots])))
         for s in slots:
@@ -373,8 +424,9 @@ def _run_processes(fn, tasks, done, workers, threads, max_tasks) -> None:
         _retire(s)
 
 
-def _serve(slots: list[_Slot], pending: list, done, max_tasks: int, spawn, feed) -> None:
-    """The pool's loop: collect results, replace dead and worn-out workers, feed them until all is done."""
+def _serve(slots: list[_Slot], pending: list, done, max_tasks: int, spawn, feed, on_progress=None) -> None:
+    """The pool's loop: collect results (and progress reports), replace dead and worn-out workers, feed
+    them until all is done."""
     from multiprocessing.connection import wait
 
     while any(s.index is not None for s in slots):
@@ -386,6 +438,10 @@ def _serve(slots: list[_Slot], pending: list, done, max_tasks: int, spawn, feed)
                 with contextlib.suppress(EOFError, OSError):
                     result = s.conn.recv()
             elif s.process.sentinel not in ready:
+                continue
+            if isinstance(result, _Report):  # the task goes on
+                if on_progress is not None:
+                    on_progress(result.index, result.kind, result.n)
                 continue
             if result is None:  # the worker died holding its task
                 s.process.join(timeout=1)
@@ -487,5 +543,6 @@ def _run_ray(fn, tasks, done, workers, address, threads, max_tasks) -> None:
             ray.shutdown()
 
 
-__all__ = ["BACKENDS", "CONNECT_TIMEOUT_S", "PARENT_POLL_S", "TERMINATE_GRACE_S", "THREAD_ENV", "TaskError", "check_address", "check_backend",
-           "default_workers", "rounds_makespan", "run_tasks", "thread_env", "usable_cpus"]
+__all__ = ["BACKENDS", "CONNECT_TIMEOUT_S", "PARENT_POLL_S", "PROGRESS_KINDS", "TERMINATE_GRACE_S", "THREAD_ENV",
+           "TaskError", "TaskProgress", "check_address", "check_backend", "default_workers", "report_progress",
+           "rounds_makespan", "run_tasks", "thread_env", "usable_cpus"]

@@ -30,6 +30,7 @@ import numpy as np
 
 from roadpred.errors import RoadpredError, one_line
 from roadpred.io import write_bytes_atomic, write_json_atomic
+from roadpred.logs import add_verbosity_arguments, cli_logging
 from roadpred.pipeline import CNN_INFERENCE, PipelineConfig, RoadCoursePipeline, parse_variant
 from roadpred.recording import (
     RecordingError,
@@ -243,24 +244,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--detect-every", type=int, default=1, metavar="K", help="road detection on every K-th frame")
     p.add_argument("--cnn-inference", choices=CNN_INFERENCE, default="dense", help="CNN inference mode")
     p.add_argument("--device", default="cpu", metavar="auto|cpu|cuda|cuda:N", help="where the CNN runs")
+    add_verbosity_arguments(p)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     """``roadpred run``: 0 done, 2 a user error (raised as RoadpredError, printed by the CLI)."""
     args = build_parser().parse_args(argv)
-    from roadpred.errors import positive_int
+    with cli_logging(args.log_level):
+        from roadpred.errors import positive_int
 
-    positive_int("--detect-every", args.detect_every)
-    doc = run_dataset(args.data, args.variant, args.out, sequence=args.sequence, model=args.model, seed=args.seed,
-                      detect_every=args.detect_every, cnn_inference=args.cnn_inference, device=args.device)
-    for s, summary in doc["sequences"].items():
-        if summary is None:
-            sys.stdout.write(f"sequence {s}: no truth in the records (courses only)\n")
-        else:
-            cells = ", ".join(f"{k} m {v:.3f}" if v is not None else f"{k} m -" for k, v in summary["error_m"].items())
-            sys.stdout.write(f"sequence {s}: {summary['frames']} frames, failure rate {summary['failure_rate']:.3f}, "
-                             f"error {cells}\n")
-    scored = any(v is not None for v in doc["sequences"].values())
-    sys.stdout.write(f"{args.out}: courses.jsonl" + (", metrics.json" if scored else "") + "\n")
-    return 0
+        positive_int("--detect-every", args.detect_every)
+        doc = run_dataset(args.data, args.variant, args.out, sequence=args.sequence, model=args.model, seed=args.seed,
+                          detect_every=args.detect_every, cnn_inference=args.cnn_inference, device=args.device)
+        for s, summary in doc["sequences"].items():
+            if summary is None:
+                sys.stdout.write(f"sequence {s}: no truth in the records (courses only)\n")
+            else:
+                cells = ", ".join(f"{k} m {v:.3f}" if v is not None else f"{k} m -" for k, v in summary["error_m"].items())
+                sys.stdout.write(f"sequence {s}: {summary['frames']} frames, failure rate {summary['failure_rate']:.3f}, "
+                                 f"error {cells}\n")
+        scored = any(v is not None for v in doc["sequences"].values())
+        sys.stdout.write(f"{args.out}: courses.jsonl" + (", metrics.json" if scored else "") + "\n")
+        return 0

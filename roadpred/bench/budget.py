@@ -26,6 +26,7 @@ from pathlib import Path
 
 from roadpred.errors import RoadpredError
 from roadpred.io import write_bytes_atomic, write_json_atomic
+from roadpred.logs import add_verbosity_arguments, cli_logging
 
 #: separator of a sequence key and the source turned off: ``A-no_driver``
 OFF = "-no_"
@@ -170,10 +171,12 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="roadpred budget", description="Error budget of a bench run of "
                                 "bench/error_budget.toml: each source's share of each method's error.")
     p.add_argument("run", type=Path, help="the bench run's output folder (holds results.json)")
+    add_verbosity_arguments(p)
     args = p.parse_args(argv)
-    try:
-        write_budget(args.run)
-    except RoadpredError as exc:
-        sys.stderr.write(f"roadpred: error: {exc}\n")
-        return 2
+    with cli_logging(args.log_level):
+        try:
+            write_budget(args.run)
+        except RoadpredError as exc:
+            sys.stderr.write(f"roadpred: error: {exc}\n")
+            return 2
     return 0

@@ -25,6 +25,7 @@ import sys
 from pathlib import Path
 
 from roadpred.errors import RoadpredError
+from roadpred.logs import add_verbosity_arguments, cli_logging
 
 #: metrics the gate knows and the default tolerances of :func:`make_baseline`
 DEFAULT_TOLERANCES = {
@@ -177,26 +178,28 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("baseline", type=Path, help="baseline JSON (figures and tolerances)")
     p.add_argument("--write-baseline", action="store_true",
                    help="instead of checking, write BASELINE from RESULTS with the default tolerances")
+    add_verbosity_arguments(p)
     return p
 
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    try:
-        results = _load(args.results, "results")
-        if args.write_baseline:
-            from roadpred.io import write_json_atomic
+    with cli_logging(args.log_level):
+        try:
+            results = _load(args.results, "results")
+            if args.write_baseline:
+                from roadpred.io import write_json_atomic
 
-            # resolved: a checkout's bench/baseline_tiny.json links to the shipped file, which is updated
-            write_json_atomic(Path(args.baseline).resolve(), make_baseline(results))
-            return 0
-        regressions = check(results, load_baseline(args.baseline))
-    except RoadpredError as exc:
-        sys.stderr.write(f"roadpred: error: {exc}" + "\n")
-        return 2
-    for line in regressions:
-        sys.stderr.write(f"REGRESSION: {line}" + "\n")
-    return 1 if regressions else 0
+                # resolved: a checkout's bench/baseline_tiny.json links to the shipped file, which is updated
+                write_json_atomic(Path(args.baseline).resolve(), make_baseline(results))
+                return 0
+            regressions = check(results, load_baseline(args.baseline))
+        except RoadpredError as exc:
+            sys.stderr.write(f"roadpred: error: {exc}" + "\n")
+            return 2
+        for line in regressions:
+            sys.stderr.write(f"REGRESSION: {line}" + "\n")
+        return 1 if regressions else 0
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -30,6 +30,7 @@ Outputs in ``DIR`` (all deterministic except ``timings.json``):
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 import time
 from collections.abc import Callable
@@ -56,9 +57,11 @@ from roadpred.bench.sources import frames_from_suite, sequence_info_from_suite
 from roadpred.bench.suite import Suite, check_variant, load_methods, load_suite, preflight, variant_base
 from roadpred.errors import RoadpredError, positive_int
 from roadpred.io import write_bytes_atomic, write_json_atomic
-from roadpred.parallel import default_workers
+from roadpred.logs import add_verbosity_arguments, cli_logging
+from roadpred.parallel import TaskProgress, default_workers
 from roadpred.perception.metrics import N_CLASSES
 from roadpred.pipeline import STAGES, PipelineConfig, RoadCoursePipeline, parse_variant
+from roadpred.progress import Progress
 from roadpred.resources import resolve_suite
 from roadpred.sensors.camera import CameraModel
 
@@ -67,6 +70,8 @@ CameraTransform = Callable[[CameraModel], CameraModel]
 FALLBACK = "__fallback__"
 #: cnn variants: the class map is scored against the label image (Table I) on every n-th frame
 SEGMENTATION_EVERY = 10
+
+log = logging.getLogger(__name__)
 
 
 
@@ -93,6 +98,8 @@ def run_sequence(entry, suite: Suite, models: dict, *, methods: dict | None = No
 
     ``models``: ``{cnn variant: RoadModel}``; ``methods``: ``{python: variant: RoadCourseMethod}``
     (:mod:`roadpred.bench.plugins`), scored with the ``no_optical_map`` course as their fallback.
+    ``progress``: counts the frames (``add_total(n)`` once the sequence's length is known, ``update(1)`` per
+    frame; a :class:`~roadpred.progress.Progress`, or :class:`~roadpred.parallel.TaskProgress` in a worker).
     ``cache``: the recording cache the rendered frames are read from or stored in
     (:mod:`roadpred.bench.cache`; the results are the same with or without it); ``device``: where the
     cnn variants' networks run (:attr:`roadpred.pipeline.PipelineConfig.device`).
@@ -108,6 +115,9 @@ def run_sequence(entry, suite: Suite, models: dict, *, methods: dict | None = No
     if camera_transform is not None:
         info = replace(info, camera=camera_transform(info.camera))
     n = world.n_frames if suite.frames is None else min(suite.frames, world.n_frames)
+    if progress is not None:
+        progress.add_total(n)
+    log.debug("%s: world built, %d frames, set-up %.1f s", entry.key, n, time.perf_counter() - t_start)
     methods = methods or {}
     pipelines = {v: RoadCoursePipeline(_config(v, suite, device), model=models.get(v)) for v in suite.variants
                  if v not in methods}
@@ -302,7 +312,7 @@ class _SequenceTask:
 def _run_sequence_task(task: _SequenceTask) -> SequenceRun:
     """Worker side of ``run_suite(..., workers > 1)``: load the suite's plugins here, run one sequence."""
     return run_sequence(task.entry, task.suite, task.models, methods=load_methods(task.suite), backend=task.backend,
-                        cache=task.cache, device=task.device)
+                        cache=task.cache, device=task.device, progress=TaskProgress())
 
 
 def check_workers(workers: object) -> int:
@@ -317,14 +327,16 @@ def run_suite(suite: Suite, out: Path, *, models: dict | None = None, model_over
     """Run ``suite`` into ``out`` (module docstring); returns the results document.
 
     ``models`` (``{variant: RoadModel}``) skips :func:`~roadpred.bench.suite.preflight`'s loading;
-    ``show_progress`` defaults to "stderr is a terminal". Each finished sequence is saved under
+    ``show_progress``: None, a bar on a terminal and a log line every ~30 s elsewhere, nothing when this
+    module's logger is not enabled for INFO (:class:`~roadpred.progress.Progress`); True a bar; False
+    nothing. Progress counts frames, across the workers too; it never changes the results. Each finished sequence is saved under
     ``out/sequences/``; with ``resume`` a saved sequence whose :func:`sequence_fingerprint` matches is
     reloaded instead of rerun (the results are identical either way). A ``camera_transform`` run
     never saves or resumes.
 
     ``workers > 1`` runs the sequences in that many spawned worker processes
     (:func:`roadpred.parallel.run_tasks`), each pinned to ``max(1, cpus // workers)`` threads (torch, OpenCV,
-    llvmpipe) with its own renderer; progress then counts sequences, not frames. The results are the
+    llvmpipe) with its own renderer; each worker reports its frames to this process. The results are the
     same as with one process (tested); a ``camera_transform`` run always stays in this process.
 
     ``cache``: the recording cache of rendered frames (:mod:`roadpred.bench.cache`; None: render every
@@ -332,15 +344,12 @@ def run_suite(suite: Suite, out: Path, *, models: dict | None = None, model_over
     variants run (``"auto"``, ``"cpu"``, ``"cuda"``, ``"cuda:N"``); resolved here, part of the resume
     fingerprint when it is not the CPU.
     """
-    from tqdm import tqdm
-
     out = Path(out)
     check_workers(workers)
     device = device_for(suite.variants, device)
     loaded = preflight(suite, out, model_override) if models is None else models
     methods = load_methods(suite)
     t0 = time.perf_counter()
-    disable = not sys.stderr.isatty() if show_progress is None else not show_progress
     keep = camera_transform is None  # saved for --resume
     ids = model_ids(loaded, suite, model_override, from_files=models is None) if keep else {}
     ids |= {v: source_sha(m) for v, m in methods.items()}
@@ -353,18 +362,20 @@ def run_suite(suite: Suite, out: Path, *, models: dict | None = None, model_over
                 done[entry.key] = run
     todo = [entry for entry in suite.scenes if entry.key not in done]
     used_workers = 1
-    if workers > 1 and len(todo) > 1 and camera_transform is None:
-        tasks = [_SequenceTask(entry, suite, loaded, backend, cache, device) for entry in todo]
-        used_workers = _run_parallel(tasks, out, fps, done, workers=workers, disable_progress=disable, keep=keep)
-    else:
-        with tqdm(desc=f"bench {suite.name}", unit="frame", disable=disable) as bar:
-            for entry in todo:
-                bar.set_postfix_str(entry.key)
+    with Progress(f"bench {suite.name}", unit="frame", logger=log, show=show_progress, parts=len(todo)) as bar:
+        bar.detail(f"0 of {len(todo)} sequences")
+        if workers > 1 and len(todo) > 1 and camera_transform is None:
+            tasks = [_SequenceTask(entry, suite, loaded, backend, cache, device) for entry in todo]
+            used_workers = _run_parallel(tasks, out, fps, done, workers=workers, bar=bar, keep=keep)
+        else:
+            for i, entry in enumerate(todo):
+                bar.detail(f"{i} of {len(todo)} sequences, running {entry.key}")
                 run = run_sequence(entry, suite, loaded, methods=methods, camera_transform=camera_transform,
                                    progress=bar, backend=backend, cache=cache, device=device)
                 if keep:
                     save_sequence(out, run, fps[entry.key])
                 done[entry.key] = run
+            bar.detail(f"{len(todo)} of {len(todo)} sequences")
     runs = [done[entry.key] for entry in suite.scenes]
     results = results_document(suite, runs, {v: getattr(m, "name", "") for v, m in loaded.items()})
     write_json_atomic(out / "config.json", suite.to_dict() | {"camera_transform": camera_transform is not None})
@@ -399,33 +410,35 @@ def device_for(variants, device: str) -> str:
 
 
 def _run_parallel(tasks: list[_SequenceTask], out: Path, fps: dict, done: dict, *, workers: int,
-                  disable_progress: bool, keep: bool) -> int:
+                  bar: Progress, keep: bool) -> int:
     """Run the sequences of ``tasks`` in worker processes; each is saved (``keep``) as soon as it finishes.
+    The workers report their frames to ``bar``.
 
     Returns the number of workers used (at most one per sequence)."""
-    from tqdm import tqdm
-
     from roadpred.parallel import TaskError, run_tasks, usable_cpus
 
     cpus = usable_cpus()
     workers = min(workers, len(tasks))
     failed: list[str] = []
-    with tqdm(desc=f"bench {tasks[0].suite.name} ({workers} workers)", unit="sequence", total=len(tasks),
-              disable=disable_progress) as bar:
+    finished_keys: list[str] = []
 
-        def finished(index: int, result) -> None:
-            key = tasks[index].entry.key
-            if isinstance(result, TaskError):
-                failed.append(f"sequence {key}: {result.kind}: {result.message}")
-            else:
-                if keep:
-                    save_sequence(out, result, fps[key])
-                done[key] = result
-            bar.set_postfix_str(key)
-            bar.update(1)
+    def progress(_index: int, kind: str, n: int) -> None:
+        (bar.add_total if kind == "total" else bar.update)(n)
 
-        run_tasks(_run_sequence_task, tasks, backend="processes", workers=workers,
-                  threads_per_worker=max(1, cpus // workers), on_result=finished)
+    def finished(index: int, result) -> None:
+        key = tasks[index].entry.key
+        if isinstance(result, TaskError):
+            failed.append(f"sequence {key}: {result.kind}: {result.message}")
+        else:
+            if keep:
+                save_sequence(out, result, fps[key])
+            done[key] = result
+        finished_keys.append(key)
+        bar.detail(f"{len(finished_keys)} of {len(tasks)} sequences ({workers} workers)")
+        log.debug("sequence %s finished", key)
+
+    run_tasks(_run_sequence_task, tasks, backend="processes", workers=workers,
+              threads_per_worker=max(1, cpus // workers), on_result=finished, on_progress=progress)
     if failed:
         raise RoadpredError("; ".join(failed))
     return workers
@@ -472,39 +485,41 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", default="cpu", metavar="auto|cpu|cuda|cuda:N",
                    help="where the cnn variants run (default cpu; auto: a CUDA GPU when torch sees one)")
     add_cache_arguments(p)
+    add_verbosity_arguments(p)
     return p
 
 
 def main(argv=None) -> int:
     """``roadpred bench``: 0 ok, 1 regression (with --check), 2 user error (one line)."""
     args = build_parser().parse_args(argv)
-    try:
-        from roadpred.bench import gate
+    with cli_logging(args.log_level):
+        try:
+            from roadpred.bench import gate
 
-        suite = with_methods(load_suite(resolve_suite(args.suite)), args.method)
-        out = args.out if args.out is not None else Path("reports") / suite.name
-        baseline = gate.load_baseline(args.check) if args.check is not None else None
-        workers = check_workers(args.workers) if args.workers is not None else default_workers(len(suite.scenes))
-        cache = cache_from_args(args)
-        results = run_suite(suite, out, model_override=args.model, backend=args.backend, resume=args.resume,
-                            workers=workers, cache=cache, device=args.device)
-        if not args.no_report:
-            from roadpred.bench.report import write_report
+            suite = with_methods(load_suite(resolve_suite(args.suite)), args.method)
+            out = args.out if args.out is not None else Path("reports") / suite.name
+            baseline = gate.load_baseline(args.check) if args.check is not None else None
+            workers = check_workers(args.workers) if args.workers is not None else default_workers(len(suite.scenes))
+            cache = cache_from_args(args)
+            results = run_suite(suite, out, model_override=args.model, backend=args.backend, resume=args.resume,
+                                workers=workers, cache=cache, device=args.device)
+            if not args.no_report:
+                from roadpred.bench.report import write_report
 
-            write_report(out)
-    except RoadpredError as exc:
-        sys.stderr.write(f"roadpred: error: {exc}" + "\n")
-        return 2
-    sys.stdout.write(summary_table(results) + "\n")
-    sys.stdout.write(f"{out}: results.json, timings.json" + ("" if args.no_report else ", report.md") + "\n")
-    if baseline is not None:
-        regressions = gate.check(results, baseline)
-        for line in regressions:
-            sys.stderr.write(f"REGRESSION: {line}" + "\n")
-        if regressions:
-            return 1
-        sys.stdout.write(f"check against {args.check}: no regressions" + "\n")
-    return 0
+                write_report(out)
+        except RoadpredError as exc:
+            sys.stderr.write(f"roadpred: error: {exc}" + "\n")
+            return 2
+        sys.stdout.write(summary_table(results) + "\n")
+        sys.stdout.write(f"{out}: results.json, timings.json" + ("" if args.no_report else ", report.md") + "\n")
+        if baseline is not None:
+            regressions = gate.check(results, baseline)
+            for line in regressions:
+                sys.stderr.write(f"REGRESSION: {line}" + "\n")
+            if regressions:
+                return 1
+            sys.stdout.write(f"check against {args.check}: no regressions" + "\n")
+        return 0
 
 
 if __name__ == "__main__":  # pragma: no cover

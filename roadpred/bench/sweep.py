@@ -37,6 +37,7 @@ import csv
 import hashlib
 import io
 import json
+import logging
 import math
 import os
 import socket
@@ -53,9 +54,13 @@ from roadpred.bench.metrics import bin_key
 from roadpred.bench.sweepfile import Sweep, load_sweep
 from roadpred.errors import RoadpredError, positive_int
 from roadpred.io import write_bytes_atomic, write_json_atomic
+from roadpred.logs import add_verbosity_arguments, cli_logging
 from roadpred.parallel import BACKENDS, TaskError, check_address, check_backend, run_tasks, usable_cpus
+from roadpred.progress import Progress
 from roadpred.provenance import code_fingerprint
 from roadpred.resources import resolve_sweep
+
+_log = logging.getLogger(__name__)
 
 META_COLUMNS = ("task", "point", "varied")
 RESULT_COLUMNS = ("pipeline", "seed", "status", "frames", "failure_rate")
@@ -348,7 +353,9 @@ def run_sweep(sweep: Sweep, out: Path, *, backend: str = "processes", workers: i
               device: str = "cpu") -> dict:
     """Run every unfinished task of ``sweep`` into ``out`` (module docstring); returns the timings document.
 
-    ``log``: a callable taking one line of progress (e.g. ``sys.stderr.write``), or None; ``cache``: the
+    Progress: a bar or periodic log lines per finished task (:class:`~roadpred.progress.Progress`), each
+    task's outcome a DEBUG record (a failed one a WARNING). ``log``: also hand each task's line to this
+    callable (e.g. ``print``), or None; ``cache``: the
     recording cache of rendered frames (:mod:`roadpred.bench.cache`), shared by every worker on this
     machine (a Ray worker elsewhere needs the folder at the same path, else it warns and renders);
     ``device``: where the cnn pipelines run (``auto``, ``cpu``, ``cuda``, ``cuda:N``; resolved here).
@@ -363,20 +370,25 @@ def run_sweep(sweep: Sweep, out: Path, *, backend: str = "processes", workers: i
     base = sweep.base_values()
     todo = [t for t in tasks if not store.finished(t)]
     count = [0]
+    progress = Progress("sweep", len(todo), "task", logger=_log)
 
     def on_result(i: int, result) -> None:
         task = todo[i]
         store.add(task_rows(sweep, task, result, base))
         count[0] += 1
+        failed = isinstance(result, TaskError)
+        state = f"error {result.kind}: {result.message}" if failed else f"ok in {result[0]['wall_s']:.1f} s"
+        line = f"[{count[0]}/{len(todo)}] {_overrides_text(task.overrides)} seed {task.seed}: {state}"
+        _log.log(logging.WARNING if failed else logging.DEBUG, line)
         if log is not None:
-            state = f"error {result.kind}: {result.message}" if isinstance(result, TaskError) else \
-                f"ok in {result[0]['wall_s']:.1f} s"
-            log(f"[{count[0]}/{len(todo)}] {_overrides_text(task.overrides)} seed {task.seed}: {state}\n")
+            log(line + "\n")
+        progress.update()
 
     t0 = time.perf_counter()
-    results = run_tasks(run_task, todo, backend=backend, workers=workers, address=address,
-                        threads_per_worker=threads_per_worker, max_tasks_per_worker=max_tasks_per_worker,
-                        on_result=on_result)
+    with progress:
+        results = run_tasks(run_task, todo, backend=backend, workers=workers, address=address,
+                            threads_per_worker=threads_per_worker, max_tasks_per_worker=max_tasks_per_worker,
+                            on_result=on_result)
     timings = {"backend": backend, "workers": workers, "threads_per_worker": threads_per_worker,
                "address": address, "tasks": len(tasks), "tasks_run": len(todo),
                "tasks_skipped": len(tasks) - len(todo),
@@ -423,37 +435,39 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", default="cpu", metavar="auto|cpu|cuda|cuda:N",
                    help="where the cnn pipelines run (default cpu; auto: a CUDA GPU when torch sees one)")
     add_cache_arguments(p)
+    add_verbosity_arguments(p)
     return p
 
 
 def main(argv=None) -> int:
     """``roadpred sweep``: 0 done (even with failed tasks: they are rows), 2 user error (one line)."""
     args = build_parser().parse_args(argv)
-    try:
-        check_backend(args.backend)
-        for flag in ("workers", "threads_per_worker", "max_tasks_per_worker"):
-            positive_int("--" + flag.replace("_", "-"), getattr(args, flag))
-        sweep = load_sweep(resolve_sweep(args.sweep))
-        out = args.out if args.out is not None else Path("reports") / "sweeps" / sweep.name
-        cache = cache_from_args(args)
-        timings = run_sweep(sweep, out, backend=args.backend, workers=args.workers, address=args.address,
-                            threads_per_worker=args.threads_per_worker, max_tasks_per_worker=args.max_tasks_per_worker,
-                            resume=args.resume, retry_errors=args.retry_errors, gl=args.gl, log=sys.stderr.write,
-                            cache=cache, device=args.device)
-        if not args.no_report:
-            from roadpred.bench.sweep_report import write_report
+    with cli_logging(args.log_level):
+        try:
+            check_backend(args.backend)
+            for flag in ("workers", "threads_per_worker", "max_tasks_per_worker"):
+                positive_int("--" + flag.replace("_", "-"), getattr(args, flag))
+            sweep = load_sweep(resolve_sweep(args.sweep))
+            out = args.out if args.out is not None else Path("reports") / "sweeps" / sweep.name
+            cache = cache_from_args(args)
+            timings = run_sweep(sweep, out, backend=args.backend, workers=args.workers, address=args.address,
+                                threads_per_worker=args.threads_per_worker, max_tasks_per_worker=args.max_tasks_per_worker,
+                                resume=args.resume, retry_errors=args.retry_errors, gl=args.gl,
+                                cache=cache, device=args.device)
+            if not args.no_report:
+                from roadpred.bench.sweep_report import write_report
 
-            write_report(out)
-    except RoadpredError as exc:
-        sys.stderr.write(f"roadpred: error: {exc}" + "\n")
-        return 2
-    except KeyboardInterrupt:
-        sys.stderr.write("roadpred: interrupted; the finished tasks are in rows.csv, continue with --resume\n")
-        return 130
-    sys.stdout.write(f"{out}: {timings['tasks_run']} task(s) run, {timings['tasks_skipped']} skipped, "
-                     f"{timings['tasks_failed']} failed, {timings['wall_s']:.1f} s; {ROWS}"
-                     + ("" if args.no_report else ", report.md") + "\n")
-    return 0
+                write_report(out)
+        except RoadpredError as exc:
+            sys.stderr.write(f"roadpred: error: {exc}" + "\n")
+            return 2
+        except KeyboardInterrupt:
+            sys.stderr.write("roadpred: interrupted; the finished tasks are in rows.csv, continue with --resume\n")
+            return 130
+        sys.stdout.write(f"{out}: {timings['tasks_run']} task(s) run, {timings['tasks_skipped']} skipped, "
+                         f"{timings['tasks_failed']} failed, {timings['wall_s']:.1f} s; {ROWS}"
+                         + ("" if args.no_report else ", report.md") + "\n")
+        return 0
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import math
 import shutil
 from dataclasses import dataclass
@@ -43,11 +44,14 @@ import numpy as np
 from roadpred import __version__
 from roadpred.errors import RoadpredError
 from roadpred.io import unwritable_reason, write_bytes_atomic, write_json_atomic
-from roadpred.parallel import TaskError, check_address, check_backend, run_tasks
+from roadpred.parallel import TaskError, check_address, check_backend, report_progress, run_tasks
+from roadpred.progress import Progress
 from roadpred.provenance import code_fingerprint
 from roadpred.scene import SceneConfig, load_mix, load_scene
 
 from .checks import path_inside
+
+log = logging.getLogger(__name__)
 
 FORMAT = "roadpred.dataset"
 VERSION = 1
@@ -169,6 +173,7 @@ def render_frames(out: Path, scene_dict: dict, frames: list[tuple[int, int]], ba
                 write_bytes_atomic(out / paths[key], data)
                 sums[paths[key]] = hashlib.sha256(data).hexdigest()
             write_bytes_atomic(out / PROGRESS / f"{frame:06d}.json", _json_bytes(sums))
+            report_progress("done", 1)  # reaches the caller's bar (roadpred.parallel, "Progress inside a task")
     finally:
         gl.delete()
     return len(frames)
@@ -363,7 +368,9 @@ def _recover(out: Path, exported: _Exported) -> dict[str, str]:
 def generate(source: Path, frames: int, out: Path, *, seed: int | None = None, workers: int = 1,
              resume: bool = False, frames_per_sequence: int = 50, backend: str = "egl",
              progress: bool | None = None, parallel: str | None = None, address: str | None = None) -> dict:
-    """Write a data set; returns the manifest. ``progress=None``: a bar only on a terminal.
+    """Write a data set; returns the manifest. ``progress``: None, a bar on a terminal or a log line every
+    ~30 s elsewhere (nothing when this module's logger is not enabled for INFO); True a bar; False nothing
+    (:class:`~roadpred.progress.Progress`).
 
     ``backend`` is the OpenGL backend; ``parallel`` the task backend of :mod:`roadpred.parallel`
     (default: ``sequential`` with one worker, else ``processes``), ``workers`` its pool size and
@@ -393,8 +400,6 @@ def generate(source: Path, frames: int, out: Path, *, seed: int | None = None, w
 def _render_missing(out: Path, sequences: list[Sequence], known: dict[str, str], *, workers: int, backend: str,
                     parallel: str | None, address: str | None, progress: bool | None) -> None:
     """Render every frame whose three image files are not all verified."""
-    from tqdm import tqdm
-
     from .records import image_paths
 
     todo: list[tuple[dict, list[tuple[int, int]]]] = []
@@ -409,14 +414,22 @@ def _render_missing(out: Path, sequences: list[Sequence], known: dict[str, str],
         for i in range(0, len(missing), chunk):
             todo.append((seq.scene.to_dict(), missing[i : i + chunk]))
     n_todo = sum(len(t[1]) for t in todo)
-    bar = tqdm(total=n_todo, desc="render", unit="frame", disable=None if progress is None else not progress)
     if parallel is None:
         parallel = "sequential" if workers == 1 or len(todo) <= 1 else "processes"
+    reported = [0] * len(todo)  # frames each chunk reported while it ran (none on Ray)
+
+    def frame_done(i: int, _kind: str, n: int) -> None:
+        reported[i] += n
+        bar.update(n)
+
+    def chunk_done(i: int, n) -> None:
+        if isinstance(n, int) and n > reported[i]:  # Ray: the chunk's frames count when it finishes
+            bar.update(n - reported[i])
+
     # processes / ray: spawned workers, each making its own GL context after it starts, one chunk each
-    results = run_tasks(_worker, [(out, s, fr, backend) for s, fr in todo], backend=parallel, workers=workers,
-                        address=address, max_tasks_per_worker=1,
-                        on_result=lambda _, n: bar.update(n) if isinstance(n, int) else None)
-    bar.close()
+    with Progress("generate", n_todo, "frame", logger=log, show=progress) as bar:
+        results = run_tasks(_worker, [(out, s, fr, backend) for s, fr in todo], backend=parallel, workers=workers,
+                            address=address, max_tasks_per_worker=1, on_result=chunk_done, on_progress=frame_done)
     errors = [r for r in results if isinstance(r, TaskError)]
     if errors:
         e = errors[0]

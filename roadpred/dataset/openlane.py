@@ -41,6 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from roadpred.errors import RoadpredError
+from roadpred.logs import add_verbosity_arguments, cli_logging
 from roadpred.sensors.camera import CameraModel, camera_position_ego, camera_to_ego_rotation
 
 #: ``p_waymo = WAYMO_FROM_OPENCV @ p_opencv``: camera axes x right, y down, z forward -> x forward, y left, z up
@@ -212,17 +213,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("data", type=Path, metavar="DATA", help="a data set folder written by roadpred generate")
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
     p.add_argument("--no-predictions", action="store_true", help="ground truth only (skip the lane baseline)")
+    add_verbosity_arguments(p)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    counts = export_lanes(args.data, args.out, predictions=not args.no_predictions)
-    sys.stdout.write(f"{args.out}: {counts['annotations']} annotated frames of {counts['frames']}, "
-                     f"{counts['predictions']} predictions ({counts['detected']} with a detection); score with "
-                     f"eval_3D_lane.py --dataset_dir={args.out}/annotations/ --pred_dir={args.out}/results/ "
-                     f"--test_list={args.out}/test_list.txt\n")
-    return 0
+    with cli_logging(args.log_level):
+        counts = export_lanes(args.data, args.out, predictions=not args.no_predictions)
+        sys.stdout.write(f"{args.out}: {counts['annotations']} annotated frames of {counts['frames']}, "
+                         f"{counts['predictions']} predictions ({counts['detected']} with a detection); score with "
+                         f"eval_3D_lane.py --dataset_dir={args.out}/annotations/ --pred_dir={args.out}/results/ "
+                         f"--test_list={args.out}/test_list.txt\n")
+        return 0
 
 
 if __name__ == "__main__":  # pragma: no cover

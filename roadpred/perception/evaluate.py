@@ -11,6 +11,7 @@ per-weather breakdown.
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 from pathlib import Path
 
@@ -19,6 +20,7 @@ import torch
 
 from roadpred.errors import RoadpredError
 from roadpred.io import unwritable_reason, write_atomic, write_json_atomic
+from roadpred.logs import add_verbosity_arguments, cli_logging
 from roadpred.perception.data import DataError, RoadpredDataset
 from roadpred.perception.dense import UPSCALE_MODES, dense_logits
 from roadpred.perception.device import DEVICE_CHOICES, module_device
@@ -32,6 +34,9 @@ from roadpred.perception.metrics import (
 from roadpred.perception.modelfile import RoadModel, load_model
 from roadpred.perception.network import MultiScaleCNN
 from roadpred.perception.strided import strided_logits
+from roadpred.progress import Progress
+
+log = logging.getLogger(__name__)
 
 
 def frame_logits(net: MultiScaleCNN, dataset: RoadpredDataset, index: int, *, strided: bool = False,
@@ -60,13 +65,15 @@ def dataset_confusion(
         ``{scene or "all": (confusion (6, 6) int64, ignored pixel count)}``.
     """
     out: dict[str, tuple[np.ndarray, int]] = {"all": (np.zeros((N_CLASSES, N_CLASSES), np.int64), 0)}
-    for i, frame in enumerate(dataset.frames):
-        truth = dataset.load_label(i)
-        pred = frame_logits(net, dataset, i, strided=strided, upscale=upscale).argmax(0).numpy()
-        cm, ignored = confusion_matrix(truth, pred), count_ignored(truth)
-        for key in ("all", frame.scene):
-            total, n_ign = out.get(key, (np.zeros_like(cm), 0))
-            out[key] = (total + cm, n_ign + ignored)
+    with Progress("evaluate", len(dataset.frames), "frame", logger=log) as progress:
+        for i, frame in enumerate(dataset.frames):
+            truth = dataset.load_label(i)
+            pred = frame_logits(net, dataset, i, strided=strided, upscale=upscale).argmax(0).numpy()
+            cm, ignored = confusion_matrix(truth, pred), count_ignored(truth)
+            for key in ("all", frame.scene):
+                total, n_ign = out.get(key, (np.zeros_like(cm), 0))
+                out[key] = (total + cm, n_ign + ignored)
+            progress.update()
     return out
 
 
@@ -170,6 +177,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--markdown", type=Path, default=None, metavar="FILE.md", help="also write the table here")
     p.add_argument("--no-verify", action="store_true",
                    help="do not check the data sets' files against their manifest sha256 checksums")
+    add_verbosity_arguments(p)
     return p
 
 
@@ -197,7 +205,7 @@ def run(args: argparse.Namespace) -> tuple[dict, str]:
         check_out_file(args.markdown, "--markdown")
     verify = not getattr(args, "no_verify", False)
     if not verify:
-        sys.stderr.write("roadpred evaluate: --no-verify: the data sets' checksums are not checked\n")
+        log.warning("roadpred evaluate: --no-verify: the data sets' checksums are not checked")
     model = load_model(args.model, device=getattr(args, "device", "cpu"))
     native = RoadpredDataset(args.data, split=args.split, verify=verify) if getattr(args, "no_resize", False) else None
     if native is not None and native.resolution != model.input_size:
@@ -223,10 +231,11 @@ def run(args: argparse.Namespace) -> tuple[dict, str]:
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry: writes ``--out`` and the table to stdout; returns the exit status."""
     args = build_parser().parse_args(argv)
-    try:
-        _, table = run(args)
-    except RoadpredError as exc:
-        sys.stderr.write(f"roadpred: error: {exc}\n")
-        return 2
-    sys.stdout.write(table)
-    return 0
+    with cli_logging(args.log_level):
+        try:
+            _, table = run(args)
+        except RoadpredError as exc:
+            sys.stderr.write(f"roadpred: error: {exc}\n")
+            return 2
+        sys.stdout.write(table)
+        return 0

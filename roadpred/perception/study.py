@@ -41,6 +41,7 @@ from roadpred.perception.evaluate import evaluate
 from roadpred.perception.modelfile import load_model, save_model
 from roadpred.perception.network import all_topology_names, parse_topology
 from roadpred.perception.table1 import aggregate, levels_summary, plot_mcc_vs_levels, table_markdown
+from roadpred.progress import Progress
 
 log = logging.getLogger(__name__)
 
@@ -254,8 +255,15 @@ def run_study(tasks: Sequence[StudyTask], outdir: Path | str, *, description: di
         _datasets(tasks[0])
     Path(outdir).mkdir(parents=True, exist_ok=True)
     threads = tasks[0].threads if tasks else 1
-    results = run_tasks(run_study_task, list(tasks), backend=backend, workers=workers, address=address,
-                        threads_per_worker=threads, on_result=on_result)
+    with Progress("study", len(tasks), "model", logger=log) as progress:
+
+        def finished(index: int, result) -> None:
+            progress.update()
+            if on_result is not None:
+                on_result(index, result)
+
+        results = run_tasks(run_study_task, list(tasks), backend=backend, workers=workers, address=address,
+                            threads_per_worker=threads, on_result=finished)
     records = [r for r in results if isinstance(r, dict)]
     failures = [r for r in results if not isinstance(r, dict)]
     if not records:

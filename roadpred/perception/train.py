@@ -45,6 +45,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import io
+import logging
 import sys
 from collections.abc import Callable
 from contextlib import contextmanager
@@ -56,6 +57,7 @@ import torch
 
 from roadpred.errors import RoadpredError
 from roadpred.io import unwritable_reason, write_bytes_atomic, write_json_atomic
+from roadpred.logs import add_verbosity_arguments, cli_logging
 from roadpred.perception.crops import BALANCE_MODES, CropBatch, CropBatches, batch_loss
 from roadpred.perception.data import (
     DataError,
@@ -69,6 +71,9 @@ from roadpred.perception.evaluate import collect_logits, evaluate, frame_logits
 from roadpred.perception.metrics import N_CLASSES, mcc
 from roadpred.perception.modelfile import save_model
 from roadpred.perception.network import MultiScaleCNN, build_network, parse_topology
+from roadpred.progress import Progress
+
+log = logging.getLogger(__name__)
 
 CHECKPOINT_FORMAT = "roadpred.checkpoint"
 _INIT, _BATCH, _PROBE, _BIAS = 0, 1, 2, 3  # spawn keys of the random streams
@@ -207,16 +212,19 @@ def validation_scores(net: MultiScaleCNN, val_data: RoadpredDataset, max_frames:
 
 
 def choose_learning_rate(cfg: TrainConfig, source: CropBatches, val_data: RoadpredDataset,
-                         device: torch.device | None = None) -> tuple[float, list[dict]]:
+                         device: torch.device | None = None, progress: Progress | None = None) -> tuple[float, list[dict]]:
     """Mini-trainings over ``cfg.lr_grid`` on ``device`` (default CPU); returns the chosen rate and one
-    record per rate."""
+    record per rate. ``progress`` counts their steps (:class:`~roadpred.progress.Progress`)."""
     device = torch.device("cpu") if device is None else device
     records = []
-    for lr in cfg.lr_grid:
+    for i, lr in enumerate(cfg.lr_grid):
         net = initial_network(cfg).to(device)
         losses: list[float] = []
+        if progress is not None:
+            progress.detail(f"learn-rate search {i + 1}/{len(cfg.lr_grid)} (lr {lr:g})")
         run_steps(net, make_optimizer(net, cfg, lr), source, cfg, lr, total=cfg.mini_steps, start=0,
-                  stop=cfg.mini_steps, losses=losses)
+                  stop=cfg.mini_steps, losses=losses, on_step=None if progress is None else lambda _s: progress.update())
+        log.debug("learn-rate search: lr %g, final training loss %.4f", lr, losses[-1])
         score, val_loss = validation_scores(net, val_data, cfg.val_max_frames)
         finite = bool(np.isfinite(losses).all()) and np.isfinite(val_loss)
         records.append({"lr": lr, "val_mcc": score if finite else -1.0, "val_loss": val_loss if finite else None,
@@ -312,6 +320,21 @@ def _load_checkpoint(path: Path, cfg: TrainConfig) -> dict:
     return state
 
 
+def _start(cfg: TrainConfig, state: dict | None, net: MultiScaleCNN, source: CropBatches,
+           val_data: RoadpredDataset, target: torch.device, progress: Progress) -> tuple:
+    """``(lr, lr_search, optimizer, start step, losses)`` of a fresh run (learn-rate search unless
+    ``cfg.lr``) or of a resumed checkpoint ``state`` (loaded into ``net``)."""
+    if state is None:
+        lr, lr_search = (cfg.lr, []) if cfg.lr is not None else choose_learning_rate(cfg, source, val_data, target,
+                                                                                     progress)
+        return lr, lr_search, make_optimizer(net, cfg, lr), 0, []
+    lr = float(state["lr"])
+    net.load_state_dict(state["model"])
+    optimizer = make_optimizer(net, cfg, lr)
+    optimizer.load_state_dict(state["optimizer"])
+    return lr, list(state["lr_search"]), optimizer, int(state["step"]), list(state["losses"])
+
+
 def train(cfg: TrainConfig, train_data: RoadpredDataset, val_data: RoadpredDataset, *,
           checkpoint: Path | None = None, resume: bool = False, stop_after: int | None = None,
           on_step: Callable[[int, float], None] | None = None, init: MultiScaleCNN | None = None,
@@ -346,35 +369,34 @@ def train(cfg: TrainConfig, train_data: RoadpredDataset, val_data: RoadpredDatas
         probe = batch_to(source.batch(_stream(cfg.seed, _PROBE)), target)
         with torch.no_grad():
             probe_start = float(batch_loss(net, probe))
-        if state is None:
-            lr, lr_search = (cfg.lr, []) if cfg.lr is not None else choose_learning_rate(cfg, source, val_data, target)
-            optimizer = make_optimizer(net, cfg, lr)
-            start, losses = 0, []
-        else:
-            lr, lr_search = float(state["lr"]), list(state["lr_search"])
-            net.load_state_dict(state["model"])
-            optimizer = make_optimizer(net, cfg, lr)
-            optimizer.load_state_dict(state["optimizer"])
-            start, losses = int(state["step"]), list(state["losses"])
         stop = cfg.steps if stop_after is None else min(cfg.steps, stop_after)
+        searching = state is None and cfg.lr is None
+        first = 0 if state is None else int(state["step"])
+        total = len(cfg.lr_grid) * cfg.mini_steps * searching + max(0, stop - first)
+        with Progress("train", total, "step", logger=log) as progress:
+            lr, lr_search, optimizer, start, losses = _start(cfg, state, net, source, val_data, target, progress)
+            progress.detail(f"training, lr {lr:g}")
 
-        def after_step(step: int) -> None:
-            if on_step is not None:
-                on_step(step, losses[-1])
-            done = step + 1
-            if checkpoint is not None and (done % cfg.checkpoint_every == 0 or done == stop):
-                _save_checkpoint(Path(checkpoint), cfg, lr, lr_search, net, optimizer, done, losses)
+            def after_step(step: int) -> None:
+                progress.update()
+                if on_step is not None:
+                    on_step(step, losses[-1])
+                done = step + 1
+                if checkpoint is not None and (done % cfg.checkpoint_every == 0 or done == stop):
+                    _save_checkpoint(Path(checkpoint), cfg, lr, lr_search, net, optimizer, done, losses)
 
-        run_steps(net, optimizer, source, cfg, lr, total=cfg.steps, start=start, stop=stop, losses=losses,
-                  on_step=after_step)
-        result = TrainResult(net=net, lr=lr, lr_search=lr_search, losses=losses, steps_done=max(stop, start),
-                             complete=stop >= cfg.steps, probe_loss_start=probe_start, device=str(target))
-        with torch.no_grad():
-            result.probe_loss_end = float(batch_loss(net, probe))
-        if not result.complete:
-            return result
-        logits, truth = collect_logits(net, val_data, max_pixels=cfg.bias_max_pixels, rng=_stream(cfg.seed, _BIAS))
-        offsets, before, after = adjust_biases(logits, truth)
+            run_steps(net, optimizer, source, cfg, lr, total=cfg.steps, start=start, stop=stop, losses=losses,
+                      on_step=after_step)
+            result = TrainResult(net=net, lr=lr, lr_search=lr_search, losses=losses, steps_done=max(stop, start),
+                                 complete=stop >= cfg.steps, probe_loss_start=probe_start, device=str(target))
+            with torch.no_grad():
+                result.probe_loss_end = float(batch_loss(net, probe))
+            if not result.complete:
+                return result
+            progress.detail("bias tuning on the validation frames")
+            logits, truth = collect_logits(net, val_data, max_pixels=cfg.bias_max_pixels, rng=_stream(cfg.seed, _BIAS))
+            offsets, before, after = adjust_biases(logits, truth)
+            log.debug("bias tuning: validation MCC %.4f -> %.4f", before, after)
         with torch.no_grad():
             net.classifier.bias += torch.as_tensor(offsets, dtype=net.classifier.bias.dtype, device=target)
         result.bias_offsets = [float(v) for v in offsets]
@@ -477,6 +499,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="how the models run: in this process, a local process pool, or Ray (roadpred.parallel)")
     s.add_argument("--workers", type=int, default=1, metavar="K", help="parallel models (not sequential)")
     s.add_argument("--address", default=None, help="ray cluster address (backend ray)")
+    add_verbosity_arguments(p)
     return p
 
 
@@ -548,7 +571,7 @@ def run(args: argparse.Namespace, on_step: Callable[[int, float], None] | None =
     check_model_out(args.out)
     verify = not getattr(args, "no_verify", False)
     if not verify:
-        sys.stderr.write("roadpred train: --no-verify: the data sets' checksums are not checked\n")
+        log.warning("roadpred train: --no-verify: the data sets' checksums are not checked")
     train_data = RoadpredDataset(args.data, split="train", resolution=args.resolution, verify=verify)
     if args.val_data:
         val_data = RoadpredDataset(args.val_data, split="all", resolution=train_data.resolution, verify=verify)
@@ -578,20 +601,21 @@ def run(args: argparse.Namespace, on_step: Callable[[int, float], None] | None =
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Command-line entry; reports progress on stderr, the summary on stdout."""
+    """Command-line entry; progress and notes on stderr (log records), the summary on stdout."""
     args = build_parser().parse_args(argv)
-    if args.all:
-        return _main_all(args)
+    with cli_logging(args.log_level):
+        if args.all:
+            return _main_all(args)
 
-    def report(step: int, loss: float) -> None:
-        if (step + 1) % 50 == 0:
-            sys.stderr.write(f"step {step + 1}: loss {loss:.4f}\n")
+        def report(step: int, loss: float) -> None:
+            if (step + 1) % 50 == 0:
+                log.debug("step %d: loss %.4f", step + 1, loss)
 
-    try:
-        card = run(args, on_step=report)
-    except RoadpredError as exc:
-        sys.stderr.write(f"roadpred: error: {exc}\n")
-        return 2
+        try:
+            card = run(args, on_step=report)
+        except RoadpredError as exc:
+            sys.stderr.write(f"roadpred: error: {exc}\n")
+            return 2
     sys.stdout.write(f"{args.out}: {card['steps']} steps, lr {card['lr']:g}, validation MCC "
                      f"{card['val_mcc_before_bias']:.3f} -> {card['val_mcc_after_bias']:.3f} after bias adjustment\n")
     return 0
@@ -600,10 +624,10 @@ def main(argv: list[str] | None = None) -> int:
 def _main_all(args: argparse.Namespace) -> int:
     def report(index: int, result) -> None:
         if isinstance(result, dict):
-            sys.stderr.write(f"[{index + 1}] {result['model']}: MCC {result['metrics']['mcc']:.3f}, "
-                             f"train {result['train_wall_s'] or 0:.0f} s, eval {result['eval_wall_s']:.0f} s\n")
+            log.info("[%d] %s: MCC %.3f, train %.0f s, eval %.0f s", index + 1, result["model"],
+                     result["metrics"]["mcc"], result["train_wall_s"] or 0, result["eval_wall_s"])
         else:
-            sys.stderr.write(f"[{index + 1}] failed: {result}\n")
+            log.warning("[%d] failed: %s", index + 1, result)
 
     try:
         rows, failures = run_all(args, on_result=report)
