@@ -29,8 +29,10 @@ Steps and conventions
    orientation is read off the sign of the shoelace area in ``(u, v)``). Both cut points belong to both
    chains. Chains are ordered from the bottom cut to the split point (near to far).
 5. **Dropped contour pixels.** A contour pixel is dropped if it lies on the image border (``u == 0``,
-   ``u == W - 1``, ``v == 0`` or ``v == H - 1``), within ``side_margin_px`` of the image's left or right
-   side (``u <= s`` or ``u >= W - 1 - s``; default 0: none beyond the border itself), or if a ``VEHICLE`` (2) or ``VRU`` (4) pixel lies
+   ``u == W - 1``, ``v == 0`` or ``v == H - 1``), if it lies within ``side_margin_px`` of the image's
+   left or right side (``u <= s`` or ``u >= W - 1 - s``; default 0: none beyond the border itself) on a
+   stretch of the contour that runs along that side (over the :data:`SIDE_RUN_PX` contour pixels either
+   side of it, ``|du| <= |dv| / 2``), or if a ``VEHICLE`` (2) or ``VRU`` (4) pixel lies
    within its ``(2 m + 1) x (2 m + 1)`` neighbourhood, ``m = obstacle_margin_px`` (default 1: the
    8-neighbourhood), computed as a :func:`cv2.dilate` of the obstacle mask with a square kernel.
 6. **Border points** (sub-pixel). Per image row, the outermost pixel of a chain (smallest ``u`` for the
@@ -218,6 +220,31 @@ def _empty_borders(shape: tuple[int, int], road_mask: np.ndarray | None = None) 
                        none_f, none_f)
 
 
+#: half-length [contour pixels] of the stretch :func:`_along_side` looks at
+SIDE_RUN_PX = 4
+
+
+def _along_side(contour: np.ndarray, width: int, margin_px: int) -> np.ndarray:
+    """(N,) bool: contour pixels (N, 2) within ``margin_px`` of the left or right image side on a stretch
+    that runs along it (``SIDE_RUN_PX`` pixels either way in contour order, ``|du| <= |dv| / 2``).
+
+    A road border never runs that steeply in the image: a flat-ground border at lateral offset ``y0``
+    (extrapolated to the camera, curvature ``c``) has ``du/dv = -(y0 - c X^2 / 2) / h`` at distance ``X``
+    (``h`` the camera height), so ``|du/dv| <= 1/2`` needs the border within ``h / 2`` of the camera's
+    own line -- not one that leaves the image at its side. What runs along the side is the edge of a
+    class map whose road stops short of it (a CNN's padded patches), not a road border.
+    """
+    n = len(contour)
+    if margin_px <= 0 or n < 2 * SIDE_RUN_PX + 1:
+        return np.zeros(n, dtype=bool)
+    u, v = contour[:, 0].astype(int), contour[:, 1].astype(int)
+    near = (u <= margin_px) | (u >= width - 1 - margin_px)
+    idx = (np.arange(n)[:, None] + np.arange(-SIDE_RUN_PX, SIDE_RUN_PX + 1)[None, :]) % n
+    du = u[idx].max(axis=1) - u[idx].min(axis=1)
+    dv = v[idx].max(axis=1) - v[idx].min(axis=1)
+    return near & (dv >= SIDE_RUN_PX) & (2 * du <= dv)
+
+
 def segment_road(
     class_map: np.ndarray,
     *,
@@ -238,10 +265,12 @@ def segment_road(
     obstacle_margin_px : int >= 1
         Contour pixels within this Chebyshev distance [px] of a vehicle/VRU pixel are dropped.
     side_margin_px : int >= 0
-        Contour pixels this near [px] to the image's left or right side are dropped. A CNN's class map
-        there comes from patches that reach beyond the image (padding): where the road runs out of
-        the image at its side, the CNN's road region stops a few pixels short of it, and that inner
-        edge is no road border (the pipeline passes half the CNN's finest-level patch).
+        Contour pixels this near [px] to the image's left or right side are dropped where the contour
+        runs along the side (:func:`_along_side`). A CNN's class map there comes from patches that
+        reach beyond the image (padding): where the road runs out of the image at its side, the CNN's
+        road region stops a few pixels short of it, and that inner edge is no road border (the
+        pipeline passes half the CNN's finest-level patch). A real border near the side (the right
+        border leaving the image at the bottom right) is kept.
 
     Returns
     -------
@@ -269,8 +298,8 @@ def segment_road(
     size = 2 * int(obstacle_margin_px) + 1
     near_obstacle = cv2.dilate(obstacles, np.ones((size, size), dtype=np.uint8)) > 0
     u, v = contour[:, 0], contour[:, 1]
-    on_border = (u <= side_margin_px) | (u >= width - 1 - side_margin_px) | (v == 0) | (v == height - 1)
-    dropped = on_border | near_obstacle[v, u]
+    on_border = (u == 0) | (u == width - 1) | (v == 0) | (v == height - 1)
+    dropped = on_border | near_obstacle[v, u] | _along_side(contour, width, side_margin_px)
 
     left_keep, right_keep = left_idx[~dropped[left_idx]], right_idx[~dropped[right_idx]]
     return RoadBorders(

@@ -123,11 +123,28 @@ def test_side_margin_drops_an_edge_that_runs_just_inside_the_image_side():
         cmap[v, left:70] = ROAD
     plain = segment_road(cmap)
     margin = segment_road(cmap, side_margin_px=4)
-    assert (plain.left_px[:, 0] < 4).sum() > 5
-    assert margin.left_px.size and (margin.left_px[:, 0] < 4).sum() == 0
-    upper = margin.left_px[margin.left_px[:, 1] < 40]
-    assert len(upper) > 10  # the border seen inside the image is kept
+
+    def along(b):  # left points on the stretch that runs down the side (rows 47-57)
+        return ((b.left_px[:, 0] < 4) & (b.left_px[:, 1] >= 47) & (b.left_px[:, 1] <= 57)).sum()
+
+    assert along(plain) >= 10 and along(margin) == 0
+    upper = margin.left_px[margin.left_px[:, 1] < 46]
+    assert len(upper) == len(plain.left_px[plain.left_px[:, 1] < 46]) > 20  # the real border, to the side, kept
     assert np.array_equal(segment_road(cmap, side_margin_px=0).left_px, plain.left_px)
+
+
+def test_side_margin_keeps_a_border_that_leaves_the_image_at_its_side():
+    """The right border of a straight road leaving the image through its right side near the bottom (as the
+    near border does on the real camera): every border point within the margin is kept -- it does not
+    run along the side."""
+    h, w = 60, 80
+    cmap = np.zeros((h, w), dtype=np.uint8)
+    for v in range(20, h):
+        cmap[v, 10:min(w, int(45 + (v - 20) * 1.6))] = ROAD
+    plain, margin = segment_road(cmap), segment_road(cmap, side_margin_px=10)
+    near_side = plain.right_px[plain.right_px[:, 0] >= w - 11]
+    assert len(near_side) >= 4
+    assert np.array_equal(margin.right_px, plain.right_px)
 
 
 def test_holes_are_filled(straight):
