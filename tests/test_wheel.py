@@ -4,10 +4,10 @@ Builds the wheel from a copy of the package sources, installs it with ``--no-dep
 virtual environment outside the checkout (its dependencies come from this ``.venv`` through a ``.pth``
 line, so nothing is downloaded; the editable install's import hook in ``.venv`` is not run by such a
 line), and from an empty folder, with the checkout on no path, runs what a new user runs: the
-environment without a scene, the default model, the shipped suites by name, ``roadpred run`` and
-``slow``: the API doctest (``docs/api.md``; ``tests/test_api.py`` runs it on the checkout in ``make test``),
-``roadpred generate`` + ``roadpred run``, and ``roadpred bench --suite tiny`` end to end with its
-baseline (85 s here).
+environment without a scene, the default model, the shipped suites by name, the API doctest
+(``docs/api.md``), ``roadpred generate`` + ``roadpred run``, and ``roadpred bench --suite tiny`` end to end
+with its baseline -- all in ``make test``, as issue 21 asks of CI (the tiny bench reads its frames from the
+session's recording cache when an earlier test rendered them).
 """
 
 from __future__ import annotations
@@ -121,7 +121,6 @@ def test_suite_by_name_and_its_errors(installed):
     assert "quick" in bad.stderr and bad.stderr.count("\n") == 1
 
 
-@pytest.mark.slow  # the same doctest runs against the checkout in make test (tests/test_api.py)
 def test_api_doctest_and_run_in_the_installed_package(installed):
     venv, work = installed
     doc = work / "api.md"
@@ -137,8 +136,10 @@ def test_api_doctest_and_run_in_the_installed_package(installed):
     assert len((work / "out" / "courses.jsonl").read_text().splitlines()) == 2
 
 
-@pytest.mark.slow
 def test_bench_tiny_from_the_wheel(installed):
+    """Issue 21's CI check: the tiny suite from the installed wheel, gated against its shipped baseline. Its
+    frames come from the session's recording cache when an earlier test rendered them (same code bytes, same
+    GL driver), so this costs the estimators, not the renderer."""
     baseline = _py(installed, "import roadpred; print(roadpred.data_path('bench/baseline_tiny.json'))").stdout.strip()
     assert Path(baseline).is_relative_to(installed[0]) and Path(baseline).is_file()
     r = _cli(installed, "bench", "--suite", "tiny", "--out", "tiny", "--check", baseline)
