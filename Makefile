@@ -32,7 +32,8 @@ test-slow: setup
 	$(BIN)/python -m pytest -q -m slow
 
 # The main job: previews of A-E, then the quick bench suite with the shipped default model
-# (models/default.pt) into reports/quick (8-10 minutes here, by the shared host's speed).
+# (models/default.pt) into reports/quick (4 min 20 s here on 2026-12-23 with an empty recording cache,
+# ~140 GFLOP/s; the shared host's speed varies by up to 6x).
 SUITE ?= bench/quick.toml
 bench: setup
 	$(BIN)/roadpred preview --all-sequences --out reports/preview
