@@ -41,9 +41,10 @@ def source_files(root: Path | None = None) -> list[Path]:
     return sorted(p.relative_to(root) for p in root.rglob("*.py") if "__pycache__" not in p.parts)
 
 
-def _versions() -> dict[str, str]:
+def distribution_versions(names=NUMERIC_DISTRIBUTIONS) -> dict[str, str]:
+    """``{name: installed version}`` of the distributions ``names`` ("absent" where not installed)."""
     out = {}
-    for name in NUMERIC_DISTRIBUTIONS:
+    for name in names:
         try:
             out[name] = metadata.version(name)
         except metadata.PackageNotFoundError:
@@ -61,7 +62,7 @@ def fingerprint_of(root: Path) -> str:
         h.update(rel.as_posix().encode() + b"\0" + hashlib.sha256(data).digest())
     lock = root.parent / "requirements.lock"
     h.update(b"lock\0" + (hashlib.sha256(lock.read_bytes()).digest() if lock.is_file() else b"none"))
-    h.update(json.dumps(_versions(), sort_keys=True).encode())
+    h.update(json.dumps(distribution_versions(), sort_keys=True).encode())
     return h.hexdigest()
 
 

@@ -40,14 +40,13 @@ import time
 import warnings
 import zipfile
 from dataclasses import dataclass
-from importlib import metadata
 from pathlib import Path
 
 import numpy as np
 
 from roadpred.errors import RoadpredError
 from roadpred.io import current_umask
-from roadpred.provenance import checksum_ok, with_checksum
+from roadpred.provenance import checksum_ok, distribution_versions, with_checksum
 
 FORMAT = "frames-v1"
 #: the streams an entry holds per frame
@@ -152,16 +151,6 @@ def frames_code_fingerprint() -> str:
     return frames_fingerprint_of(Path(__file__).resolve().parents[1])
 
 
-def _versions() -> dict[str, str]:
-    out = {}
-    for name in FRAME_DISTRIBUTIONS:
-        try:
-            out[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            out[name] = "absent"
-    return out
-
-
 @functools.lru_cache(maxsize=4)
 def gl_identity(backend: str) -> dict[str, str]:
     """``{renderer, version, vendor}`` of the GL implementation ``backend`` opens here (a 16x16 context,
@@ -185,7 +174,7 @@ def recording_key(scene, seed: int, frames: int, width_px: int, height_px: int, 
     doc = {"format": FORMAT, "streams": list(STREAMS), "scene": scene.model_dump(mode="json"), "seed": int(seed),
            "frames": int(frames), "camera_px": [int(width_px), int(height_px)],
            "renderer_options": dict(sorted((renderer_options or {}).items())),
-           "gl": {"backend": backend, **gl_identity(backend)}, "libraries": _versions(),
+           "gl": {"backend": backend, **gl_identity(backend)}, "libraries": distribution_versions(FRAME_DISTRIBUTIONS),
            "code": frames_code_fingerprint()}
     return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest(), doc
 
