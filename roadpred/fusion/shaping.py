@@ -515,6 +515,38 @@ def _other_extension_first(own_ext, other_ext, region: np.ndarray, first_own: fl
     return other < own
 
 
+def _compose_border(own, other, offset_m: float, width_var: float, x_grid: np.ndarray, cfg: ShapingConfig):
+    """One border of the optical map from its own fit and the other border's (module docstring,
+    "Extrapolation from the other border"): ``(BorderCourse, from_other (M,) bool)``.
+
+    ``own``, ``other``: ``(y, measured, taylor, var, first_x)`` of :func:`_fit_border`; ``offset_m``: the
+    road width, signed towards this border from the other.
+    """
+    y_o, meas_o, tay_o, var_o, first_o = own
+    y_t, meas_t, tay_t, var_t, first_t = other
+    off_meas, ok_meas = parallel_curve(x_grid, y_t, meas_t, offset_m)
+    off_tay, ok_tay = parallel_curve(x_grid, y_t, meas_t | tay_t, offset_m)
+    y = np.full(len(x_grid), np.nan)
+    var = np.full(len(x_grid), np.nan)
+    from_other = np.zeros(len(x_grid), dtype=bool)
+    choices = (
+        (meas_o, y_o, var_o, False),
+        (ok_meas, off_meas, var_t + width_var, True),
+        (tay_o, y_o, var_o, False),
+        (ok_tay, off_tay, var_t + width_var, True),
+    )
+    region = ~meas_o & ~ok_meas & (tay_o | ok_tay)
+    if cfg.near_carry and _other_extension_first((tay_o, var_o), (ok_tay, var_t + width_var), region,
+                                                 first_o, first_t):
+        choices = choices[:2] + choices[:1:-1]
+    for mask, values, variance, other_flag in choices[::-1]:
+        y = np.where(mask, values, y)
+        var = np.where(mask, variance, var)
+        from_other = np.where(mask, other_flag, from_other)
+    valid = np.isfinite(y)
+    return BorderCourse(y, valid, np.where(valid, var, np.nan)), from_other & valid
+
+
 def shape_borders(
     left_points: np.ndarray,
     right_points: np.ndarray,
@@ -573,32 +605,9 @@ def shape_borders(
     # else the other's near extension offset -- these two the other way round when the other border's
     # nearest shape point is nearer the ego (near_carry: the shorter extrapolation, continuous with
     # the other's measured stretch).
-    courses = []
-    for own, other, sign in (((ly, lmeas, ltay, lvar, lfirst), (ry, rmeas, rtay, rvar, rfirst), 1.0),
-                             ((ry, rmeas, rtay, rvar, rfirst), (ly, lmeas, ltay, lvar, lfirst), -1.0)):
-        y_o, meas_o, tay_o, var_o, first_o = own
-        y_t, meas_t, tay_t, var_t, first_t = other
-        off_meas, ok_meas = parallel_curve(x_grid, y_t, meas_t, sign * width)
-        off_tay, ok_tay = parallel_curve(x_grid, y_t, meas_t | tay_t, sign * width)
-        y = np.full(len(x_grid), np.nan)
-        var = np.full(len(x_grid), np.nan)
-        from_other = np.zeros(len(x_grid), dtype=bool)
-        choices = (
-            (meas_o, y_o, var_o, False),
-            (ok_meas, off_meas, var_t + width_var, True),
-            (tay_o, y_o, var_o, False),
-            (ok_tay, off_tay, var_t + width_var, True),
-        )
-        region = ~meas_o & ~ok_meas & (tay_o | ok_tay)
-        if cfg.near_carry and _other_extension_first((tay_o, var_o), (ok_tay, var_t + width_var), region,
-                                                     first_o, first_t):
-            choices = choices[:2] + choices[:1:-1]
-        for mask, values, variance, other_flag in choices[::-1]:
-            y = np.where(mask, values, y)
-            var = np.where(mask, variance, var)
-            from_other = np.where(mask, other_flag, from_other)
-        valid = np.isfinite(y)
-        courses.append((BorderCourse(y, valid, np.where(valid, var, np.nan)), from_other & valid))
+    left_fit, right_fit = (ly, lmeas, ltay, lvar, lfirst), (ry, rmeas, rtay, rvar, rfirst)
+    courses = [_compose_border(left_fit, right_fit, 1.0 * width, width_var, x_grid, cfg),
+               _compose_border(right_fit, left_fit, -1.0 * width, width_var, x_grid, cfg)]
     (left, left_other), (right, right_other) = courses
 
     both = left.valid & right.valid
