@@ -47,6 +47,7 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
+from roadpred.sensors.materials import Materials
 from roadpred.world.junctions import frenet_near, junction_geometry
 from roadpred.world.roadside import KINDS, LINEAR_KINDS
 
@@ -64,31 +65,6 @@ LATERAL_CODE_PER_M = 16.0
 FACING_CODE = 255
 
 CLASS_BACKGROUND, CLASS_ROAD, CLASS_VEHICLE, CLASS_SKY, CLASS_VRU, CLASS_INFRA = range(6)
-
-
-@dataclass(frozen=True)
-class Materials:
-    """Diffuse NIR reflectance ``*_albedo`` [0..1] and retroreflection ``*_retro_mcd`` of each surface.
-
-    Drawn per sequence by :func:`roadpred.sensors.nir.sample_look`; these defaults are mid values.
-    """
-
-    asphalt_albedo: float = 0.10
-    asphalt_retro_mcd: float = 12.0
-    paint_albedo: float = 0.55
-    verge_albedo: float = 0.40
-    verge_retro_mcd: float = 6.0
-    field_albedo: float = 0.30
-    guardrail_albedo: float = 0.45
-    curb_albedo: float = 0.35
-    post_albedo: float = 0.65
-    reflector_albedo: float = 0.40
-    sign_albedo: float = 0.50
-    trunk_albedo: float = 0.20
-    crown_albedo: float = 0.50
-    building_albedo: float = 0.30
-    vehicle_albedo: float = 0.30
-    vru_albedo: float = 0.35
 
 
 @dataclass(frozen=True, eq=False)

@@ -71,6 +71,7 @@ from roadpred.sensors import meshes as mm
 from roadpred.sensors import nir_gl, nir_gl_uniforms, nir_numpy
 from roadpred.sensors import nir_lights as nl
 from roadpred.sensors import nir_weather as nw
+from roadpred.sensors.materials import Materials, sample_materials
 from roadpred.sensors.camera import (
     CameraModel,
     EgoPose,
@@ -108,7 +109,7 @@ class NirLook:
     ``coarse_cell_m``).
     """
 
-    materials: mm.Materials = field(default_factory=mm.Materials)
+    materials: Materials = field(default_factory=Materials)
     beam: LowBeam = field(default_factory=LowBeam)
     exposure_cd: float = 14.0
     gamma: float = 2.2
@@ -122,17 +123,11 @@ class NirLook:
     coarse_cell_m: float = 1.7
 
 
-def sample_look(rng: np.random.Generator) -> NirLook:
-    """Draw a sequence's look within realistic ranges (domain randomization)."""
+def sample_look(rng: np.random.Generator, scene=None) -> NirLook:
+    """Draw a sequence's look within realistic ranges (domain randomization); ``scene``: see
+    :func:`roadpred.sensors.materials.sample_materials`."""
     u = rng.uniform
-    materials = mm.Materials(
-        asphalt_albedo=u(0.06, 0.16), asphalt_retro_mcd=u(6.0, 20.0), paint_albedo=u(0.45, 0.7),
-        verge_albedo=u(0.25, 0.55), verge_retro_mcd=u(3.0, 12.0), field_albedo=u(0.2, 0.45),
-        guardrail_albedo=u(0.3, 0.6), curb_albedo=u(0.25, 0.45), post_albedo=u(0.5, 0.8),
-        reflector_albedo=u(0.3, 0.5), sign_albedo=u(0.4, 0.6), trunk_albedo=u(0.12, 0.3),
-        crown_albedo=u(0.35, 0.65), building_albedo=u(0.2, 0.45), vehicle_albedo=u(0.15, 0.5),
-        vru_albedo=u(0.2, 0.5),
-    )
+    materials = sample_materials(rng, scene)
     beam = LowBeam(peak_cd=u(15000.0, 30000.0), cutoff_deg=u(-0.9, -0.4), sigma_h_deg=u(10.0, 16.0),
                    sigma_v_deg=u(2.0, 3.5), foreground_fraction=u(0.08, 0.18))
     return NirLook(materials=materials, beam=beam, exposure_cd=u(10.0, 20.0), gamma=u(2.0, 2.4),
@@ -266,7 +261,7 @@ class NirRenderer:
         self.camera = camera
         self.renderer = renderer
         self.seed = int(world.seed)
-        self.look = sample_look(look_rng(self.seed)) if look is None else look
+        self.look = sample_look(look_rng(self.seed), world.scene) if look is None else look
         self.weather = nw.Weather.from_config(world.scene.weather)
         self.cull_m = float(cull_m)
         self.znear_m = float(znear_m)
@@ -562,5 +557,5 @@ class _Clock:
 
 
 def with_materials(look: NirLook, **changes: float) -> NirLook:
-    """``look`` with some :class:`meshes.Materials` fields replaced (tests, sweeps)."""
+    """``look`` with some :class:`materials.Materials` fields replaced (tests, sweeps)."""
     return replace(look, materials=replace(look.materials, **changes))

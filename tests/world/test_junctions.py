@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from roadpred.errors import ConfigError
+from roadpred.sensors.materials import Materials
 from roadpred.scene import JunctionsConfig, scene_from_dict
 from roadpred.sensors.radar import SOURCES, build_scatterers
 from roadpred.world.geometry import build_centreline, layout_from_pieces
@@ -215,7 +216,7 @@ def test_truth_road_course_ignores_the_junctions(world, plain_world) -> None:
 def test_junction_pavement_is_road_mesh_joined_to_the_border(world) -> None:
     from roadpred.sensors import meshes as mm
 
-    parts = mm.junction_meshes(world, mm.Materials(), 2.0)
+    parts = mm.junction_meshes(world, Materials(), 2.0)
     assert len(parts) == len(world.junctions)
     for i, (_, v, f, col) in enumerate(parts):
         g = junction_geometry(world.road, world.junctions, i, step_m=2.0)
