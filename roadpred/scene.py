@@ -222,6 +222,17 @@ class RoadsideConfig(_Section):
     signs_per_km: Annotated[float, Field(ge=0.0, le=100.0)] = 6.0
     #: buildings per km
     buildings_per_km: Annotated[float, Field(ge=0.0, le=60.0)] = 2.0
+    #: state of the verge and field vegetation: green (growing season) or dry (dormant, straw-coloured)
+    vegetation: Literal["green", "dry"] = "green"
+
+
+class SurfaceConfig(_Section):
+    """The road's surface course and what time and repairs have left on it."""
+
+    #: material of the surface course
+    course: Literal["asphalt", "concrete"] = "asphalt"
+    #: years since the surface course was laid (asphalt lightens as its binder oxidizes and wears off)
+    age_years: Annotated[float, Field(ge=0.0, le=40.0)] = 8.0
 
 
 class TrafficConfig(_Section):
@@ -666,6 +677,7 @@ class SceneConfig(_Section):
     road: RoadConfig = RoadConfig()
     markings: MarkingsConfig = MarkingsConfig()
     roadside: RoadsideConfig = RoadsideConfig()
+    surface: SurfaceConfig = SurfaceConfig()
     traffic: TrafficConfig = TrafficConfig()
     ego: EgoConfig = EgoConfig()
     camera: CameraConfig = CameraConfig()

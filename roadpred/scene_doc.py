@@ -23,7 +23,7 @@ UNITS = (("_deg_per_g", "deg/g"), ("_m3", "m^3"), ("_mps2", "m/s^2"), ("_per_km"
          ("_m", "m"), ("_s", "s"))
 
 SECTIONS = (("scene", sc.SceneMeta), ("road", sc.RoadConfig), ("road.pieces", sc.PieceConfig),
-            ("markings", sc.MarkingsConfig), ("roadside", sc.RoadsideConfig), ("traffic", sc.TrafficConfig),
+            ("markings", sc.MarkingsConfig), ("roadside", sc.RoadsideConfig), ("surface", sc.SurfaceConfig), ("traffic", sc.TrafficConfig),
             ("ego", sc.EgoConfig), ("camera", sc.CameraConfig), ("weather", sc.WeatherConfig),
             ("gnss", sc.GnssConfig), ("odometry", sc.OdometryConfig), ("radar", sc.RadarConfig),
             ("map", sc.MapConfig), ("driver", sc.DriverConfig), ("body", sc.BodyConfig),
