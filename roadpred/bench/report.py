@@ -174,6 +174,28 @@ def table_i(results: dict) -> str:
     for v, m in results.get("segmentation", {}).items():
         lines.append(f"| {v} | " + " | ".join(_fmt(m.get(c)) for c in cols) + f" | {m.get('n_pixels', '-')} |")
     lines.append("| paper topo-4-3-32 | " + " | ".join(f"{PAPER_TABLE_I[c]:.2f}" for c in cols) + " | |")
+    for v, m in results.get("segmentation", {}).items():
+        ratios = [None if m.get(c) is None else float(m[c]) / PAPER_TABLE_I[c] for c in cols]
+        lines.append(f"| {v} / paper | " + " | ".join("-" if r is None else f"{r:.2f}" for r in ratios) + " | |")
+    return "\n".join(lines)
+
+
+#: the lane baseline's failure rate counts as at the paper's level within this many points (issue 19's goal)
+FAILURE_BAND_POINTS = 20.0
+#: IU_road above this is "far easier than the paper's real images" (issue 19)
+EASY_IU_ROAD = 0.93
+
+
+def failure_table(results: dict) -> str:
+    """Markdown: the lane baseline's failure rate per sequence beside the paper's, the gap in points."""
+    lines = ["| seq | ours | paper | ours - paper [points] | within +-20 points |", "| --- | --- | --- | --- | --- |"]
+    for key, paper in PAPER_FAILURE["lane_based"].items():
+        ours = results["road_course"].get(key, {}).get("lane_based", {}).get("failure_rate")
+        if ours is None:
+            continue
+        gap = 100.0 * (float(ours) - paper)
+        lines.append(f"| {key} | {100 * ours:.0f} % | {100 * paper:.0f} % | {gap:+.0f} | "
+                     f"{'yes' if abs(gap) <= FAILURE_BAND_POINTS else 'no'} |")
     return "\n".join(lines)
 
 
@@ -345,6 +367,10 @@ def write_report(out: Path | str) -> Path:
                "The analysis written for the committed reference run (`reports/quick/`, "
                "`bench/pattern_misses.md`); the table above is this run's own.", "",
                misses.read_text(encoding="utf-8").strip(), ""]
+    if any("lane_based" in seq for seq in results["road_course"].values()):
+        md += ["### The lane-marking baseline's failure rate beside the paper's", "",
+               "A frame fails when the lane detector finds no marking it trusts (the digital map is used "
+               "instead); the paper's rates are from its real recordings.", "", failure_table(results), ""]
     md += ["### Every bin", "", bins_table(results), ""]
     if results.get("segmentation"):
         md += ["## Segmentation (Table I analog)", "",

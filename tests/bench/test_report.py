@@ -98,3 +98,20 @@ def test_pattern_checks_pass_miss_and_not_applicable() -> None:
     nocnn = {"A": {k: v for k, v in rc["A"].items() if k != "cnn:m"}}
     checks = {c: r for c, r, _ in pattern_checks({"distance_bins_m": [[0, 30]], "road_course": nocnn})}
     assert checks["no_optical_map >= 3x cnn"] == "n/a" and checks["lane_based failure <= 15 % on A, B"] == "pass"
+
+
+def test_failure_table_puts_the_lane_baseline_beside_the_paper_with_the_gap_in_points() -> None:
+    from roadpred.bench.report import failure_table
+
+    results = {"road_course": {"A": {"lane_based": _summary(0.2, 0.31)}, "C": {"lane_based": _summary(0.4, 0.70)},
+                               "B": {"labels": _summary(0.1)}}}
+    rows = failure_table(results).splitlines()[2:]
+    assert rows == ["| A | 31 % | 6 % | +25 | no |", "| C | 70 % | 65 % | +5 | yes |"]
+
+
+def test_table_i_gives_ours_over_the_paper_per_measure() -> None:
+    from roadpred.bench.report import PAPER_TABLE_I, table_i
+
+    seg = {"cnn:m": {k: 0.5 * v for k, v in PAPER_TABLE_I.items()} | {"n_pixels": 10}}
+    last = table_i({"segmentation": seg}).splitlines()[-1]
+    assert last == "| cnn:m / paper | " + " | ".join(["0.50"] * len(PAPER_TABLE_I)) + " | |"
