@@ -186,6 +186,42 @@ FAILURE_BAND_POINTS = 20.0
 EASY_IU_ROAD = 0.93
 
 
+def _cue_cell(c: dict | None) -> str:
+    return "-" if not c or c.get("ratio") is None else f"{c['road']:.1f} / {c['beside']:.1f} ({c['ratio']:.2f})"
+
+
+def image_section(results: dict) -> list[str]:
+    """Markdown lines: clipped road pixels per sequence and the border cues; where a CNN's IU_road is above
+    :data:`EASY_IU_ROAD`, which measured cue it still gets for free (:mod:`roadpred.bench.image_stats`)."""
+    from roadpred.bench.image_stats import SATURATION_LIMIT, strongest_cue
+
+    image = results.get("image") or {}
+    if not image:
+        return []
+    lines = ["## The NIR image", "",
+             f"Road pixels at full scale (255) per frame, and the frames above {100 * SATURATION_LIMIT:.0f} %; the "
+             "appearance at the road border in the image's lower half (mean grey value and 5x5 local contrast "
+             "in 6 px bands inside the road and beside it, ratio beside / road).", "",
+             "| seq | road at full scale: max / p95 / mean | frames over limit | grey road / beside (ratio) | "
+             "local contrast road / beside (ratio) |", "| --- | --- | --- | --- | --- |"]
+    for key, st in image.items():
+        sat, b = st.get("road_saturated") or {}, st.get("border") or {}
+        g, t = b.get("grey"), b.get("texture")
+        lines.append(f"| {key} | {_fmt(sat.get('max'), pct=True)} / {_fmt(sat.get('p95'), pct=True)} / "
+                     f"{_fmt(sat.get('mean'), pct=True)} | {sat.get('frames_over_limit', '-')} of "
+                     f"{sat.get('frames', '-')} | {_cue_cell(g)} | {_cue_cell(t)} |")
+    lines.append("")
+    for v, m in results.get("segmentation", {}).items():
+        if m.get("iu_road") is None or m["iu_road"] <= EASY_IU_ROAD:
+            continue
+        cues = [(k, strongest_cue(st.get("border"))) for k, st in image.items()]
+        text = "; ".join(f"{k}: {c[0]} ({c[1]:.2f}x beside the road)" for k, c in cues if c)
+        lines += [f"**{v}**: IU_road {m['iu_road']:.2f} against the paper's {PAPER_TABLE_I['iu_road']:.2f}: the road "
+                  "is still far easier to find here than in the paper's real images. The strongest measured cue "
+                  f"at the border, per sequence: {text or 'none measured'}.", ""]
+    return lines
+
+
 def failure_table(results: dict) -> str:
     """Markdown: the lane baseline's failure rate per sequence beside the paper's, the gap in points."""
     lines = ["| seq | ours | paper | ours - paper [points] | within +-20 points |", "| --- | --- | --- | --- | --- |"]
@@ -376,6 +412,7 @@ def write_report(out: Path | str) -> Path:
         md += ["## Segmentation (Table I analog)", "",
                "Class map of each CNN against the exact label image (resized to the model's input, nearest) on "
                "every 10th frame of every sequence; MCC, accuracy, IU as in the paper.", "", table_i(results), ""]
+    md += image_section(results)
     if curves is not None and curves.get("error_m"):
         plot_error_vs_distance(curves, out / "figures" / "error_vs_distance.png")
         md += ["## Error against look-ahead distance", "",

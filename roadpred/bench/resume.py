@@ -34,6 +34,7 @@ class SequenceRun:
     overlay_image : (H, W) uint8 or None
     timings : dict
     confusion : dict variant -> (K, K) nested int lists   cnn class maps vs labels (every n-th frame)
+    image : dict   :meth:`roadpred.bench.image_stats.ImageStats.summary` of the frames ({} without images)
     """
 
     key: str
@@ -47,6 +48,7 @@ class SequenceRun:
     overlay_image: np.ndarray | None
     timings: dict
     confusion: dict = field(default_factory=dict)
+    image: dict = field(default_factory=dict)
 
 
 def png(image: np.ndarray) -> bytes:
@@ -102,7 +104,8 @@ def save_sequence(out: Path, run: SequenceRun, fingerprint: str) -> None:
     doc = {"fingerprint": fingerprint, "key": run.key, "scene": run.scene, "frames": run.frames,
            "world_seed": run.world_seed, "summaries": run.summaries, "lookahead_m": run.lookahead_m.tolist(),
            "curves_m": {v: curve_list(c) for v, c in run.curves_m.items()}, "overlay": run.overlay,
-           "timings": run.timings, "confusion": run.confusion, "overlay_png_sha256": None}
+           "timings": run.timings, "confusion": run.confusion, "image": run.image,
+           "overlay_png_sha256": None}
     if run.overlay_image is not None:
         data = png(run.overlay_image)
         doc["overlay_png_sha256"] = hashlib.sha256(data).hexdigest()
@@ -143,7 +146,7 @@ def load_sequence(out: Path, key: str, fingerprint: str) -> SequenceRun | None:
                                  for v, c in doc["curves_m"].items()},
                        lookahead_m=np.asarray(doc["lookahead_m"], float), overlay=doc["overlay"],
                        overlay_image=image, timings=doc["timings"] | {"resumed": True},
-                       confusion=doc.get("confusion", {}))
+                       confusion=doc.get("confusion", {}), image=doc.get("image", {}))
 
 
 

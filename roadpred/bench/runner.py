@@ -41,6 +41,7 @@ import numpy as np
 
 from roadpred import __version__
 from roadpred.bench.cache import RecordingCache, add_cache_arguments, cache_from_args, open_frame_source
+from roadpred.bench.image_stats import ImageStats
 from roadpred.bench.metrics import bin_key, frame_errors, method_summary
 from roadpred.bench.plugins import as_course, call_method, is_plugin, needs_images
 from roadpred.bench.resume import (
@@ -159,6 +160,7 @@ def run_sequence(entry, suite: Suite, models: dict, *, methods: dict | None = No
     render_s = 0.0
     overlay = {"frame": mid, "camera": _camera_dict(sensors.camera), "lookahead_m": x.tolist(), "variants": {}}
     overlay_image = None
+    image_stats = ImageStats()
     try:
         frames = frames_from_suite(sensors, world, render=render, labels=suite.needs_labels,
                                    images=render is not None, limit=n)
@@ -174,6 +176,8 @@ def run_sequence(entry, suite: Suite, models: dict, *, methods: dict | None = No
                 oks.append(course.valid[name])
             if frame.index == mid:
                 overlay_image = frame.image
+            if frame.image is not None and last_label[0] is not None:
+                image_stats.add(frame.index, frame.image, last_label[0])
             outputs = {}
             shared = None  # one localization for every pipeline that would compute the same one
             for v, pipe in pipelines.items():
@@ -235,7 +239,8 @@ def run_sequence(entry, suite: Suite, models: dict, *, methods: dict | None = No
                                       for v, st in stage_ms.items()}}
     return SequenceRun(key=entry.key, scene=scene.name, frames=n, world_seed=int(world.seed), summaries=summaries,
                        curves_m=curves, lookahead_m=x, overlay=overlay, overlay_image=overlay_image, timings=timings,
-                       confusion={v: c.tolist() for v, c in confusion.items()})
+                       confusion={v: c.tolist() for v, c in confusion.items()},
+                       image=image_stats.summary() if image_stats.saturated else {})
 
 
 def segmentation_confusion(model, image: np.ndarray, label: np.ndarray, inference: str = "dense",
@@ -279,7 +284,8 @@ def results_document(suite: Suite, runs: list[SequenceRun], topologies: dict | N
             "distance_bins_m": [list(b) for b in suite.distance_bins_m],
             "sequences": {r.key: {"scene": r.scene, "frames": r.frames, "world_seed": r.world_seed} for r in runs},
             "road_course": {r.key: r.summaries for r in runs},
-            "segmentation": segmentation_results(runs)}
+            "segmentation": segmentation_results(runs),
+            "image": {r.key: r.image for r in runs if r.image}}
 
 
 def summary_table(results: dict) -> str:

@@ -115,3 +115,24 @@ def test_table_i_gives_ours_over_the_paper_per_measure() -> None:
     seg = {"cnn:m": {k: 0.5 * v for k, v in PAPER_TABLE_I.items()} | {"n_pixels": 10}}
     last = table_i({"segmentation": seg}).splitlines()[-1]
     assert last == "| cnn:m / paper | " + " | ".join(["0.50"] * len(PAPER_TABLE_I)) + " | |"
+
+
+def test_image_section_names_the_strongest_border_cue_where_iu_road_is_far_above_the_paper() -> None:
+    from roadpred.bench.image_stats import ImageStats
+    from roadpred.bench.report import image_section
+
+    stats = ImageStats()
+    label = np.zeros((40, 60), np.uint8)
+    label[:, 20:40] = 1  # a road band in the middle
+    image = np.where(label == 1, 40, 120).astype(np.uint8)  # verge 3x brighter, no texture
+    image[0:2, 20:40] = 255  # a few clipped road pixels, upper half
+    for i in range(3):
+        stats.add(10 * i, image, label)
+    summary = stats.summary()
+    assert summary["road_saturated"]["max"] == pytest.approx(40 / 800)
+    assert summary["border"]["grey"]["ratio"] == pytest.approx(3.0)
+    md = "\n".join(image_section({"image": {"A": summary}, "segmentation": {"cnn:m": {"iu_road": 0.97}}}))
+    assert "| A | 5 % / 5 % / 5 % | 0 of 3 |" in md
+    assert "A: brightness (3.00x beside the road)" in md
+    assert "**cnn:m**" not in "\n".join(image_section({"image": {"A": summary},
+                                                          "segmentation": {"cnn:m": {"iu_road": 0.90}}}))
