@@ -30,6 +30,7 @@ COMPONENTS: tuple[str, ...] = (
     "calibration",
     "timing",
     "junctions",
+    "surface",
 )
 
 

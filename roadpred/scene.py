@@ -197,10 +197,18 @@ class MarkingsConfig(_Section):
     dash_m: Annotated[float, Field(ge=1.0, le=20.0)] = 6.0
     #: gap between dashes [m]
     gap_m: Annotated[float, Field(ge=1.0, le=30.0)] = 12.0
-    #: fraction of paint lost on a worn road (gaps and shortened dashes), 0..1
+    #: fraction of paint area lost on a worn road (gaps and shortened dashes), 0..1
     wear: Annotated[float, Field(ge=0.0, le=1.0)] = 0.5
-    #: coefficient of retroreflected luminance R_L of new paint [mcd m^-2 lx^-1]
-    retroreflection_mcd: Annotated[float, Field(ge=20.0, le=1000.0)] = 250.0
+    #: share of the road length marked with a structured (profiled, agglomerate, German "Typ II")
+    #: system, which keeps its wet and rain retroreflection; the rest is flat paint or thermoplastic
+    #: with drop-on beads (roadpred/world/markings.py, EN 1436 classes)
+    structured_share: Annotated[float, Field(ge=0.0, le=1.0)] = 0.0
+    #: years since the markings were applied (retroreflection falls along a published wear curve);
+    #: left out: 1 year on a good road, a flat marking's service life (2 years) on a worn one
+    age_years: Annotated[float, Field(ge=0.0, le=15.0)] | None = None
+    #: annual average daily traffic that wore the markings [vehicles/day] (the wear curve's time
+    #: constant scales with 5000 / aadt)
+    aadt: Annotated[float, Field(ge=100.0, le=100000.0)] = 5000.0
 
 
 class RoadsideConfig(_Section):
@@ -224,6 +232,19 @@ class RoadsideConfig(_Section):
     buildings_per_km: Annotated[float, Field(ge=0.0, le=60.0)] = 2.0
     #: state of the verge and field vegetation: green (growing season) or dry (dormant, straw-coloured)
     vegetation: Literal["green", "dry"] = "green"
+    #: share of the verge length (each side, in segments of 20..200 m) that is a gravel shoulder instead of grass
+    verge_gravel_fraction: Annotated[float, Field(ge=0.0, le=1.0)] = 0.15
+    #: share of the verge length that is bare soil (field edges, fresh works); gravel + soil <= 1, grass the rest
+    verge_soil_fraction: Annotated[float, Field(ge=0.0, le=1.0)] = 0.05
+    #: plowed snow banks on the verges: true, false, or left out = where the weather has lying snow (snow_cover >= 0.5)
+    snow_banks: bool | None = None
+
+    @model_validator(mode="after")
+    def _check_verge(self) -> RoadsideConfig:
+        total = self.verge_gravel_fraction + self.verge_soil_fraction
+        if total > 1.0 + 1e-9:
+            raise ValueError(f"verge_gravel_fraction + verge_soil_fraction = {total:g} must be <= 1 (grass takes the rest)")
+        return self
 
 
 class SurfaceConfig(_Section):
@@ -233,6 +254,20 @@ class SurfaceConfig(_Section):
     course: Literal["asphalt", "concrete"] = "asphalt"
     #: years since the surface course was laid (asphalt lightens as its binder oxidizes and wears off)
     age_years: Annotated[float, Field(ge=0.0, le=40.0)] = 8.0
+    #: asphalt patches (repairs of 0.5..4 m by 0.5..2.5 m) per km of road
+    patches_per_km: Annotated[float, Field(ge=0.0, le=200.0)] = 6.0
+    #: repaired strips (a lane's width or a 0.5..1.5 m trench, 10..100 m long, newer asphalt) per km of road
+    repairs_per_km: Annotated[float, Field(ge=0.0, le=20.0)] = 1.0
+    #: sealed transverse (meandering) cracks per km of road, thin dark bitumen bands
+    crack_sealing_per_km: Annotated[float, Field(ge=0.0, le=300.0)] = 15.0
+    #: share of the length with a sealed meandering longitudinal crack near the centre joint
+    longitudinal_sealing_fraction: Annotated[float, Field(ge=0.0, le=1.0)] = 0.15
+    #: share of the length where the centre paving joint is sealed (a straight bitumen line)
+    paving_joint_fraction: Annotated[float, Field(ge=0.0, le=1.0)] = 0.3
+    #: sealed joints (bitumen lines) around the edges of patches and repaired strips
+    tar_lines: bool = True
+    #: slab length of a concrete course [m]: a sealed transverse joint at every slab end
+    slab_length_m: Annotated[float, Field(ge=3.5, le=7.5)] = 5.0
 
 
 class TrafficConfig(_Section):
@@ -284,6 +319,25 @@ class CameraConfig(_Section):
     mount_x_m: Annotated[float, Field(ge=-2.0, le=5.0)] = 1.6
     #: downward pitch [deg]
     pitch_deg: Annotated[float, Field(ge=-20.0, le=20.0)] = 1.5
+    #: auto-exposure loop (roadpred/sensors/nir_camera.py); false: fixed at the maximum time and gain
+    auto_exposure: bool = True
+    #: shortest exposure time [ms]
+    min_exposure_ms: Annotated[float, Field(ge=0.001, le=10.0)] = 0.02
+    #: longest exposure time [ms] (also bounded by the frame period less the rolling-shutter readout)
+    max_exposure_ms: Annotated[float, Field(ge=0.01, le=100.0)] = 20.0
+    #: lowest analogue gain
+    min_gain: Annotated[float, Field(ge=1.0, le=64.0)] = 1.0
+    #: highest analogue gain
+    max_gain: Annotated[float, Field(ge=1.0, le=64.0)] = 8.0
+    #: motion blur from the ego's motion during the exposure
+    motion_blur: bool = True
+    #: rolling shutter line time [us]: row r is exposed (r - H/2) line times after the frame's mid-point; 0 = global shutter
+    rolling_shutter_line_us: Annotated[float, Field(ge=0.0, le=100.0)] = 0.0
+
+    @model_validator(mode="after")
+    def _check(self) -> CameraConfig:
+        _check_ordered(self, ("min_exposure_ms", "max_exposure_ms"), ("min_gain", "max_gain"))
+        return self
 
 
 class WeatherConfig(_Section):

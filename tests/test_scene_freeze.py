@@ -18,11 +18,11 @@ from tests.conftest import SCENES
 
 #: sha256 of json.dumps(load_scene(file).model_dump(mode="json"), sort_keys=True)
 FROZEN = {
-    "A_regular.toml": "03896522225016111292dcbdb4135e65026ef8b9a84d6b86e4476f94907e8d4d",
-    "B_wet.toml": "97383df43b82ab052b7cb599a313a00815d03e46396188e079b9fe7355d643f0",
-    "C_rain.toml": "bf00a55bfbf6ebfeb92335c1a36beef8f981268f628906302a25c3051a7554e6",
-    "D_snow.toml": "e2fbc81061be93b0548648d8a4c0af0c56fb787dc20ee0ed58cc4def4a5ccd3f",
-    "E_bad_markings.toml": "429b2b346e60821f112d2c4d9efaa7a66de3ee393ecc40f3a30acfb7ccd10855",
+    "A_regular.toml": "5f6d26154a93668981836b1a90cc744c1b6c43030222a59a8724511facbf71eb",
+    "B_wet.toml": "4281be6d18fad93e88abdad1df320430d65e2efbc01f9e501f017e213b252b36",
+    "C_rain.toml": "079ea04855596ef37754e050a1161821072acf2403704ae431c78470106c7cea",
+    "D_snow.toml": "916596032c3d0f6d7b4c6fd14b95b04b08f74df9aa641a66e34b75c60c01cb98",
+    "E_bad_markings.toml": "e3b061db76177821b80c2d6fbb79a9abbaf10b8c3810ab744c488be5bac2b507",
 }
 
 

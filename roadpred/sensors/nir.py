@@ -34,8 +34,12 @@ and :mod:`roadpred.sensors.nir_glsl` hold the GL side)
    label pass's depth and hands them back by transform feedback, their start offsets drawn in numpy
    from the seed's particle stream as before) and the fog's backscatter veil (a GL pass on the coarse
    grid with ``shading="gl"``), then in numpy: oncoming headlamps as point sources with glare and
-   bloom (and their mirror images on a wet road, :mod:`nir_lights`), the rain blur and windscreen drops;
-5. a **sensor model** (:func:`expose`): exposure gain, vignetting, shot and read noise, black level,
+   bloom (and their mirror images on a wet road, :mod:`nir_lights`), the rain blur and windscreen drops,
+   and last the point-spread of windscreen and lens over the whole image (:mod:`nir_optics`);
+5. the **camera's timing** (:mod:`roadpred.sensors.nir_camera`): the auto-exposure loop sets the
+   frame's exposure time and gain from the metering of the frames before it, motion blur over the
+   exposure from the ego's motion, rolling shutter as an option (``[camera]``);
+6. a **sensor model** (:func:`expose`): exposure gain, vignetting, shot and read noise, black level,
    gamma, 8-bit quantization.
 
 ``shading="numpy"`` (the old path, kept for the side-by-side benchmark and the equivalence tests)
@@ -59,30 +63,36 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field, replace
 from typing import NamedTuple
 
 import numpy as np
 from scipy.spatial import cKDTree
 from scipy.special import ndtr
 
-from roadpred.rng import component_seeds
+from roadpred.sensors import agent_meshes as am
 from roadpred.sensors import meshes as mm
+from roadpred.sensors import nir_camera as nc
 from roadpred.sensors import nir_gl, nir_gl_uniforms, nir_numpy
 from roadpred.sensors import nir_lights as nl
+from roadpred.sensors import nir_optics as nopt
 from roadpred.sensors import nir_weather as nw
-from roadpred.sensors.materials import Materials, sample_materials
 from roadpred.sensors.camera import (
     CameraModel,
     EgoPose,
     as_ego_pose,
 )
-from roadpred.sensors.nir_photometry import (  # noqa: F401 - re-exported: the renderer's public photometry
+from roadpred.sensors.nir_look import (
+    NirLook,
+    frame_rng,
+    look_rng,
+    particle_rng,
+    render_stream,
+    sample_look,
+    texture_rng,
+)
+from roadpred.sensors.nir_photometry import (
     LAMP_POSITIONS_EGO,
-    LowBeam,
-    ShadeGeometry,
     expose,
-    shade,
     shade_geometry,
     smooth_tile,
     vignette,
@@ -95,75 +105,6 @@ SHADINGS = ("gl", "numpy")
 FOG_GRID_PX = nir_gl.FOG_GRID_PX
 #: cell of the smooth (coarse) ground texture tile [m]; its correlation length is ``NirLook.coarse_cell_m``
 COARSE_TILE_CELL_M = nir_gl.COARSE_TILE_CELL_M
-
-
-@dataclass(frozen=True)
-class NirLook:
-    """Everything that sets the grey values of one sequence; drawn by :func:`sample_look`.
-
-    ``exposure_cd``: luminance [cd m^-2] that reaches full scale before vignetting; ``gamma``: the
-    encoding exponent is ``1 / gamma``; ``vignetting``: relative fall-off at the image corner;
-    ``full_well_e`` and ``read_noise_e``: electrons at full scale and read noise [e-];
-    ``black_level``: offset in full-scale units; ``texture_*``: relative albedo variation of the ground
-    (white noise in cells of ``fine_cell_m``, faded with range, plus smooth noise correlated over
-    ``coarse_cell_m``).
-    """
-
-    materials: Materials = field(default_factory=Materials)
-    beam: LowBeam = field(default_factory=LowBeam)
-    exposure_cd: float = 14.0
-    gamma: float = 2.2
-    vignetting: float = 0.35
-    full_well_e: float = 4000.0
-    read_noise_e: float = 12.0
-    black_level: float = 0.003
-    texture_fine: float = 0.15
-    texture_coarse: float = 0.12
-    fine_cell_m: float = 0.025
-    coarse_cell_m: float = 1.7
-
-
-def sample_look(rng: np.random.Generator, scene=None) -> NirLook:
-    """Draw a sequence's look within realistic ranges (domain randomization); ``scene``: see
-    :func:`roadpred.sensors.materials.sample_materials`."""
-    u = rng.uniform
-    materials = sample_materials(rng, scene)
-    beam = LowBeam(peak_cd=u(15000.0, 30000.0), cutoff_deg=u(-0.9, -0.4), sigma_h_deg=u(10.0, 16.0),
-                   sigma_v_deg=u(2.0, 3.5), foreground_fraction=u(0.08, 0.18))
-    return NirLook(materials=materials, beam=beam, exposure_cd=u(10.0, 20.0), gamma=u(2.0, 2.4),
-                   vignetting=u(0.2, 0.45), full_well_e=u(2500.0, 6000.0), read_noise_e=u(6.0, 20.0),
-                   black_level=u(0.001, 0.005), texture_fine=u(0.08, 0.2), texture_coarse=u(0.06, 0.18))
-
-
-def render_stream(seed: int, *key: int) -> np.random.Generator:
-    """A generator on the scene seed's ``"render"`` stream (:mod:`roadpred.rng`), sub-keyed by ``key``.
-
-    Sub-keys: 0 the look, 1 per-frame noise (then the frame index), 2 texture tiles, 3 particles,
-    4 windscreen drops (then the wiper cycle).
-    Each is a pure function of its arguments, independent of what else was drawn.
-    """
-    base = component_seeds(seed)["render"]
-    return np.random.default_rng(np.random.SeedSequence(base.entropy, spawn_key=(*base.spawn_key, *key)))
-
-
-def frame_rng(seed: int, frame: int) -> np.random.Generator:
-    """The generator of frame ``frame``: a pure function of (seed, frame), independent of other frames."""
-    return render_stream(seed, 1, int(frame))
-
-
-def look_rng(seed: int) -> np.random.Generator:
-    """The generator of the per-sequence look (materials, beam, exposure, noise levels)."""
-    return render_stream(seed, 0)
-
-
-def texture_rng(seed: int) -> np.random.Generator:
-    """The generator of the per-sequence ground texture and snow tiles."""
-    return render_stream(seed, 2)
-
-
-def particle_rng(seed: int) -> np.random.Generator:
-    """The generator of the falling particles' start offsets (their motion is deterministic in time)."""
-    return render_stream(seed, 3)
 
 
 class NirLayers(NamedTuple):
@@ -267,6 +208,11 @@ class NirRenderer:
         self.znear_m = float(znear_m)
         self._geometry = shade_geometry(camera)
         self._vignette = vignette(camera, self.look.vignetting)
+        cam_cfg = world.scene.camera
+        self._ae = nc.ExposureLoop(nc.sensor_constant(self.look.exposure_cd),
+                                   nc.ExposureLimits.from_config(cam_cfg, camera.height_px), cam_cfg.auto_exposure)
+        self._motion_blur, self._line_s = bool(cam_cfg.motion_blur), 1e-6 * cam_cfg.rolling_shutter_line_us
+        self.last_exposure: nc.Exposure | None = None  # the setting of the latest render / render_pose
         trng = texture_rng(self.seed)
         self._tex_fine = trng.standard_normal((512, 512)).astype(np.float32)
         self._tex_coarse = smooth_tile(trng, 512, self.look.coarse_cell_m / COARSE_TILE_CELL_M)
@@ -275,7 +221,12 @@ class NirRenderer:
         self._flake_base = prng.random((nw.SNOWFLAKES.count, 3))
         self._drop_base = prng.random((nw.RAINDROPS.count, 3))
         scale = camera.width_px / 640.0
-        self._glare_psf = nl.Psf().scaled(scale).patch()
+        # lamps are points here: the image-wide optics (nir_optics) spread them like every other source
+        self._glare_psf = nl.Psf(**nopt.LAMP_POINT_PSF).scaled(scale).patch()
+        #: windscreen and lens point-spread of the whole image (None: off, for side-by-side tests)
+        self.optics: nopt.OpticsPsf | None = nopt.OpticsPsf(
+            nopt.sample_optics(render_stream(self.seed, nopt.OPTICS_STREAM_KEY)), camera.width_px,
+            camera.height_px, camera.fx)
         self._mirror_psf = nl.Psf(core_px=1.2, halo_px=2.0, halo_fraction=0.1, radius_px=30,
                                   stretch_v=6.0).scaled(scale).patch()
         chunks = mm.build_static_chunks(world, self.look.materials)
@@ -283,11 +234,11 @@ class NirRenderer:
         self._chunk_radii = np.array([c.radius_m for c in chunks])
         tr = world.traffic
         m = self.look.materials
-        boxes = []
+        boxes = []  # one low-poly mesh per agent (agent_meshes), its paint from the agent's own stream
         for a in range(tr.n_agents):
-            cid = int(tr.class_id[a])
-            albedo = m.vru_albedo if cid == mm.CLASS_VRU else m.vehicle_albedo
-            boxes.append((mm.agent_box(float(tr.length_m[a]), float(tr.width_m[a]), float(tr.height_m[a]), albedo), cid))
+            mesh = am.agent_mesh(int(tr.kind[a]), float(tr.length_m[a]), float(tr.width_m[a]), float(tr.height_m[a]),
+                                 m, render_stream(self.seed, am.PAINT_STREAM_KEY, a))
+            boxes.append((mesh, int(tr.class_id[a])))
         cl = world.road.centreline
         self._cl_tree = cKDTree(np.column_stack([cl.x, cl.y]))
         intrinsics = camera.pyrender_intrinsics(znear_m, self.cull_m)
@@ -473,7 +424,7 @@ class NirRenderer:
     def _lights_and_weather(self, radiance: np.ndarray, depth: np.ndarray, label: np.ndarray, frame: int,
                             pose: EgoPose, samples: list | None = None, veil: np.ndarray | None = None) -> np.ndarray:
         """Fog veil, oncoming headlamps (glare, wet mirror images), falling snow and rain, rain blur,
-        added to ``radiance`` (H, W) (returns a new array). ``samples``: the falling particles' streak
+        added to ``radiance`` (H, W), then the optics' point-spread (:mod:`nir_optics`) (returns a new array). ``samples``: the falling particles' streak
         samples of the GL particle pass (:meth:`nir_gl.GlPasses.particle_pass`), ``veil``: the fog veil
         on the coarse grid of the GL fog pass; None: computed here in numpy."""
         import cv2
@@ -503,6 +454,8 @@ class NirRenderer:
             radiance = nw.gaussian_blur(radiance, 1.2 * weather.rain * w / 640.0)
             centres, radii = nw.windscreen_drops(lambda *k: render_stream(self.seed, *k), t_s, weather.rain, (h, w))
             radiance = nw.apply_windscreen_drops(radiance, centres, radii)
+        if self.optics is not None:  # windscreen haze and lens: the whole image's point-spread (nir_optics)
+            radiance = self.optics.apply(radiance)
         return radiance
 
     def _add_headlamps(self, radiance: np.ndarray, depth: np.ndarray, label: np.ndarray, frame: int,
@@ -518,20 +471,40 @@ class NirRenderer:
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(nir (H, W) uint8, label (H, W) uint8 class ids, depth (H, W) float32 [m], 0 = sky)`` of ``frame``.
 
-        ``timings`` as in :meth:`render_layers`, plus ``sensor``.
+        ``timings`` as in :meth:`render_layers`, plus ``camera`` (exposure loop, motion blur, rolling
+        shutter: :mod:`roadpred.sensors.nir_camera`) and ``sensor``. The exposure depends on the metering of
+        the few frames before ``frame``, rendered here when not cached (:class:`nir_camera.ExposureLoop`),
+        so every frame is a pure function of (seed, frame); :attr:`last_exposure` holds its setting.
         """
+        interactive = self._override is not None
+        if not interactive:
+            frame_tick(self.world, frame)  # a bad frame fails before its history is rendered
+            self._ae.prepare(frame, lambda j: nc.meter(self.render_layers(j).radiance))
         layers = self.render_layers(frame, timings)
         clock = _Clock(timings)
-        nir = expose(layers.radiance, self.look, self._vignette, frame_rng(self.seed, frame))
+        desired = nc.meter(layers.radiance)
+        if interactive:
+            exposure = self._ae.exposure_interactive(desired)
+            twist = nc.straight_twist(self.camera, self._override[3])
+        else:
+            exposure = self._ae.exposure(frame, desired)
+            twist = nc.camera_twist(self.world, self.camera, float(self.world.frame_times_s[frame]))
+        self.last_exposure = exposure
+        radiance, label, depth = nc.blur_and_shutter(layers.radiance, layers.label, layers.depth, self.camera, twist,
+                                                     exposure.t_exp_s, self._line_s, self._motion_blur)
+        clock("camera")
+        nir = expose(radiance, nc.exposed_look(self.look, exposure), self._vignette, frame_rng(self.seed, frame))
         clock("sensor")
-        return nir, layers.label, layers.depth
+        return nir, label, depth
 
     def render_pose(self, pose: EgoPose | tuple[float, ...], t_s: float, speed_mps: float, frame_id: int
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Like :meth:`render`, from any ego pose (an interactive ego, e.g. the gym environment).
 
         Other road users are shown as recorded at the simulation tick nearest ``t_s``; ``frame_id`` keys
-        the per-frame noise (a pure function of the seed and ``frame_id``).
+        the per-frame noise (a pure function of the seed and ``frame_id``). The exposure loop runs on the
+        metering of this renderer's previous ``render_pose`` calls; motion blur assumes straight driving
+        at ``speed_mps``.
         """
         ticks = self.world.ego.t_s
         tick = int(np.clip(np.searchsorted(ticks, t_s - 0.5 * self.world.tick_s), 0, len(ticks) - 1))
@@ -554,8 +527,3 @@ class _Clock:
             now = time.perf_counter()
             self.timings[name] = self.timings.get(name, 0.0) + 1e3 * (now - self.last)
             self.last = now
-
-
-def with_materials(look: NirLook, **changes: float) -> NirLook:
-    """``look`` with some :class:`materials.Materials` fields replaced (tests, sweeps)."""
-    return replace(look, materials=replace(look.materials, **changes))

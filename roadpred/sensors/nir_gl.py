@@ -161,7 +161,7 @@ class GlPasses:
         self.programs = {name: _compile(gl, vertex, fragment) for name, vertex, fragment in (
             ("label", nir_glsl.VERTEX, nir_glsl.LABEL), ("attributes", nir_glsl.VERTEX, nir_glsl.ATTRIBUTES),
             ("bare", nir_glsl.VERTEX, nir_glsl.BARE), ("shade", nir_glsl.FULLSCREEN, nir_glsl.shade_source(
-                wet=weather.wetness > 0.0, film=nw.film_cover(nw.film_depth_mm(weather.wetness, weather.rain)) > 0.0,
+                wet=weather.wetness > 0.0, film=nw.has_film(weather.wetness, weather.rain),
                 snow_cover=weather.snow_cover > 0.0, fog=weather.fog_density_per_m > 0.0)))}
         vertex, geometry, fragment = nir_glsl.particle_sources(nw.STREAK_SAMPLES)
         self.programs["particles"] = _compile(gl, vertex, fragment, geometry, nir_glsl.PARTICLE_CAPTURE)

@@ -60,16 +60,18 @@ def radiance_uniforms(look, weather, camera, pose, normal_lut: np.ndarray, lamps
         "n_lamps": len(lamps_cam_ego), "lamps": lamps,
         "beam": beam_uniform(look.beam),
         "observation": (math.radians(ph.OBSERVATION_DEG[0]), 1.0 / math.radians(ph.OBSERVATION_DEG[1])),
-        "extinction": weather.fog_density_per_m, "retro_max": mm.RETRO_MAX_MCD,
+        "extinction": weather.fog_density_per_m, "retro_code": (mm.RETRO_KNEE_MCD, mm.RETRO_LOG_SPAN),
         "lateral_per_m": mm.LATERAL_CODE_PER_M, "normals": np.ascontiguousarray(normal_lut.T),
         "cam_world": cam_world, "cos_sin_heading": (c, s),
         "texture_k": [1.0 / look.fine_cell_m, 1.0 / COARSE_TILE_CELL_M, look.texture_fine, look.texture_coarse,
                       1.0 / TEXTURE_FADE_M],
-        "wet": [weather.wetness, 2.5 * look.materials.asphalt_retro_mcd, nw.film_cover(film_mm),
-                min(film_mm / nw.BEAD_DIAMETER_MM, 1.0) * nw.SUBMERGED_BEAD_LOSS, nw.WATER_INDEX],
+        "wet": [weather.wetness, nw.paint_albedo_threshold(look.materials), film_mm, weather.rain * nw.RUT_DEPTH_MM,
+                nw.WATER_INDEX, nw.track_drying(weather.rain),
+                (1.0 - nw.WATER_MEAN_REFLECTANCE) * (1.0 - nw.WATER_INTERNAL_REFLECTANCE), nw.WATER_INTERNAL_REFLECTANCE,
+                1.0 / nw.RR_TRANSMISSION, 1.0 / nw.TEXTURE_DEPTH_MM],
         "snow": [verge_start, road_start, 1.0 / nw.SNOW_EDGE_SOFT,
-                 0.5 * lane_width_m, nw.SNOW_ALBEDO, nw.SNOW_RETRO_MCD, nw.WHEEL_TRACK_OFFSET_M,
-                 nw.WHEEL_TRACK_HALF_M, nw.WHEEL_TRACK_EDGE_M],
+                 0.5 * lane_width_m, look.materials.snow_albedo, look.materials.snow_retro_mcd,
+                 nw.WHEEL_TRACK_OFFSET_M, nw.WHEEL_TRACK_HALF_M, nw.WHEEL_TRACK_EDGE_M],
     }
 
 

@@ -117,15 +117,16 @@ uniform int n_lamps;
 uniform vec3 lamps[4];          // lamp minus camera, ego axes [m]
 uniform vec2 observation;       // (ref, 1 / width) [rad, 1/rad]
 uniform float extinction;       // fog [1/m]
-uniform float retro_max;        // meshes.RETRO_MAX_MCD
+uniform vec2 retro_code;        // meshes.RETRO_KNEE_MCD, RETRO_LOG_SPAN (the G channel's log encoding)
 uniform float lateral_per_m;    // meshes.LATERAL_CODE_PER_M
 uniform vec3 normals[256];      // unit normal (ego axes) of each normal code (NirRenderer._normal_lut)
 uniform vec2 cam_world;         // camera x, y (world) [m]
 uniform vec2 cos_sin_heading;
 // texture: 1/fine cell, 1/coarse cell, fine amplitude, coarse amplitude, 1/fade range
 uniform float texture_k[5];
-// wet road: wetness, paint threshold [mcd], film cover, submerged bead loss, water index
-uniform float wet[5];
+// wet road: wetness, paint albedo threshold, film depth [mm], rut water in rain [mm], water index,
+// track drying, (1 - r_e)(1 - r_i), r_i (Lekner & Dorf), 1 / RR transmission, 1 / texture depth [1/mm]
+uniform float wet[10];
 // lying snow: verge start, road start, 1/soft, half lane width, snow albedo, snow retro,
 // wheel track offset from the lane centre, half track width, track edge [m]
 uniform float snow[9];
@@ -162,8 +163,7 @@ void main()
     vec3 p_ego = depth * ray;
     ivec4 byte = ivec4(round(texelFetch(attrib_tex, px, 0) * 255.0));
     float albedo = float(byte.r) / 255.0;
-    float g = float(byte.g) / 255.0;
-    float retro = g * g * retro_max;
+    float retro = retro_code.x * (exp(float(byte.g) * (retro_code.y / 255.0)) - 1.0);
     vec3 normal = normals[byte.b];
     bool facing = byte.b == 255;
     if (byte.b == 0) {
@@ -180,16 +180,23 @@ void main()
         bool on_road = abs(texelFetch(label_tex, px, 0).r - road_code) < 0.5 / 255.0;
 #endif
 #ifdef WET
-        if (on_road) {
-            bool paint = retro > wet[1];
-            ga *= 1.0 - 0.35 * wet[0];
-            gr *= 1.0 - (paint ? 0.8 : 0.6) * wet[0];
+        if (on_road) {  // nir_weather.wet_road and water_film, wheel tracks from the lateral code
+            bool paint = albedo > wet[1];
+            float lateral_w = (float(byte.a) - 128.0) / lateral_per_m;
+            float lane_w = abs(abs(lateral_w) - snow[3]);
+            float in_track = 1.0 - clamp((abs(lane_w - snow[6]) - snow[7]) / snow[8], 0.0, 1.0);
+            float w = wet[0] * (1.0 - wet[5] * in_track);
+            float factor = 1.0 - w * (1.0 - wet[6] / (1.0 - wet[7] * ga));
+            ga *= factor;
+            gr = paint ? gr : gr * factor;
 #ifdef FILM
+            float h = wet[2] + wet[3] * in_track;
+            float x = clamp((h * wet[9] - 0.2) / 0.8, 0.0, 1.0);
+            float cover = x * x * (3.0 - 2.0 * x);
             float through = water_transmission(dot(normal, p_ego) / length(p_ego));
-            float scale = 1.0 - wet[2] + wet[2] * through * through;
-            float bead = paint ? 1.0 - wet[2] * wet[3] : 1.0;
-            ga *= scale;
-            gr *= scale * bead;
+            float t2 = through * through;
+            ga *= 1.0 - cover + cover * t2;
+            gr *= 1.0 - cover + cover * (paint ? min(t2 * wet[8], 1.0) : t2);
 #endif
         }
 #endif

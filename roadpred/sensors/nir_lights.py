@@ -10,7 +10,8 @@ sensor; the halo is the bloom around oncoming lights.
 
 On a wet road the water film mirrors each lamp at the road plane: the mirror image is drawn where the
 camera sees the road, smeared vertically (the film is not flat), with reflectance ``0.2 * wetness``.
-Neither changes labels or depth.
+Neither changes labels or depth. Every lamp sits on its housing in the agent's mesh: both read
+:func:`roadpred.sensors.agent_meshes.lamp_points`.
 """
 
 from __future__ import annotations
@@ -20,9 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: headlamp height above the road per agent kind (roadpred.world.traffic.AGENT_KINDS order) [m];
-#: pedestrians carry none
-LAMP_HEIGHT_M = (0.65, 0.95, None, 1.0)
+from roadpred.sensors.agent_meshes import lamp_points
+
 #: water-film reflectance of a fully wet road at grazing angles
 WET_MIRROR_REFLECTANCE = 0.2
 
@@ -70,14 +70,11 @@ def oncoming_lamps(kind: np.ndarray, poses: np.ndarray, length_m: np.ndarray, wi
     """
     out, yaws = [], []
     for k, (x, y, z, yaw), length, width in zip(kind, poses, length_m, width_m, strict=True):
-        height = LAMP_HEIGHT_M[int(k)]
-        if height is None or math.cos(yaw - ego_heading_rad) > -0.3:
+        if math.cos(yaw - ego_heading_rad) > -0.3:
             continue
         c, s = math.cos(yaw), math.sin(yaw)
-        lateral = (0.0,) if int(k) == 3 else (0.5 * width - 0.2, -(0.5 * width - 0.2))
-        for side in lateral:
-            fx, fy = 0.5 * length + 0.05, side
-            out.append((x + c * fx - s * fy, y + s * fx + c * fy, z + height))
+        for fx, fy, fz in lamp_points(int(k), float(length), float(width))[0]:  # on the mesh's housings
+            out.append((x + c * fx - s * fy, y + s * fx + c * fy, z + fz))
             yaws.append(yaw)
     return np.array(out, dtype=float).reshape(-1, 3), np.array(yaws, dtype=float)
 
@@ -105,8 +102,6 @@ def add_psf(radiance: np.ndarray, centres_px: np.ndarray, energy: np.ndarray, ps
         radiance[v0:v1, u0:u1] += np.float32(e) * psf[v0 - (v - r): v1 - (v - r), u0 - (u - r): u1 - (u - r)]
 
 
-#: tail-lamp height per agent kind (AGENT_KINDS order) [m]; pedestrians carry none
-TAIL_LAMP_HEIGHT_M = (0.8, 1.1, None, 0.9)
 #: NIR intensity of a tail lamp towards the rear [cd] (red lamps emit little in the NIR band; brake
 #: and incandescent lamps more)
 TAIL_LAMP_CD = 3.0
@@ -118,14 +113,11 @@ def tail_lamps(kind: np.ndarray, poses: np.ndarray, length_m: np.ndarray, width_
     as :func:`oncoming_lamps`)."""
     out = []
     for k, (x, y, z, yaw), length, width in zip(kind, poses, length_m, width_m, strict=True):
-        height = TAIL_LAMP_HEIGHT_M[int(k)]
-        if height is None or math.cos(yaw - ego_heading_rad) < 0.3:
+        if math.cos(yaw - ego_heading_rad) < 0.3:
             continue
         c, s = math.cos(yaw), math.sin(yaw)
-        lateral = (0.0,) if int(k) == 3 else (0.5 * width - 0.15, -(0.5 * width - 0.15))
-        for side in lateral:
-            fx, fy = -(0.5 * length + 0.05), side
-            out.append((x + c * fx - s * fy, y + s * fx + c * fy, z + height))
+        for fx, fy, fz in lamp_points(int(k), float(length), float(width))[1]:  # on the mesh's housings
+            out.append((x + c * fx - s * fy, y + s * fx + c * fy, z + fz))
     return np.array(out, dtype=float).reshape(-1, 3)
 
 

@@ -134,18 +134,18 @@ def shade_numpy(nr, pose: EgoPose, label: np.ndarray, depth: np.ndarray, attribu
     weather = nr.weather
     on_road = label.ravel()[hit][ground] == mm.CLASS_ROAD
     normal_lut = nr._normal_lut(pose)
-    film_mm = nw.film_depth_mm(weather.wetness, weather.rain)
-    if weather.wetness > 0.0 or film_mm > 0.0:
-        paint = retro[ground] > f32(2.5 * nr.look.materials.asphalt_retro_mcd)
-        wa, wr = nw.wet_road(ga, gr, paint, weather.wetness)
+    if weather.wetness > 0.0 or weather.rain > 0.0:
+        paint = albedo[ground] > f32(nw.paint_albedo_threshold(nr.look.materials))
+        in_track = nw.wheel_tracks(mm.decode_lateral(rgba[ground, 3]), nr.world.road.lane_width_m)
+        wa, wr = nw.wet_road(ga, gr, paint, nw.track_wetness(weather.wetness, weather.rain, in_track))
         cos_incidence = (normal_lut[:, 0] @ rg) / np.sqrt(np.einsum("kn,kn->n", rg, rg))
-        wa, wr = nw.water_film(wa, wr, paint, cos_incidence, film_mm)
+        wa, wr = nw.water_film(wa, wr, paint, cos_incidence, nw.track_film_mm(weather.wetness, weather.rain, in_track))
         ga, gr = np.where(on_road, wa, ga), np.where(on_road, wr, gr)
     if weather.snow_cover > 0.0:
         cover = nw.snow_coverage(snow_field(nr, wx, wy), mm.decode_lateral(rgba[ground, 3]), on_road,
                                  weather.snow_cover, nr.world.road.lane_width_m)
-        ga = ga + cover * (f32(nw.SNOW_ALBEDO) - ga)
-        gr = gr + cover * (f32(nw.SNOW_RETRO_MCD) - gr)
+        ga = ga + cover * (f32(nr.look.materials.snow_albedo) - ga)
+        gr = gr + cover * (f32(nr.look.materials.snow_retro_mcd) - gr)
     lit_albedo[ground], lit_retro[ground] = ga, gr
     normal = normal_lut[:, code]
     lum = ph.shade(d, lit_albedo, lit_retro, normal, code == mm.FACING_CODE, ray,

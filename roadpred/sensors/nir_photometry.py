@@ -8,14 +8,21 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 
 from roadpred.sensors.camera import CameraModel, camera_to_ego_rotation
 
-if TYPE_CHECKING:
-    from roadpred.sensors.nir import NirLook
+
+class SensorLook(Protocol):
+    """What :func:`expose` reads of a look (:class:`roadpred.sensors.nir_look.NirLook` has it)."""
+
+    exposure_cd: float
+    gamma: float
+    full_well_e: float
+    read_noise_e: float
+    black_level: float
 
 #: ego-frame positions of the two headlamps [m] (x from the rear axle, y left, z up)
 LAMP_POSITIONS_EGO = ((3.6, 0.72, 0.65), (3.6, -0.72, 0.65))
@@ -158,7 +165,7 @@ def vignette(camera: CameraModel, strength: float) -> np.ndarray:
     return (1.0 - strength * r2).astype(np.float32)
 
 
-def expose(radiance: np.ndarray, look: NirLook, vignetting: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+def expose(radiance: np.ndarray, look: SensorLook, vignetting: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """The 8-bit NIR image of a luminance image (H, W) float32 [cd m^-2].
 
     Linear signal ``s = L / exposure_cd * vignetting`` (full scale 1), shot noise

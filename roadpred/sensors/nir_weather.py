@@ -5,28 +5,41 @@ Intensities come only from ``scene.weather`` (:class:`roadpred.scene.WeatherConf
 scene's name. Weather changes what the camera sees, never the labels or the depth: the road under snow
 is still road, a flake in front of a car does not make it sky.
 
-- **Wet road** (``wetness`` w): a water film turns diffuse and retroreflected light into a mirror
-  reflection away from the camera: the road's albedo falls by ``35 %`` of w, asphalt
-  retroreflection by ``60 %`` and paint retroreflection by ``80 %`` (wet marking R_L of 30..60 mcd
-  against 250 dry, the figures of EN 1436 wet-night classes). This is the *damp* road whose water
-  sits inside the surface texture (a road after rain; EN 1436 condition RW).
+- **Wet road** (``wetness`` w): water in the surface texture darkens it (Lekner & Dorf 1988: light
+  scattered by the surface escapes the water only below the critical angle, the rest is reflected
+  back and partly absorbed): the wet/dry albedo ratio of a surface of albedo A is
+  ``(1 - r_e) (1 - r_i) / (1 - r_i A)`` with ``r_e`` the Lambertian mean reflectance of water
+  (:data:`WATER_MEAN_REFLECTANCE`, from Fresnel's equations) and ``r_i = 1 - (1 - r_e) / n^2`` its
+  internal one (about 0.52 for asphalt, 0.58 for paint); it is applied in proportion to w to
+  the diffuse and the retroreflected light of the road surface (both are light scattered in the
+  texture). Markings carry their own measured coefficients: their retroreflection is the run's
+  effective coefficient for the sequence's weather (:func:`marking_retro_mcd`, encoded in the
+  mesh), so only their diffuse part darkens here. This is the *damp* road whose water sits inside
+  the surface texture (a road after rain; w = 1 is EN 1436's condition of wetness).
 - **Water film in rain** (``rain`` r, with ``wetness`` w): falling rain keeps a film of depth
   ``h = w * DAMP_FILM_MM + r * RAIN_FILM_MM`` on the road (a steady rain of ~25 mm/h keeps about
   1 mm on a 2.5 % cross-fall, after Gallaway). Where the film tops the macrotexture
   (``TEXTURE_DEPTH_MM``) the road is a flat water surface: light reaches the surface and comes back
-  to the camera only through it, so diffuse and retroreflected light are both scaled by the Fresnel
-  transmission of water squared, ``(1 - R(theta))^2`` at the pixel's incidence angle (camera and lamps
-  nearly co-located) — about 0.3 at 10 m and under 0.05 at 40 m for a camera 1.3 m up. The film
-  also submerges the marking's glass beads (``BEAD_DIAMETER_MM``), which then no longer focus light
-  back (beads n = 1.5 in water n = 1.33): paint retroreflection falls by a further
-  ``SUBMERGED_BEAD_LOSS`` (EN 1436 condition RR, plain markings ~10 % of dry). The fraction of the
-  surface under a continuous film is a smooth step in ``h / TEXTURE_DEPTH_MM`` (0 below 0.2,
-  1 from 1.0), so a damp road (B-like) is untouched and a sweep over ``rain`` changes smoothly.
+  to the camera only through it, so the asphalt's diffuse and retroreflected light and the paint's
+  diffuse light are scaled by the Fresnel transmission of water squared, ``T(theta)^2`` at the
+  pixel's incidence angle (camera and lamps nearly co-located) — about 0.3 at 10 m and under 0.05 at
+  40 m for a camera 1.3 m up. A marking's retroreflection in the film is its measured RR, which
+  already holds the water surface at EN 1436's 30 m geometry (illumination 1.24 deg, observation
+  2.29 deg above the road: ``T_ref^2`` = :data:`RR_TRANSMISSION`); so the film scales it only by
+  ``min(T(theta)^2 / T_ref^2, 1)``: dimmer beyond the measuring geometry, never brighter than RR
+  nearer (how RR changes at steeper angles is not measured). The fraction of the surface under a
+  continuous film is a smooth step in ``h / TEXTURE_DEPTH_MM`` (0 below 0.2, 1 from 1.0), so a
+  damp road (B-like) is untouched and a sweep over ``rain`` changes smoothly.
   Mirror images of oncoming lights on the wet road are in :mod:`nir_lights`.
+- **Wheel tracks in the wet**: the tracks of both lanes (as for lying snow: ``WHEEL_TRACK_*``) dry
+  first once the rain stops (tyres squeeze and spray the water out), so on a damp road without
+  rain they hold ``1 - TRACK_DRYING`` of the wetness (lighter); in rain the ruts collect water: the
+  film in them is deeper by ``rain * RUT_DEPTH_MM`` (darker, a mirror sooner).
 - **Lying snow** (``snow_cover`` c): a world-anchored smooth noise field decides where snow lies;
   the verge is covered where the field exceeds about ``1 - 2c``, the road ``1 - c``, except
   in the wheel tracks of both lanes (cleared by traffic), so markings (outside the tracks) vanish
-  first. Snow: NIR albedo 0.8, R_L 15 mcd.
+  first. Snow's albedo and R_L are the look's materials (``snow_albedo``, ``snow_retro_mcd``,
+  :mod:`roadpred.sensors.materials`).
 - **Fog** (extinction ``sigma`` [1/m]): lamp -> surface -> camera light is attenuated by
   ``exp(-sigma (d_lamp + d_camera))`` (inside :func:`roadpred.sensors.nir.shade`), and the beam
   scattered back along each pixel's ray adds the veil ``int sigma p E(s) exp(-sigma (r + s)) ds``
@@ -46,9 +59,6 @@ import numpy as np
 
 from roadpred.sensors.camera import camera_position_ego, world_to_ego
 
-#: albedo and retroreflection of lying snow
-SNOW_ALBEDO = 0.8
-SNOW_RETRO_MCD = 15.0
 #: width of the soft edge of lying snow in units of the uniform snow field
 SNOW_EDGE_SOFT = 0.08
 #: wheel tracks kept clear of lying snow: offset from the lane centre, half width, soft edge [m]
@@ -62,11 +72,17 @@ DAMP_FILM_MM = 0.1
 RAIN_FILM_MM = 1.2
 #: mean texture depth of an asphalt surface course [mm] (a film deeper than this is a flat mirror)
 TEXTURE_DEPTH_MM = 0.8
-#: drop-on glass beads of road markings: diameter [mm], retroreflection lost when submerged
-BEAD_DIAMETER_MM = 0.4
-SUBMERGED_BEAD_LOSS = 0.85
 #: refractive index of water (NIR)
 WATER_INDEX = 1.333
+#: wheel tracks in the wet: share of the wetness they lose first when the rain has stopped; rut
+#: depth that fills with water in rain at intensity 1 [mm]
+TRACK_DRYING = 0.5
+RUT_DEPTH_MM = 3.0
+#: rain intensity from which the tracks no longer dry (the rain re-wets them)
+TRACK_DRYING_RAIN = 0.1
+#: EN 1436 30 m measuring geometry: illumination and observation angles above the road [deg]
+EN1436_ILLUMINATION_DEG = 1.24
+EN1436_OBSERVATION_DEG = 2.29
 #: most samples along one rain streak
 STREAK_SAMPLES = 24
 #: range the fog veil is integrated to where a ray hits nothing [m]
@@ -94,28 +110,6 @@ class Weather:
         return not any((self.wetness, self.rain, self.snow, self.snow_cover, self.fog_density_per_m))
 
 
-def wet_road(albedo: np.ndarray, retro_mcd: np.ndarray, paint: np.ndarray, wetness: float
-             ) -> tuple[np.ndarray, np.ndarray]:
-    """Albedo and retroreflection (N,) float32 of road points under a water film of ``wetness`` 0..1.
-
-    ``paint`` (N,) bool marks marking paint (its retroreflection suffers most).
-    """
-    w = np.float32(wetness)
-    retro_loss = np.where(paint, np.float32(0.8), np.float32(0.6)) * w
-    return albedo * (np.float32(1.0) - np.float32(0.35) * w), retro_mcd * (np.float32(1.0) - retro_loss)
-
-
-def film_depth_mm(wetness: float, rain: float) -> float:
-    """Water film depth [mm] on the road for ``wetness`` and ``rain`` intensities 0..1."""
-    return float(wetness) * DAMP_FILM_MM + float(rain) * RAIN_FILM_MM
-
-
-def film_cover(depth_mm: float) -> float:
-    """Fraction 0..1 of the road surface under a continuous water film of ``depth_mm``."""
-    x = min(max((depth_mm / TEXTURE_DEPTH_MM - 0.2) / 0.8, 0.0), 1.0)
-    return x * x * (3.0 - 2.0 * x)
-
-
 def water_transmission(cos_incidence: np.ndarray, index: float = WATER_INDEX) -> np.ndarray:
     """Fresnel transmittance (N,) float32 of unpolarized light from air into water.
 
@@ -129,22 +123,117 @@ def water_transmission(cos_incidence: np.ndarray, index: float = WATER_INDEX) ->
     return (1.0 - 0.5 * (rs + rp)).astype(np.float32)
 
 
+def _mean_reflectance(index: float, n: int = 4096) -> float:
+    """Reflectance of a water surface to Lambertian light, ``int R(theta) sin(2 theta) dtheta`` (midpoint rule)."""
+    theta = (np.arange(n) + 0.5) * (0.5 * np.pi / n)
+    r = 1.0 - water_transmission(np.cos(theta), index).astype(np.float64)
+    return float((r * np.sin(2.0 * theta)).sum() * (0.5 * np.pi / n))
+
+
+#: Lambertian mean reflectance of a water surface from above (r_e) and from inside (r_i)
+WATER_MEAN_REFLECTANCE = _mean_reflectance(WATER_INDEX)
+WATER_INTERNAL_REFLECTANCE = 1.0 - (1.0 - WATER_MEAN_REFLECTANCE) / WATER_INDEX**2
+#: (T_in T_out) of the water surface at EN 1436's 30 m geometry (the geometry RR is measured in)
+RR_TRANSMISSION = float(water_transmission(np.array([math.sin(math.radians(EN1436_ILLUMINATION_DEG))]))[0]
+                        * water_transmission(np.array([math.sin(math.radians(EN1436_OBSERVATION_DEG))]))[0])
+
+
+def wet_darkening(albedo: np.ndarray) -> np.ndarray:
+    """Wet/dry reflectance ratio (N,) float32 of a fully wetted surface of dry ``albedo`` (N,) [0..1]
+    (Lekner & Dorf 1988)."""
+    f32 = np.float32
+    ri = f32(WATER_INTERNAL_REFLECTANCE)
+    return f32((1.0 - WATER_MEAN_REFLECTANCE) * (1.0 - WATER_INTERNAL_REFLECTANCE)) / (f32(1.0) - ri * albedo)
+
+
+def track_drying(rain: float) -> float:
+    """Share of the wetness the wheel tracks have lost at ``rain`` intensity 0..1 (none in rain)."""
+    return TRACK_DRYING * max(0.0, 1.0 - float(rain) / TRACK_DRYING_RAIN)
+
+
+def track_wetness(wetness: float, rain: float, in_track: np.ndarray) -> np.ndarray:
+    """Wetness (N,) float32 of road points ``in_track`` (N,) 0..1 (1 inside a wheel track)."""
+    return np.float32(wetness) * (np.float32(1.0) - np.float32(track_drying(rain)) * in_track)
+
+
+def track_film_mm(wetness: float, rain: float, in_track: np.ndarray) -> np.ndarray:
+    """Water film depth (N,) float32 [mm] of road points ``in_track`` (N,) 0..1 (ruts fill in rain)."""
+    return np.float32(film_depth_mm(wetness, rain)) + np.float32(rain * RUT_DEPTH_MM) * in_track
+
+
+def wet_road(albedo: np.ndarray, retro_mcd: np.ndarray, paint: np.ndarray, wetness: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """Albedo and retroreflection (N,) float32 of road points with water in the texture.
+
+    ``wetness`` (N,) 0..1 per point (:func:`track_wetness`); on ``paint`` (N,) bool the
+    retroreflection is the marking's own (already its coefficient for the weather) and stays.
+    """
+    loss = wetness * (np.float32(1.0) - wet_darkening(albedo))
+    factor = np.float32(1.0) - loss
+    return albedo * factor, np.where(paint, retro_mcd, retro_mcd * factor)
+
+
+def film_depth_mm(wetness: float, rain: float) -> float:
+    """Water film depth [mm] on the road for ``wetness`` and ``rain`` intensities 0..1."""
+    return float(wetness) * DAMP_FILM_MM + float(rain) * RAIN_FILM_MM
+
+
+def film_cover(depth_mm):
+    """Fraction 0..1 of the road surface under a continuous water film of ``depth_mm`` (float or (N,) [mm])."""
+    x = np.clip((np.asarray(depth_mm, dtype=np.float32) * np.float32(1.0 / TEXTURE_DEPTH_MM) - np.float32(0.2))
+                / np.float32(0.8), 0.0, 1.0)
+    out = x * x * (np.float32(3.0) - np.float32(2.0) * x)
+    return float(out) if out.ndim == 0 else out
+
+
+def has_film(wetness: float, rain: float) -> bool:
+    """Whether any road point can lie under a film (the shader's ``FILM`` block is needed)."""
+    return film_cover(film_depth_mm(wetness, rain)) > 0.0 or rain > 0.0
+
+
 def water_film(albedo: np.ndarray, retro_mcd: np.ndarray, paint: np.ndarray, cos_incidence: np.ndarray,
-               depth_mm: float) -> tuple[np.ndarray, np.ndarray]:
-    """Albedo and retroreflection (N,) float32 of road points under a water film of ``depth_mm``.
+               depth_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Albedo and retroreflection (N,) float32 of road points under a water film of ``depth_mm`` (N,) [mm].
 
     Light in and out passes the water surface (Fresnel transmission squared at the incidence angle
-    ``cos_incidence`` (N,)); on ``paint`` (N,) bool the submerged beads lose retroreflection.
+    ``cos_incidence`` (N,)); on ``paint`` (N,) bool the retroreflection is the measured RR (which holds
+    the water surface at the EN 1436 geometry), scaled by ``min(T^2 / RR_TRANSMISSION, 1)``.
     """
-    cover = np.float32(film_cover(depth_mm))
-    if cover <= 0.0:
-        return albedo, retro_mcd
     f32 = np.float32
+    cover = film_cover(depth_mm)
     through = water_transmission(cos_incidence) ** 2
     scale = f32(1.0) - cover + cover * through
-    submerged = f32(min(depth_mm / BEAD_DIAMETER_MM, 1.0) * SUBMERGED_BEAD_LOSS)
-    bead = np.where(paint, f32(1.0) - cover * submerged, f32(1.0))
-    return albedo * scale, retro_mcd * scale * bead
+    paint_scale = f32(1.0) - cover + cover * np.minimum(through * f32(1.0 / RR_TRANSMISSION), f32(1.0))
+    return albedo * scale, retro_mcd * np.where(paint, paint_scale, scale)
+
+
+def marking_retro_mcd(dry_mcd: np.ndarray, wet_mcd: np.ndarray, rain_mcd: np.ndarray, wetness: float,
+                      rain: float) -> np.ndarray:
+    """A marking's effective retroreflection (M,) [mcd m^-2 lx^-1] under the sequence's weather.
+
+    Linear in ``wetness`` from R_L dry (``dry_mcd`` (M,)) to RW (``wet_mcd``: wetness 1 is EN 1436's
+    condition of wetness), then with the road's film cover (:func:`film_cover`) to RR (``rain_mcd``: a
+    continuous film, EN 1436's 20 mm/h). The renderer encodes it in the marking's mesh; the film's
+    geometry dependence is left to the shading (:func:`water_film`).
+    """
+    damp = dry_mcd + float(wetness) * (wet_mcd - dry_mcd)
+    cover = film_cover(film_depth_mm(wetness, rain))
+    return damp + cover * (rain_mcd - damp)
+
+
+def paint_albedo_threshold(materials) -> float:
+    """Albedo above which a road pixel is marking paint: halfway between the paint and the brighter
+    road surface (asphalt or concrete) of ``materials`` (:class:`roadpred.sensors.materials.Materials`)."""
+    return 0.5 * (float(materials.paint_albedo) + max(float(materials.asphalt_albedo), float(materials.concrete_albedo)))
+
+
+def wheel_tracks(lateral_m: np.ndarray, lane_width_m: float) -> np.ndarray:
+    """Weight (N,) float32 of ground points at ``lateral_m`` (N,) [m] in a wheel track: 1 inside, 0 outside
+    (a soft edge of ``WHEEL_TRACK_EDGE_M``; tracks at lane centre +- ``WHEEL_TRACK_OFFSET_M``)."""
+    f32 = np.float32
+    lane = np.abs(np.abs(lateral_m) - f32(0.5 * lane_width_m))
+    return f32(1.0) - np.clip((np.abs(lane - f32(WHEEL_TRACK_OFFSET_M)) - f32(WHEEL_TRACK_HALF_M))
+                              / f32(WHEEL_TRACK_EDGE_M), 0.0, 1.0)
 
 
 def snow_starts(cover: float) -> tuple[float, float]:
@@ -175,10 +264,7 @@ def snow_coverage(field: np.ndarray, lateral_m: np.ndarray, on_road: np.ndarray,
     verge_start, road_start = snow_starts(cover)
     verge = np.clip((field - f32(verge_start)) * f32(1.0 / SNOW_EDGE_SOFT), 0.0, 1.0)
     road = np.clip((field - f32(road_start)) * f32(1.0 / SNOW_EDGE_SOFT), 0.0, 1.0)
-    # distance to the nearest wheel track (lane centres at +-w/2, tracks at +-0.8 m around them)
-    lane = np.abs(np.abs(lateral_m) - f32(0.5 * lane_width_m))
-    track = np.clip((np.abs(lane - f32(WHEEL_TRACK_OFFSET_M)) - f32(WHEEL_TRACK_HALF_M)) / f32(WHEEL_TRACK_EDGE_M),
-                    0.0, 1.0)  # 0 inside a track
+    track = f32(1.0) - wheel_tracks(lateral_m, lane_width_m)  # 0 inside a track
     return np.where(on_road, road * track, verge).astype(np.float32)
 
 

@@ -71,7 +71,7 @@ def _draw(ax, world: World, frame_ids, legend: bool) -> None:
         ax.plot(p[:, 0], p[:, 1], color=CLASS_COLOURS[0], lw=0.4, ls=":")
     m = world.markings
     if len(m):
-        alpha = np.clip(m.retro_mcd / world.scene.markings.retroreflection_mcd, 0.15, 1.0)
+        alpha = np.clip(m.retro_mcd / m.new_retro_mcd, 0.15, 1.0)
         colour = matplotlib.colors.to_rgb(QUALITY_COLOURS[world.scene.markings.quality])
         ax.add_collection(LineCollection(_segments(world, m.lateral_m, m.s_start, m.s_end),
                                          colors=[(*colour, a) for a in alpha], linewidths=1.6))

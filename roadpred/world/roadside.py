@@ -39,6 +39,15 @@ GRASS_EDGE_RCS_DBSM_PER_M = -15.0
 JUNCTION_CLEARANCE_M = 1.0
 
 
+#: R_L-equivalent [mcd m^-2 lx^-1] of a delineator post's reflector at 1.5 deg observation (about the
+#: camera-to-lamp angle seen from 30 m): ``1000 CIL / A`` with ECE R3's CIL over a 4 x 18 cm reflector,
+#: the class minimum to about 3x it (docs/realism.md, "Materials at 850 nm")
+POST_REFLECTOR_RETRO_MCD = (2800.0, 8400.0)
+#: R_L-equivalent of a sign's retroreflective sheeting at 1.5 deg: ``1000 R_A`` of EN 12899-1 class RA1 white,
+#: log-interpolated between 0.33 and 2 deg, the class minimum to about 3x it (docs/realism.md)
+SIGN_RETRO_MCD = (10000.0, 30000.0)
+
+
 @dataclass(frozen=True, eq=False)
 class RoadsideObjects:
     """Point-like roadside objects, one row each (all arrays (K,)).
@@ -51,7 +60,9 @@ class RoadsideObjects:
     side : int, +1 left / -1 right
     length_m, width_m, height_m : float [m]   bounding box (length along the road)
     radar_rcs_dbsm : float [dBsm]
-    retro_mcd : float   retroreflector coefficient (posts and signs) [mcd lx^-1 per m^2 of reflector]
+    retro_mcd : float   retroreflection of the post's reflector or the sign's sheeting as an R_L-equivalent
+                        [mcd m^-2 lx^-1] at a 1.5 deg observation angle (:data:`POST_REFLECTOR_RETRO_MCD`,
+                        :data:`SIGN_RETRO_MCD`)
     """
 
     kind: np.ndarray
@@ -184,13 +195,13 @@ def build_roadside(cfg: RoadsideConfig, length_m: float, half_width_m: float, rn
                 on_rail = j >= 0 and s <= guard_runs[side][j][1]
                 lat = side * (half_width_m + (0.6 if on_rail else float(rng.uniform(0.5, 0.8))))
                 rows.append(("post", float(s), lat, side, 0.12, 0.12, 0.3 if on_rail else 1.0,
-                             float(rng.normal(-5.0, 1.5)), float(rng.uniform(300.0, 600.0))))
+                             float(rng.normal(-5.0, 1.5)), float(rng.uniform(*POST_REFLECTOR_RETRO_MCD))))
     n_signs = rng.poisson(cfg.signs_per_km * length_m / 1000.0)
     for _ in range(n_signs):
         side = -1 if rng.random() < 0.75 else 1
         rows.append(("sign", float(rng.uniform(0.0, length_m)), side * (half_width_m + float(rng.uniform(0.7, 2.0))),
                      side, 0.1, float(rng.uniform(0.6, 1.2)), float(rng.uniform(2.0, 2.8)),
-                     float(rng.normal(10.0, 3.0)), float(rng.uniform(100.0, 400.0))))
+                     float(rng.normal(10.0, 3.0)), float(rng.uniform(*SIGN_RETRO_MCD))))
     n_trees = rng.poisson(cfg.trees_per_km * length_m / 1000.0)
     for _ in range(n_trees):
         side = -1 if rng.random() < 0.5 else 1

@@ -30,6 +30,7 @@ from roadpred.world.junctions import Junctions, junction_footprints, sample_junc
 from roadpred.world.markings import Markings, build_markings
 from roadpred.world.road import Road
 from roadpred.world.roadside import KINDS, Roadside, build_roadside
+from roadpred.world.surface import Surface, build_surface
 from roadpred.world.traffic import AGENT_KINDS, TrafficTrace, sample_traffic, simulate_drive
 
 #: decimals (of each unit: mm, mrad, ms) the world's portable sha256 rounds every float to (World.geometry_sha256)
@@ -73,6 +74,7 @@ class World:
     tick_s: float
     frame_ticks: np.ndarray  # (F,) tick index of each camera frame
     junctions: Junctions = Junctions.empty()
+    surface: Surface = Surface.empty()
 
     @property
     def n_frames(self) -> int:
@@ -124,6 +126,7 @@ class World:
                            ("linear", self.roadside.linear), ("ego", self.ego), ("traffic", self.traffic),
                            ("junctions", self.junctions)):
             out += [(f"{group}.{f.name}", getattr(rec, f.name)) for f in fields(rec)]
+        out += self.surface.hashed_arrays()
         out.append(("frames", self.frame_ticks))
         return out
 
@@ -205,6 +208,8 @@ def build_world(scene: SceneConfig, seed: int | None = None) -> World:
     mouths = junction_footprints(road, junctions)
     markings = build_markings(scene.markings, road.length_m, cfg.lane_width_m, rngs["markings"], mouths)
     roadside = build_roadside(scene.roadside, road.length_m, road.half_width_m, rngs["roadside"], mouths)
+    surface = build_surface(scene.surface, scene.roadside, scene.weather, road.length_m, road.half_width_m,
+                            rngs["surface"], mouths)
     ego_cfg = scene.ego
     end_m = road.length_m - ego_cfg.end_margin_m
     if end_m - ego_cfg.start_m < 10.0:
@@ -228,4 +233,5 @@ def build_world(scene: SceneConfig, seed: int | None = None) -> World:
                             track_m=scene.odometry.track_width_m)
     frames = frame_schedule(ego.duration_s, scene.camera.frame_rate_hz, tick)
     return World(scene=scene, seed=seed, road=road, markings=markings, roadside=roadside, ego_path=path,
-                 ego=ego, traffic=traffic, tick_s=tick, frame_ticks=frames, junctions=junctions)
+                 ego=ego, traffic=traffic, tick_s=tick, frame_ticks=frames, junctions=junctions,
+                 surface=surface)

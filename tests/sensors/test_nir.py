@@ -18,8 +18,9 @@ import numpy as np
 import pytest
 from scipy.spatial import ConvexHull
 
+from roadpred.sensors import agent_meshes as am
 from roadpred.sensors import meshes as mm
-from roadpred.sensors import nir
+from roadpred.sensors import nir, nir_look, nir_photometry
 from roadpred.sensors import nir_lights as nl
 from roadpred.sensors import nir_weather as nw
 from roadpred.sensors.camera import CameraModel, EgoPose, world_to_ego
@@ -37,7 +38,7 @@ SCENE = dict(
                      {"kind": "straight", "length_m": 60.0}],
           "elevation_amplitude_m": 2.0},
     roadside={"post_spacing_m": None, "guardrail_fraction": 0.0, "trees_per_km": 0.0, "signs_per_km": 0.0,
-              "buildings_per_km": 0.0},
+              "buildings_per_km": 0.0, "snow_banks": False},  # banks are geometry: the weather variants keep the world
     traffic={"oncoming_per_km": 3.0, "preceding": 0, "vru_per_km": 0.0},
     ego={"speed_kmh": 60.0},
 )
@@ -97,6 +98,7 @@ WEATHER_CHILD = textwrap.dedent(
     frame, car_frame = (int(f) for f in sys.argv[2].split(","))
     for name, weather in {variants!r}.items():
         nr = NirRenderer(build_world(make_scene(**{scene!r}, weather=weather)), camera, renderer)
+        nr.optics = None  # the weather's own light, without the lens' spread (tests/sensors/test_nir_optics.py)
         layers = nr.render_layers(frame, attributes=True)
         nir, label, depth = nr.render(frame)
         out.update({{f"{{name}}_radiance": layers.radiance, f"{{name}}_retro": layers.retro_mcd,
@@ -239,7 +241,8 @@ def test_vehicle_mask_matches_projected_box(world, rendered) -> None:
     pixels = np.column_stack([uu.ravel(), vv.ravel()]).astype(float)
     outside_px = (pixels @ hull.equations[:, :2].T + hull.equations[:, 2]).max(axis=1).reshape(mask.shape)
     assert mask.sum() >= 20
-    assert mask[outside_px < -1.0].all() and not mask[outside_px > 1.0].any()
+    # the car's mesh lies inside its box (agent_meshes) and fills most of its image, not all of it
+    assert 0.6 <= mask[outside_px < -1.0].mean() < 1.0 and not mask[outside_px > 1.0].any()
     depth = rendered[f"depth{f}"][mask]
     proj_depth = CAMERA.world_to_pixel(corners, _pose(world, f)).depth_m
     assert proj_depth.min() - 0.05 <= depth.min() and depth.max() <= proj_depth.max() + 0.05
@@ -289,7 +292,10 @@ def test_markings_are_brighter_than_asphalt_and_fade_with_range(world, rendered)
         for name, (lo, hi) in bands.items():
             band = (depth >= lo) & (depth < hi)
             assert (paint & band).sum() >= 5 and (asphalt & band).sum() >= 30, (f, name)
-            assert radiance[paint & band].mean() > 3.0 * radiance[asphalt & band].mean(), (f, name)
+            # dry paint's R_L (~150-450) is 5-20x aged asphalt's (~15-30, issue 19's materials); far lines
+            # cover only part of a pixel, so their pixels' mean is lower there
+            contrast = 3.0 if name == "near" else 2.0
+            assert radiance[paint & band].mean() > contrast * radiance[asphalt & band].mean(), (f, name)
             assert (edge & band).sum() >= 2, (f, name, "right edge line not found")
             per_retro[name] = float(np.median(radiance[edge & band] / retro[edge & band]))
             if name == "near":
@@ -315,7 +321,7 @@ def test_sky_is_dark_and_labelled_sky(rendered) -> None:
 # ------------------------------------------------------------------------------- no GL needed
 def test_retroreflection_falls_with_inverse_square_range() -> None:
     camera = CameraModel.from_hfov(48.0, 64, 48, pitch_deg=0.0, mount_height_m=0.65)
-    geometry = nir.shade_geometry(camera, lamps_ego=((camera.mount_x_m, 0.0, 0.65),))
+    geometry = nir_photometry.shade_geometry(camera, lamps_ego=((camera.mount_x_m, 0.0, 0.65),))
     shape = (48, 64)
     out = []
     for d in (10.0, 20.0, 40.0):
@@ -323,8 +329,8 @@ def test_retroreflection_falls_with_inverse_square_range() -> None:
         normal = np.zeros((3, *shape), np.float32)
         normal[0] = 1.0
         ray = geometry.ray_ego.reshape(3, *shape)
-        radiance = nir.shade(depth, np.zeros(shape, np.float32), np.full(shape, 250.0, np.float32), normal,
-                             np.zeros(shape, bool), ray, geometry.lamps_cam_ego, nir.LowBeam(cutoff_deg=2.0, rise_deg=0.0))
+        radiance = nir_photometry.shade(depth, np.zeros(shape, np.float32), np.full(shape, 250.0, np.float32), normal,
+                             np.zeros(shape, bool), ray, geometry.lamps_cam_ego, nir_photometry.LowBeam(cutoff_deg=2.0, rise_deg=0.0))
         out.append(radiance[24, 32])
     # on the axis the intensity is the same: 1/d^2 exactly (up to the half-pixel ray offset)
     assert out[0] / out[1] == pytest.approx(4.0, rel=1e-2)
@@ -332,7 +338,7 @@ def test_retroreflection_falls_with_inverse_square_range() -> None:
 
 
 def test_low_beam_cuts_off_above_the_horizon_on_the_oncoming_side() -> None:
-    beam = nir.LowBeam()
+    beam = nir_photometry.LowBeam()
     t = np.tan(np.radians([[-1.5, 1.0, 3.0]])).astype(np.float32)
     below = beam.intensity_cd(np.zeros_like(t) + np.float32(0.1), t * 0 - np.float32(0.03))
     left_above = beam.intensity_cd(np.float32(0.1) + 0 * t, np.float32(np.tan(np.radians(1.0))) + 0 * t)
@@ -342,20 +348,22 @@ def test_low_beam_cuts_off_above_the_horizon_on_the_oncoming_side() -> None:
 
 
 def test_frame_rng_is_a_pure_function_of_seed_and_frame() -> None:
-    a = nir.frame_rng(3, 17).standard_normal(5)
-    assert np.array_equal(a, nir.frame_rng(3, 17).standard_normal(5))
-    assert not np.array_equal(a, nir.frame_rng(3, 18).standard_normal(5))
-    assert not np.array_equal(a, nir.frame_rng(4, 17).standard_normal(5))
+    a = nir_look.frame_rng(3, 17).standard_normal(5)
+    assert np.array_equal(a, nir_look.frame_rng(3, 17).standard_normal(5))
+    assert not np.array_equal(a, nir_look.frame_rng(3, 18).standard_normal(5))
+    assert not np.array_equal(a, nir_look.frame_rng(4, 17).standard_normal(5))
 
 
 def test_attributes_round_trip() -> None:
     albedo = np.array([0.0, 0.1, 0.55, 1.0])
-    retro = np.array([0.0, 12.0, 250.0, 1200.0])
-    codes = np.array([0, 1, 128, 255], np.uint8)
+    retro = np.array([0.0, 12.0, 250.0, 1200.0, 30000.0])
+    codes = np.array([0, 1, 128, 255, 7], np.uint8)
+    albedo = np.append(albedo, 0.5)
     rgb = mm.encode_attributes(albedo, retro, codes)[None, :, :3]
     a, r, c = mm.decode_attributes(rgb)
     assert np.allclose(a[0], albedo, atol=0.5 / 255)
-    assert (np.abs(r[0] - retro) <= np.sqrt(retro * mm.RETRO_MAX_MCD) / 255 + 0.01).all()  # half a sqrt step
+    half_step = (retro + mm.RETRO_KNEE_MCD) * np.expm1(0.5 * mm.RETRO_LOG_SPAN / 255)  # half a log step
+    assert (np.abs(r[0] - retro) <= half_step + 1e-3).all() and half_step[1] < 0.4  # ~1.7 % above the knee
     assert np.array_equal(c[0], codes)
     az = np.radians([0.0, 90.0, 181.0, 359.0])
     back = mm.code_azimuth(mm.azimuth_code(az))
@@ -487,9 +495,8 @@ def _lamps(world, frame: int) -> tuple[np.ndarray, np.ndarray]:
     z = corners[:, 2].min()
     centre = np.array([tr.x_m[k, a], tr.y_m[k, a]])
     fwd, left = np.array([np.cos(yaw), np.sin(yaw)]), np.array([-np.sin(yaw), np.cos(yaw)])
-    height = nl.LAMP_HEIGHT_M[int(tr.kind[a])]
-    lamps = np.array([[*(centre + (0.5 * tr.length_m[a] + 0.05) * fwd + side * (0.5 * tr.width_m[a] - 0.2) * left),
-                       z + height] for side in (1.0, -1.0)])
+    head, _ = am.lamp_points(int(tr.kind[a]), float(tr.length_m[a]), float(tr.width_m[a]))  # on the mesh's housings
+    lamps = np.array([[*(centre + fx * fwd + fy * left), z + fz] for fx, fy, fz in head])
     mirror = lamps.copy()
     mirror[:, 2] = 2 * z - lamps[:, 2]
     return lamps, mirror
@@ -503,7 +510,7 @@ def test_oncoming_headlamps_glare_without_changing_labels(world, rendered, weath
     uv = np.rint(proj.pixels).astype(int)
     radiance = weathered["clear_car_radiance"]
     for u, v in uv:
-        assert radiance[v, u] > 100.0 * nir.NirLook().exposure_cd  # a point source: the core saturates
+        assert radiance[v, u] > 100.0 * nir_look.NirLook().exposure_cd  # a point source: the core saturates
         assert rendered[f"nir{f}"][v, u] == 255
         assert rendered[f"label{f}"][v, u] == mm.CLASS_VEHICLE  # glare is not in the labels
     # the bloom fades with distance from the lamp
@@ -538,12 +545,12 @@ def test_roadside_meshes_are_low_poly_and_carry_their_retroreflection(scenes_dir
     assert sum(len(c.mesh.faces) for c in chunks) < 20 * world.road.length_m  # < 20 triangles per metre
     infra = np.concatenate([c.mesh.visual.vertex_colors for c in chunks if c.class_id == mm.CLASS_INFRA])
     _, retro, code = mm.decode_attributes(infra[None, :, :3])
-    posts = world.roadside.objects.retro_mcd[world.roadside.objects.kind == 0]
-    assert retro.max() == pytest.approx(posts.max(), rel=0.01)  # the brightest post reflector is there
+    objects = world.roadside.objects.retro_mcd  # post reflectors and sign sheeting
+    assert retro.max() == pytest.approx(objects.max(), rel=0.02)  # the brightest is there (half a log step)
     assert (code[retro > 100] > 0).mean() == pytest.approx(4 / 6)  # reflector boxes: 4 of 6 faces vertical
     road = np.concatenate([c.mesh.visual.vertex_colors for c in chunks if c.class_id == mm.CLASS_ROAD])
     _, road_retro, _ = mm.decode_attributes(road[None, :, :3])
-    # per-run paint retroreflection (8-bit sqrt code: ~2 % steps at 250 mcd), not one constant
+    # per-run paint retroreflection (8-bit log code: 3.3 % steps), not one constant
     assert np.unique(road_retro).size > 15
 
 
@@ -564,7 +571,7 @@ def test_film_cover_is_a_smooth_step_between_a_damp_and_a_flooded_road() -> None
 
 
 def test_a_water_film_in_rain_drowns_the_markings(weathered) -> None:
-    """Rain keeps a film over the texture: paint loses its contrast far more than on a damp road,
+    """Rain keeps a film over the texture: paint (RR) loses its contrast more than on a damp road (RW),
     and more with range (grazing incidence); the verge (no film) keeps its brightness."""
     def excess(name: str, lo: float, hi: float) -> float:
         m = _band_means(weathered, name, lo, hi)
@@ -572,7 +579,7 @@ def test_a_water_film_in_rain_drowns_the_markings(weathered) -> None:
 
     for lo, hi in ((6.0, 16.0), (16.0, 30.0)):
         assert excess("rain", lo, hi) < 0.3 * excess("clear", lo, hi), (lo, hi)
-        assert excess("rain", lo, hi) < 0.5 * excess("wet", lo, hi), (lo, hi)
+        assert excess("rain", lo, hi) < excess("wet", lo, hi), (lo, hi)  # flat markings: RR below RW
     near = excess("rain", 6.0, 16.0) / excess("clear", 6.0, 16.0)
     far = excess("rain", 16.0, 30.0) / excess("clear", 16.0, 30.0)
     assert far < near

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from roadpred.sensors import agent_meshes as am
 from roadpred.sensors import nir_lights as nl
 from roadpred.sensors import nir_weather as nw
-from roadpred.sensors.nir import render_stream
+from roadpred.sensors.nir_look import render_stream
 
 
 def _stream(*key):
@@ -66,5 +67,5 @@ def test_tail_lamps_only_on_vehicles_driving_away():
     lamps = nl.tail_lamps(kind, poses, np.array([4.5, 4.5, 0.5, 1.8]), np.array([1.8, 1.8, 0.5, 0.6]), 0.0)
     assert lamps.shape == (3, 3)
     car = lamps[:2]
-    assert np.allclose(car[:, 0], 20.0 - 2.3) and np.allclose(sorted(car[:, 1]), [-0.75, 0.75])
-    assert np.allclose(lamps[2], [30.0 - 0.95, -4.0, 0.9])
+    assert np.allclose(car[:, 0], 20.0 - 2.25) and np.allclose(sorted(car[:, 1]), [-0.75, 0.75])  # on the housings
+    assert np.allclose(lamps[2], [30.0 + am.CYCLE_TAIL_X_M, -4.0, am.TAIL_LAMP_HEIGHT_M["cyclist"]])

@@ -37,7 +37,8 @@ CHILD = textwrap.dedent(
     gl.use_backend("egl")
     from roadpred.sensors import nir_gl
     from roadpred.sensors.camera import CameraModel
-    from roadpred.sensors.nir import NirRenderer, sample_look, look_rng, with_materials
+    from roadpred.sensors.nir import NirRenderer
+    from roadpred.sensors.nir_look import look_rng, sample_look, with_materials
     from roadpred.world.world import build_world
     from tests.conftest import make_scene
 

@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 
 from roadpred.errors import ConfigError
-from roadpred.sensors.materials import Materials
 from roadpred.scene import JunctionsConfig, scene_from_dict
+from roadpred.sensors.materials import Materials
 from roadpred.sensors.radar import SOURCES, build_scatterers
 from roadpred.world.geometry import build_centreline, layout_from_pieces
 from roadpred.world.junctions import (
