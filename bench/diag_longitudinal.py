@@ -34,10 +34,10 @@ from localization_report import localizer_config, map_error_at, scene_variant  #
 
 from roadpred.geo import utm_to_local  # noqa: E402
 from roadpred.localization.localizer import Localizer  # noqa: E402
+from roadpred.localization.longitudinal import shape_point_log_likelihood  # noqa: E402
 from roadpred.localization.matching import (  # noqa: E402
     grid_fit_score,
     padded_occupancy,
-    shape_point_log_likelihood,
     trajectory_log_likelihood,
 )
 from roadpred.sensors.suite import simulate_sensors  # noqa: E402

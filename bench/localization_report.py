@@ -337,7 +337,7 @@ def localizer_config(changes: dict):
     import dataclasses
 
     from roadpred.localization.localizer import LocalizerConfig
-    from roadpred.localization.matching import MatchingConfig
+    from roadpred.localization.matching_config import MatchingConfig
 
     base = MatchingConfig()
     typed = {k: type(getattr(base, k))(float(v)) for k, v in changes.items()}

@@ -25,7 +25,7 @@ from roadpred.fusion.shaping import X_GRID_M, OpticalMapper  # noqa: E402
 from roadpred.fusion.tracking import BorderTracker  # noqa: E402
 from roadpred.localization.digital_map import RoadMeta  # noqa: E402
 from roadpred.perception.segmentation import ground_borders  # noqa: E402
-from roadpred.sensors.camera import CameraModel  # noqa: E402
+from roadpred.sensors.calib import camera_from_json  # noqa: E402
 
 TRACKS = (("left", "left_border"), ("right", "right_border"), ("centre", "ego_lane_centre"))
 
@@ -36,7 +36,7 @@ def main(argv=None) -> int:
     p.add_argument("--max-x", type=float, default=30.0, help="evaluate 0..MAX_X m (default 30)")
     args = p.parse_args(argv)
     root = args.dataset
-    camera = CameraModel.from_json((root / "calib.json").read_text(encoding="utf-8"))
+    camera = camera_from_json((root / "calib.json").read_text(encoding="utf-8"))
     sequences = json.loads((root / "map.json").read_text(encoding="utf-8"))["sequences"]
     metas = {s["sequence"]: RoadMeta(s["lane_count"], s["lane_width_m"]) for s in sequences}
     near = X_GRID_M <= args.max_x

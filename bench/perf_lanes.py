@@ -35,12 +35,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from roadpred.fusion.shaping import X_GRID_M  # noqa: E402
 from roadpred.localization.digital_map import RoadMeta  # noqa: E402
-from roadpred.perception.lanes import (  # noqa: E402
-    LaneMarkingDetector,
-    ridge_candidates,
-    ridge_response,
-    warp_to_bev,
-)
+from roadpred.perception.lane_bev import ridge_candidates, ridge_response, warp_to_bev  # noqa: E402
+from roadpred.perception.lanes import LaneMarkingDetector  # noqa: E402
+from roadpred.sensors.calib import camera_from_json  # noqa: E402
 from roadpred.sensors.camera import CameraModel, camera_position_ego, camera_to_ego_rotation  # noqa: E402
 
 PAINT_LINES = ("right_edge", "centre", "left_edge")
@@ -72,7 +69,7 @@ def true_ego_markings(camera: CameraModel, lanes: dict, x_m: np.ndarray) -> tupl
 
 def evaluate(root: Path, max_x_m: float = 30.0) -> dict:
     """Run the detector over one data set; returns the numbers printed by :func:`main`."""
-    camera = CameraModel.from_json((root / "calib.json").read_text(encoding="utf-8"))
+    camera = camera_from_json((root / "calib.json").read_text(encoding="utf-8"))
     sequences = json.loads((root / "map.json").read_text(encoding="utf-8"))["sequences"]
     metas = {s["sequence"]: RoadMeta(s["lane_count"], s["lane_width_m"]) for s in sequences}
     near_c = X_GRID_M <= max_x_m

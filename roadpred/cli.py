@@ -49,17 +49,8 @@ def _seed(text: str) -> int:
     return value
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="roadpred",
-        description="Test bench for camera-based road-course prediction at night (Limmer et al., ITSC 2016) "
-        "on simulated rural roads with exact ground truth.",
-    )
-    parser.add_argument("--version", action="version", version=f"roadpred {__version__}")
-    add_verbosity_arguments(parser)  # also on every command: `roadpred -v bench` = `roadpred bench -v`
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    sub.required = True
-
+def _add_preview(sub) -> None:
+    """The ``preview`` command's parser."""
     p = sub.add_parser(
         "preview",
         help="build the world of one or more scenes and write a top-down plot and a summary",
@@ -84,6 +75,9 @@ def build_parser() -> argparse.ArgumentParser:
     add_verbosity_arguments(p)
     p.set_defaults(func=_cmd_preview)
 
+
+def _add_generate(sub) -> None:
+    """The ``generate`` command's parser."""
     g = sub.add_parser(
         "generate",
         help="export a labelled data set (NIR images, labels, depth, lanes, all sensor readings, truth)",
@@ -112,6 +106,21 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--gl", choices=("egl", "osmesa"), default="egl", help="GL backend of the renderer (default egl)")
     add_verbosity_arguments(g)
     g.set_defaults(func=_cmd_generate)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="roadpred",
+        description="Test bench for camera-based road-course prediction at night (Limmer et al., ITSC 2016) "
+        "on simulated rural roads with exact ground truth.",
+    )
+    parser.add_argument("--version", action="version", version=f"roadpred {__version__}")
+    add_verbosity_arguments(parser)  # also on every command: `roadpred -v bench` = `roadpred bench -v`
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+
+    _add_preview(sub)
+    _add_generate(sub)
 
     # train / evaluate: their parsers live with the code (torch loads only when they run)
     for name, module, text in (

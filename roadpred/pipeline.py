@@ -80,10 +80,8 @@ from roadpred.localization.streaming import StreamingLocalizer
 from roadpred.perception.device import check_device_spec
 from roadpred.perception.segmentation import borders_to_ground, segment_road
 from roadpred.recording import FrameInput, SequenceInfo
-from roadpred.road_course import (  # noqa: F401 - re-exported: the pipeline's output
-    SOURCES,
+from roadpred.road_course import (
     TRACKS,
-    CourseEstimate,
     FrameDiagnostics,
     FrameEstimate,
     course_estimate,

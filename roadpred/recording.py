@@ -25,6 +25,7 @@ import numpy as np
 
 from roadpred.dataset.checks import DatasetFileError, decode_image, frame_record, path_inside
 from roadpred.errors import RoadpredError
+from roadpred.sensors.calib import camera_from_json
 from roadpred.sensors.camera import CameraModel
 from roadpred.sensors.records import MapDatabase, OdometryTrace, RadarMount, RadarScan
 
@@ -160,7 +161,7 @@ def sequence_info_from_dataset(root: Path | str, sequence: int | None = None) ->
         raise RecordingError(f"{root / 'calib.json'}: missing (not a roadpred data set folder?)") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise RecordingError(f"{root / 'calib.json'}: unreadable ({exc})") from None
-    camera = CameraModel.from_json(calib_text, source=str(root / "calib.json"))
+    camera = camera_from_json(calib_text, source=str(root / "calib.json"))
     m = _pick(_read_json(root / "map.json").get("sequences", []), sequence, root, "map.json")
     s = _pick(_read_json(root / "manifest.json").get("sequences", []), int(m["sequence"]), root, "manifest.json")
     try:

@@ -366,10 +366,35 @@ def _budget(out: Path) -> dict | None:
     return None
 
 
-def write_report(out: Path | str) -> Path:
-    """Write ``out/report.md`` and ``out/figures/*`` from a run's files (module docstring)."""
+def overlay_section(out: Path) -> list[str]:
+    """Markdown lines of the AR overlays (written to ``out/figures/``) of the run's overlay frames."""
     import cv2
 
+    overlays = sorted((out / "overlays").glob("*.json")) if (out / "overlays").is_dir() else []
+    shown = []
+    for path in overlays:
+        image_path = path.with_suffix(".png")
+        if not image_path.is_file():
+            continue
+        image = cv2.imread(str(image_path), cv2.IMREAD_GRAYSCALE)
+        overlay = json.loads(path.read_text(encoding="utf-8"))
+        ar = ar_overlay(image, overlay)
+        _write_png(out / "figures" / f"ar_{path.stem}.png", ar)
+        shown.append((path.stem, overlay["frame"], ar))
+    if not shown:
+        return []
+    _write_png(out / "figures" / "contact_sheet.png", overlay_sheet([(k, ar) for k, _, ar in shown]))
+    return ["## AR overlays", "",
+            "The estimated road course drawn into the NIR image: the band is the ego-lane centre of the first "
+            f"of {', '.join(OVERLAY_PREFERENCE)} in the run ({0.9 * 2:.1f} m wide, on the ground plane, "
+            "projected with the camera model, magenta), chevrons pinned to the road 6-18 m ahead; the lines "
+            "are every method's centre in its legend colour.", "",
+            "All sequences side by side: ![contact sheet](figures/contact_sheet.png)", "",
+            *[f"**{key}** (frame {frame})\n\n![AR {key}](figures/ar_{key}.png)\n" for key, frame, _ in shown]]
+
+
+def write_report(out: Path | str) -> Path:
+    """Write ``out/report.md`` and ``out/figures/*`` from a run's files (module docstring)."""
     out = Path(out)
     results = _read(out, "results.json")
     if results is None:
@@ -418,26 +443,7 @@ def write_report(out: Path | str) -> Path:
         md += ["## Error against look-ahead distance", "",
                "Mean lateral error [m] (all frames, fallback included) per look-ahead distance, per sequence and "
                "method.", "", "![error vs distance](figures/error_vs_distance.png)", ""]
-    overlays = sorted((out / "overlays").glob("*.json")) if (out / "overlays").is_dir() else []
-    shown = []
-    for path in overlays:
-        image_path = path.with_suffix(".png")
-        if not image_path.is_file():
-            continue
-        image = cv2.imread(str(image_path), cv2.IMREAD_GRAYSCALE)
-        overlay = json.loads(path.read_text(encoding="utf-8"))
-        ar = ar_overlay(image, overlay)
-        _write_png(out / "figures" / f"ar_{path.stem}.png", ar)
-        shown.append((path.stem, overlay["frame"], ar))
-    if shown:
-        md += ["## AR overlays", "",
-               "The estimated road course drawn into the NIR image: the band is the ego-lane centre of the first "
-               f"of {', '.join(OVERLAY_PREFERENCE)} in the run ({0.9 * 2:.1f} m wide, on the ground plane, "
-               "projected with the camera model, magenta), chevrons pinned to the road 6-18 m ahead; the lines "
-               "are every method's centre in its legend colour.", ""]
-        _write_png(out / "figures" / "contact_sheet.png", overlay_sheet([(k, ar) for k, _, ar in shown]))
-        md += ["All sequences side by side: ![contact sheet](figures/contact_sheet.png)", ""]
-        md += [f"**{key}** (frame {frame})\n\n![AR {key}](figures/ar_{key}.png)\n" for key, frame, _ in shown]
+    md += overlay_section(out)
     changes = data_path("bench/scene_changes.md")
     if changes.is_file():
         md += ["## Changes to the scenes and sensor models", "", changes.read_text(encoding="utf-8").strip(), ""]

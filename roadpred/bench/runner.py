@@ -16,7 +16,7 @@ Outputs in ``DIR`` (all deterministic except ``timings.json``):
 
 * ``results.json`` - :func:`results_document` (schema in ``docs/bench.md``); ``segmentation`` holds
   the Table I measures of each ``cnn`` variant's class map against the label image on every
-  :data:`SEGMENTATION_EVERY`-th frame (label resized to the model's input size, nearest);
+  :data:`roadpred.bench.sequence.SEGMENTATION_EVERY`-th frame (label resized to the model's input size, nearest);
 * ``curves.json`` - mean error [m] per look-ahead distance, per sequence and variant (vs trajectory);
 * ``overlays/<key>.png`` + ``overlays/<key>.json`` - the NIR image of one frame (the middle one) and
   each variant's estimated lane centre there plus the true camera (the report draws the AR overlay);
@@ -33,17 +33,15 @@ import argparse
 import logging
 import sys
 import time
-from collections.abc import Callable
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from roadpred import __version__
-from roadpred.bench.cache import RecordingCache, add_cache_arguments, cache_from_args, open_frame_source
-from roadpred.bench.image_stats import ImageStats
-from roadpred.bench.metrics import bin_key, frame_errors, method_summary
-from roadpred.bench.plugins import as_course, call_method, is_plugin, needs_images
+from roadpred.bench.cache import RecordingCache, add_cache_arguments, cache_from_args
+from roadpred.bench.metrics import bin_key
+from roadpred.bench.plugins import is_plugin
 from roadpred.bench.resume import (
     SequenceRun,
     curve_list,
@@ -54,23 +52,14 @@ from roadpred.bench.resume import (
     sequence_fingerprint,
     source_sha,
 )
-from roadpred.bench.sources import frames_from_suite, sequence_info_from_suite
+from roadpred.bench.sequence import CameraTransform, run_sequence
 from roadpred.bench.suite import Suite, check_variant, load_methods, load_suite, preflight, variant_base
 from roadpred.errors import RoadpredError, positive_int
 from roadpred.io import write_bytes_atomic, write_json_atomic
 from roadpred.logs import add_verbosity_arguments, cli_logging
 from roadpred.parallel import TaskProgress, default_workers
-from roadpred.perception.metrics import N_CLASSES
-from roadpred.pipeline import STAGES, PipelineConfig, RoadCoursePipeline, parse_variant
 from roadpred.progress import Progress
 from roadpred.resources import resolve_suite
-from roadpred.sensors.camera import CameraModel
-
-CameraTransform = Callable[[CameraModel], CameraModel]
-#: the hidden no-camera pipeline that gives python: methods their fallback when no_optical_map is not run
-FALLBACK = "__fallback__"
-#: cnn variants: the class map is scored against the label image (Table I) on every n-th frame
-SEGMENTATION_EVERY = 10
 
 log = logging.getLogger(__name__)
 
@@ -80,183 +69,6 @@ log = logging.getLogger(__name__)
 def pitch_error(delta_deg: float) -> CameraTransform:
     """A calibration error: the pipeline's camera pitched by ``delta_deg`` [deg] more than the real one."""
     return lambda cam: replace(cam, pitch_deg=cam.pitch_deg + float(delta_deg))
-
-
-def _config(variant: str, suite: Suite, device: str = "cpu") -> PipelineConfig:
-    base, _ = parse_variant(variant)
-    return PipelineConfig(variant=base, seed=suite.seed, detect_every=suite.detect_every,
-                          cnn_inference=suite.cnn_inference, device=device)
-
-
-def _camera_dict(cam: CameraModel) -> dict:
-    return {k: (float(v) if isinstance(v, float) else v) for k, v in asdict(cam).items()}
-
-
-def run_sequence(entry, suite: Suite, models: dict, *, methods: dict | None = None,
-                 camera_transform: CameraTransform | None = None, progress=None, backend: str = "egl",
-                 cache: RecordingCache | None = None, device: str = "cpu") -> SequenceRun:
-    """Run every variant of ``suite`` over one :class:`~roadpred.bench.suite.SceneEntry` (module docstring).
-
-    ``models``: ``{cnn variant: RoadModel}``; ``methods``: ``{python: variant: RoadCourseMethod}``
-    (:mod:`roadpred.bench.plugins`), scored with the ``no_optical_map`` course as their fallback.
-    ``progress``: counts the frames (``add_total(n)`` once the sequence's length is known, ``update(1)`` per
-    frame; a :class:`~roadpred.progress.Progress`, or :class:`~roadpred.parallel.TaskProgress` in a worker).
-    ``cache``: the recording cache the rendered frames are read from or stored in
-    (:mod:`roadpred.bench.cache`; the results are the same with or without it); ``device``: where the
-    cnn variants' networks run (:attr:`roadpred.pipeline.PipelineConfig.device`).
-    """
-    from roadpred.sensors.suite import simulate_sensors
-    from roadpred.world.world import build_world
-
-    t_start = time.perf_counter()
-    scene = entry.load()
-    world = build_world(scene, entry.seed)
-    sensors = simulate_sensors(world)
-    info = sequence_info_from_suite(sensors, world)
-    if camera_transform is not None:
-        info = replace(info, camera=camera_transform(info.camera))
-    n = world.n_frames if suite.frames is None else min(suite.frames, world.n_frames)
-    if progress is not None:
-        progress.add_total(n)
-    log.debug("%s: world built, %d frames, set-up %.1f s", entry.key, n, time.perf_counter() - t_start)
-    methods = methods or {}
-    pipelines = {v: RoadCoursePipeline(_config(v, suite, device), model=models.get(v)) for v in suite.variants
-                 if v not in methods}
-    fallback = next((v for v in pipelines if variant_base(v) == "none"), None)
-    if methods and fallback is None:
-        fallback = FALLBACK
-        pipelines[FALLBACK] = RoadCoursePipeline(PipelineConfig(variant="none", seed=suite.seed))
-    for p in pipelines.values():
-        p.reset(info)
-    # Pipelines with the same seed and localization config compute the same localization (matched
-    # pose): the first of them computes it, the others reuse it (RoadCoursePipeline.step).
-    first = next(iter(pipelines.values())).config
-    sharing = {v for v, p in pipelines.items() if p.config.pose_source == "matched" and p.config.seed == first.seed
-               and p.config.localization == first.localization}
-    x = next(iter(pipelines.values())).config.lookahead_m
-    for v, m in methods.items():
-        call_method(v, f"reset() of {entry.key}", m.reset, info, x.copy())
-    plugin_images = any(needs_images(m) for m in methods.values())
-    setup_s = time.perf_counter() - t_start
-
-    source = render = None
-    last_label: list = [None]
-    cnn = {v: pipelines[v] for v in suite.variants if v in pipelines and variant_base(v) == "cnn"}
-    confusion = {v: np.zeros((N_CLASSES, N_CLASSES), np.int64) for v in cnn}
-    if suite.needs_images or suite.needs_labels or plugin_images:
-        # the image: the camera as mounted (sensors.camera_actual), rendered or read from the cache
-        source = open_frame_source(world, sensors, n, backend=backend, cache=cache)
-
-        def render(f: int):
-            nir, label = source.render(f)
-            last_label[0] = label
-            return nir, label
-
-    mid = n // 2
-    keys = ("est", "est_ok", "fb", "fb_ok")
-    rows = {v: {k: [] for k in keys} | {"failed": []} for v in suite.variants}
-    truth = {"trajectory": ([], []), "ego_lane_centre": ([], [])}
-    stage_ms = {v: dict.fromkeys(STAGES if v in pipelines else ("method",), 0.0) for v in suite.variants}
-    render_s = 0.0
-    overlay = {"frame": mid, "camera": _camera_dict(sensors.camera), "lookahead_m": x.tolist(), "variants": {}}
-    overlay_image = None
-    image_stats = ImageStats()
-    try:
-        frames = frames_from_suite(sensors, world, render=render, labels=suite.needs_labels,
-                                   images=render is not None, limit=n)
-        while True:
-            t0 = time.perf_counter()
-            frame = next(frames, None)
-            render_s += time.perf_counter() - t0
-            if frame is None:
-                break
-            course = world.road_course(frame.index, x)
-            for name, (ys, oks) in truth.items():
-                ys.append(course.lateral_m[name])
-                oks.append(course.valid[name])
-            if frame.index == mid:
-                overlay_image = frame.image
-            if frame.image is not None and last_label[0] is not None:
-                image_stats.add(frame.index, frame.image, last_label[0])
-            outputs = {}
-            shared = None  # one localization for every pipeline that would compute the same one
-            for v, pipe in pipelines.items():
-                est = pipe.step(replace(frame, image=frame.image if pipe.config.variant in ("lane_based", "cnn")
-                                        else None), localization=shared if v in sharing else None)
-                if shared is None and v in sharing:
-                    shared = est.localization
-                outputs[v] = (est.centre.lateral_m, est.centre.valid, *est.digital["centre"], est.diagnostics.failed)
-                if v in stage_ms:  # not the hidden fallback
-                    for s in STAGES:
-                        stage_ms[v][s] += est.diagnostics.timings_ms[s]
-            for v, method in methods.items():
-                t0 = time.perf_counter()
-                given = replace(frame, image=frame.image if needs_images(method) else None, class_map=None,
-                                reference_pose=None)
-                mc = call_method(v, f"step() on frame {frame.index} of {entry.key}",
-                                 lambda f, m=method: as_course(m.step(f), len(x)), given)
-                stage_ms[v]["method"] += 1e3 * (time.perf_counter() - t0)
-                outputs[v] = (mc.lateral_m, mc.valid, *outputs[fallback][2:4], mc.failed)
-            for v in suite.variants:
-                y, ok, fb, fb_ok, failed = outputs[v]
-                r = rows[v]
-                r["est"].append(y)
-                r["est_ok"].append(ok)
-                r["fb"].append(fb)
-                r["fb_ok"].append(fb_ok)
-                r["failed"].append(failed)
-                if frame.index == mid:
-                    overlay["variants"][v] = {
-                        "lateral_m": [None if not k else round(float(a), 6) for a, k in zip(y, ok, strict=True)],
-                        "failed": bool(failed)}
-            if cnn and frame.index % SEGMENTATION_EVERY == 0 and frame.image is not None:
-                for v, pipe in cnn.items():
-                    last = pipe.last_class_map  # the pipeline's own class map of this frame, if it ran
-                    confusion[v] += segmentation_confusion(
-                        pipe.model, frame.image, last_label[0], pipe.config.cnn_inference,
-                        pred=last[1] if last is not None and last[0] == frame.index else None)
-            if progress is not None:
-                progress.update(1)
-    finally:
-        if source is not None:
-            source.close()
-
-    t_truth = {k: (np.array(ys, float).reshape(-1, len(x)), np.array(oks, bool).reshape(-1, len(x)))
-               for k, (ys, oks) in truth.items()}
-    summaries, curves = {}, {}
-    for v, r in rows.items():
-        a = {k: np.array(r[k], dtype=bool if k.endswith("_ok") else float).reshape(-1, len(x)) for k in keys}
-        errs = {k: frame_errors(a["est"], a["est_ok"], a["fb"], a["fb_ok"], *t_truth[k]) for k in t_truth}
-        summaries[v] = method_summary(errs["trajectory"], errs["ego_lane_centre"], x,
-                                      failed=np.array(r["failed"], bool), bins_m=suite.distance_bins_m)
-        e = errs["trajectory"]
-        cnt = np.isfinite(e).sum(axis=0)
-        curves[v] = np.where(cnt > 0, np.nansum(e, axis=0) / np.maximum(cnt, 1), np.nan)
-    timings = {"setup_s": round(setup_s, 3), "render_ms_per_frame": round(1e3 * render_s / max(n, 1), 3),
-               "frames_cache": "none" if source is None else source.status,
-               "wall_s": round(time.perf_counter() - t_start, 3),
-               "stage_ms_per_frame": {v: {s: round(t / max(n, 1), 3) for s, t in st.items()}
-                                      for v, st in stage_ms.items()}}
-    return SequenceRun(key=entry.key, scene=scene.name, frames=n, world_seed=int(world.seed), summaries=summaries,
-                       curves_m=curves, lookahead_m=x, overlay=overlay, overlay_image=overlay_image, timings=timings,
-                       confusion={v: c.tolist() for v, c in confusion.items()},
-                       image=image_stats.summary() if image_stats.saturated else {})
-
-
-def segmentation_confusion(model, image: np.ndarray, label: np.ndarray, inference: str = "dense",
-                           pred: np.ndarray | None = None) -> np.ndarray:
-    """Confusion (K, K) int64 of the model's class map against the label image (H, W) uint8 resized to the
-    model's input size (nearest neighbour; 255 = ignore stays ignored). ``pred``: that class map when
-    already computed (the pipeline's, :attr:`RoadCoursePipeline.last_class_map`)."""
-    import cv2
-
-    from roadpred.perception.metrics import confusion_matrix
-    from roadpred.pipeline import cnn_class_map
-
-    if pred is None:
-        pred = cnn_class_map(model, image, inference)
-    truth = cv2.resize(label, (pred.shape[1], pred.shape[0]), interpolation=cv2.INTER_NEAREST)
-    return confusion_matrix(truth, pred)
 
 
 def segmentation_results(runs: list[SequenceRun]) -> dict:
@@ -317,8 +129,9 @@ class _SequenceTask:
 
 def _run_sequence_task(task: _SequenceTask) -> SequenceRun:
     """Worker side of ``run_suite(..., workers > 1)``: load the suite's plugins here, run one sequence."""
-    return run_sequence(task.entry, task.suite, task.models, methods=load_methods(task.suite), backend=task.backend,
-                        cache=task.cache, device=task.device, progress=TaskProgress())
+    return run_sequence(task.entry.load(), task.suite, task.models, key=task.entry.key, seed=task.entry.seed,
+                        methods=load_methods(task.suite), backend=task.backend, cache=task.cache, device=task.device,
+                        progress=TaskProgress())
 
 
 def check_workers(workers: object) -> int:
@@ -376,8 +189,9 @@ def run_suite(suite: Suite, out: Path, *, models: dict | None = None, model_over
         else:
             for i, entry in enumerate(todo):
                 bar.detail(f"{i} of {len(todo)} sequences, running {entry.key}")
-                run = run_sequence(entry, suite, loaded, methods=methods, camera_transform=camera_transform,
-                                   progress=bar, backend=backend, cache=cache, device=device)
+                run = run_sequence(entry.load(), suite, loaded, key=entry.key, seed=entry.seed, methods=methods,
+                                   camera_transform=camera_transform, progress=bar, backend=backend, cache=cache,
+                                   device=device)
                 if keep:
                     save_sequence(out, run, fps[entry.key])
                 done[entry.key] = run
@@ -532,5 +346,5 @@ if __name__ == "__main__":  # pragma: no cover
     raise SystemExit(main())
 
 
-__all__ = ["build_parser", "check_workers", "device_for", "main", "pitch_error", "results_document", "run_sequence", "run_suite",
+__all__ = ["build_parser", "check_workers", "device_for", "main", "pitch_error", "results_document", "run_suite",
            "summary_table", "with_methods"]

@@ -4,7 +4,7 @@ A :class:`~roadpred.bench.sweepfile.Sweep` becomes a list of :class:`SweepTask`:
 running every pipeline over one simulated, rendered drive (``share_simulation = true``, the default:
 rendering is most of the cost), or one per (point, seed, pipeline). :func:`run_task` is a pure function
 of its task - the resolved scene data, the pipelines, the seed - and gives one result per pipeline,
-computed by the bench's own :func:`~roadpred.bench.runner.run_sequence`, so a sweep point scores
+computed by the bench's own :func:`~roadpred.bench.sequence.run_sequence`, so a sweep point scores
 exactly like a ``roadpred bench`` run of the same scene. It runs the same in this process, in a local
 process pool or on Ray (:func:`roadpred.parallel.run_tasks`).
 
@@ -42,7 +42,6 @@ import math
 import os
 import socket
 import sys
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -160,28 +159,23 @@ def run_task(task: SweepTask) -> list[dict]:
     ``pipeline``, ``frames``, ``failure_rate``, ``error_m`` and ``error_with_fallback_m`` ({bin: m}) and
     the timings. A scene the validation refuses raises :class:`~roadpred.errors.ConfigError`."""
     from roadpred.bench.plugins import is_plugin, load_method
-    from roadpred.bench.runner import run_sequence
-    from roadpred.bench.suite import SceneEntry, Suite
-    from roadpred.scene import load_scene, scene_from_dict
+    from roadpred.bench.sequence import run_sequence
+    from roadpred.bench.suite import Suite
+    from roadpred.scene import scene_from_dict
 
     t0 = time.perf_counter()
-    scene = scene_from_dict(task.scene, source=f"scene with {_overrides_text(task.overrides)}")
-    with tempfile.TemporaryDirectory(prefix="roadpred-sweep-") as tmp:
-        path = Path(tmp) / "scene.toml"
-        path.write_text(scene_toml(scene.to_dict()), encoding="utf-8")
-        if load_scene(path) != scene:
-            raise RuntimeError(f"task {task.key}: the scene did not survive its TOML round trip")
-        entry = SceneEntry(path=path, key=task.key, seed=task.seed)
-        suite = Suite(name="sweep", source=path, scenes=(entry,), variants=task.pipelines, seed=task.seed,
-                      frames=task.frames, distance_bins_m=task.distance_bins_m, detect_every=task.detect_every)
-        models = {}
-        if task.model_paths:
-            from roadpred.perception.modelfile import load_model
+    source = f"scene with {_overrides_text(task.overrides)}"
+    scene = scene_from_dict(task.scene, source=source)
+    suite = Suite(name="sweep", source=Path(source), scenes=(), variants=task.pipelines, seed=task.seed,
+                  frames=task.frames, distance_bins_m=task.distance_bins_m, detect_every=task.detect_every)
+    models = {}
+    if task.model_paths:
+        from roadpred.perception.modelfile import load_model
 
-            models = {v: load_model(p) for v, p in task.model_paths}
-        methods = {v: load_method(v, path) for v in task.pipelines if is_plugin(v)}
-        run = run_sequence(entry, suite, models, methods=methods, backend=task.gl, cache=task.cache,
-                           device=task.device)
+        models = {v: load_model(p) for v, p in task.model_paths}
+    methods = {v: load_method(v, source) for v in task.pipelines if is_plugin(v)}
+    run = run_sequence(scene, suite, models, key=task.key, seed=task.seed, methods=methods, backend=task.gl,
+                       cache=task.cache, device=task.device)
     worker = f"{socket.gethostname()}:{os.getpid()}"
     out = []
     for v in task.pipelines:

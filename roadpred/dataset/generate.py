@@ -48,6 +48,7 @@ from roadpred.parallel import TaskError, check_address, check_backend, report_pr
 from roadpred.progress import Progress
 from roadpred.provenance import code_fingerprint
 from roadpred.scene import SceneConfig, load_mix, load_scene
+from roadpred.sensors.calib import camera_to_json
 
 from .checks import path_inside
 
@@ -310,7 +311,7 @@ def _export(sequences: list[Sequence]) -> _Exported:
     for seq in sequences:
         world = build_world(seq.scene)
         suite = simulate_sensors(world)
-        done.calib = done.calib or suite.camera.to_json()
+        done.calib = done.calib or camera_to_json(suite.camera)
         done.maps.append({"sequence": seq.index, "scene": seq.scene.name, "seed": seq.scene.seed,
                           "utm_origin_easting_m": seq.scene.map.utm_origin_easting_m,
                           "utm_origin_northing_m": seq.scene.map.utm_origin_northing_m} | suite.map_db.to_dict())

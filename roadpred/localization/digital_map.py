@@ -43,7 +43,7 @@ import numpy as np
 from scipy.interpolate import CubicHermiteSpline
 from scipy.spatial import cKDTree
 
-from roadpred.geo import utm_to_local  # noqa: F401 - re-exported: part of this module's API
+from roadpred.geo import utm_to_local
 
 MIN_SPACING_M = 1e-3
 """Consecutive shape points closer than this are duplicates."""

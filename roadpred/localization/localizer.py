@@ -39,7 +39,8 @@ from roadpred.geo import utm_to_local
 from roadpred.localization.digital_map import DigitalMap, MapSideRoad, RoadMeta, select_window
 from roadpred.localization.ekf import EgoMotionEKF, EgoMotionNoise, relative_pose, wheel_speed_measurement
 from roadpred.localization.gridmap import GridConfig, RadarGridMap
-from roadpred.localization.matching import MapMatcher, MatchingConfig
+from roadpred.localization.matching import MapMatcher
+from roadpred.localization.matching_config import MatchingConfig
 from roadpred.sensors.records import GnssTrace, MapDatabase, OdometryTrace, RadarMount, RadarScan
 
 DEFAULT_LOOKAHEAD_M = np.arange(0.0, 101.0, 1.0)

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
-    from roadpred.localization.matching import MapTable
+    from roadpred.localization.map_table import MapTable
 
 
 def shape_point_log_likelihood(table: MapTable, s_candidates, d_m: float, psi_rad: float, path_ego_xy,

@@ -14,8 +14,8 @@ import numpy as np
 
 from roadpred.sensors.camera import CameraModel
 
-if TYPE_CHECKING:  # the config lives with the detector; only its type is needed here
-    from roadpred.perception.lanes import LaneConfig
+if TYPE_CHECKING:  # only the config's type is needed here
+    from roadpred.perception.lane_config import LaneConfig
 
 _MAD_TO_SIGMA = 1.4826
 

@@ -8,6 +8,7 @@ parameters, with a :class:`~roadpred.errors.ConfigError` that names the file.
 
 from __future__ import annotations
 
+import json
 from dataclasses import asdict
 
 import numpy as np
@@ -118,3 +119,17 @@ def camera_from_dict(data: object, source: str = "calib.json") -> CameraModel:
         if array.shape != expected.shape or not np.allclose(array, expected, rtol=1e-9, atol=1e-9):
             raise ConfigError(f"{source}: '{key}' disagrees with the camera parameters; remove it or fix them")
     return camera
+
+
+def camera_to_json(camera: CameraModel) -> str:
+    """The calib.json text of ``camera``; see :func:`camera_to_dict`."""
+    return json.dumps(camera_to_dict(camera), indent=2) + "\n"
+
+
+def camera_from_json(text: str, source: str = "calib.json") -> CameraModel:
+    """Read calib.json text; see :func:`camera_from_dict`. ``source`` names the file in errors."""
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ConfigError(f"{source}: not valid JSON ({exc})") from None
+    return camera_from_dict(data, source)

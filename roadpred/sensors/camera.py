@@ -36,14 +36,11 @@ OpenGL camera
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
-
-from roadpred.errors import ConfigError
 
 _MOUNT_BASE = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
 # OpenCV camera axes -> OpenGL camera axes (y up, looking down -z).
@@ -293,23 +290,6 @@ class CameraModel:
     def pyrender_intrinsics(self, znear_m: float = 0.1, zfar_m: float = 1000.0) -> dict[str, float]:
         """See :func:`pyrender_intrinsics`."""
         return pyrender_intrinsics(self, znear_m, zfar_m)
-
-    def to_json(self) -> str:
-        """The calib.json text; see :func:`camera_to_dict`."""
-        from roadpred.sensors.calib import camera_to_dict
-
-        return json.dumps(camera_to_dict(self), indent=2) + "\n"
-
-    @classmethod
-    def from_json(cls, text: str, source: str = "calib.json") -> CameraModel:
-        """Read calib.json text; see :func:`camera_from_dict`. ``source`` names the file in errors."""
-        try:
-            data = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise ConfigError(f"{source}: not valid JSON ({exc})") from None
-        from roadpred.sensors.calib import camera_from_dict
-
-        return camera_from_dict(data, source)
 
 
 class Projection(NamedTuple):

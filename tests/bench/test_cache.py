@@ -205,7 +205,7 @@ def test_sweep_parser_has_the_same_flags(tmp_path, capsys) -> None:
 
 
 def test_device_reaches_the_cnn_pipelines_only() -> None:
-    from roadpred.bench.runner import _config
+    from roadpred.bench.sequence import pipeline_config as _config
 
     suite = load_suite(ROOT / "bench" / "tiny.toml")
     assert _config("labels", suite, "cpu").device == "cpu"
@@ -263,11 +263,11 @@ def test_estimator_change_hits_scene_or_frame_code_change_misses_damage_rerender
 
 
 def test_device_is_passed_to_every_pipeline_and_into_the_resume_fingerprint(tmp_path, monkeypatch) -> None:
-    from roadpred.bench import runner
+    from roadpred.bench import runner, sequence
 
     seen = []
-    real = runner._config
-    monkeypatch.setattr(runner, "_config", lambda v, s, d="cpu": seen.append(d) or real(v, s, d))
+    real = sequence.pipeline_config
+    monkeypatch.setattr(sequence, "pipeline_config", lambda v, s, d="cpu": seen.append(d) or real(v, s, d))
     suite = _five_frames(tmp_path, 'variants = ["no_optical_map"]')
     run_suite(load_suite(suite), tmp_path / "cpu", show_progress=False)
     monkeypatch.setattr(runner, "device_for", lambda variants, device: "cuda:7")  # as on a machine with GPUs

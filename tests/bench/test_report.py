@@ -9,7 +9,7 @@ import pytest
 
 from roadpred.bench.ar import ar_overlay
 from roadpred.bench.report import ordered, table_ii, write_report
-from roadpred.bench.runner import _camera_dict
+from roadpred.bench.sequence import camera_dict as _camera_dict
 from roadpred.errors import RoadpredError
 from roadpred.sensors.camera import CameraModel
 

@@ -189,7 +189,7 @@ def test_bad_suite_gives_one_line(tmp_path, head, scenes, expected) -> None:
 
 
 def test_cnn_inference_reaches_the_pipeline(tmp_path) -> None:
-    from roadpred.bench.runner import _config
+    from roadpred.bench.sequence import pipeline_config as _config
 
     for mode in ("dense", "dense-nearest", "strided"):
         suite = load_suite(_suite(tmp_path, f'variants = ["labels"]\ncnn_inference = "{mode}"'))

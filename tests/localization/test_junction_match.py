@@ -8,7 +8,8 @@ import pytest
 from roadpred.localization.digital_map import DigitalMap, MapSideRoad, RoadMeta
 from roadpred.localization.gridmap import RadarGridMap, cell_indices
 from roadpred.localization.junction_match import JunctionDetection, apply_junction_fix
-from roadpred.localization.matching import MapMatcher, MatchingConfig
+from roadpred.localization.matching import MapMatcher
+from roadpred.localization.matching_config import MatchingConfig
 
 NODE_X_M = 300.0
 

@@ -18,15 +18,11 @@ from roadpred.cli import main as roadpred_main
 from roadpred.fusion.lane_fusion import fuse_optical_map
 from roadpred.fusion.shaping import X_GRID_M, OpticalMap
 from roadpred.localization.digital_map import RoadMeta
-from roadpred.perception.lanes import (
-    LaneConfig,
-    LaneMarkingDetector,
-    LaneResult,
-    bev_grid,
-    check_image,
-    correct_tilt,
-    ransac_lines,
-)
+from roadpred.perception.lane_bev import bev_grid, check_image
+from roadpred.perception.lane_config import LaneConfig
+from roadpred.perception.lane_fit import correct_tilt, ransac_lines
+from roadpred.perception.lanes import LaneMarkingDetector, LaneResult
+from roadpred.sensors.calib import camera_from_json
 from roadpred.sensors.camera import (
     CameraModel,
     camera_position_ego,
@@ -272,7 +268,7 @@ def _true_ego_markings(camera: CameraModel, lanes: dict, x_m: np.ndarray):
 
 def _run_scene(root: Path):
     """(fail rate, per-frame errors (K, 3) [m]: right, left marking at 3-30 m, centre at 0-30 m)."""
-    camera = CameraModel.from_json((root / "calib.json").read_text(encoding="utf-8"))
+    camera = camera_from_json((root / "calib.json").read_text(encoding="utf-8"))
     seq = json.loads((root / "map.json").read_text(encoding="utf-8"))["sequences"][0]
     detector = LaneMarkingDetector(camera, RoadMeta(seq["lane_count"], seq["lane_width_m"]))
     near_m = (X_GRID_M >= 3.0) & (X_GRID_M <= 30.0)

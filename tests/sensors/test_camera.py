@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from roadpred.errors import ConfigError
+from roadpred.sensors.calib import camera_from_json, camera_to_json
 from roadpred.sensors.camera import (
     CameraModel,
     EgoPose,
@@ -219,9 +220,9 @@ def test_opengl_pose_agrees_with_the_opencv_projection() -> None:
 
 def test_json_round_trip_is_exact_and_states_conventions() -> None:
     camera = _tilted_camera()
-    text = camera.to_json()
-    assert CameraModel.from_json(text) == camera
-    assert CameraModel.from_json(text).to_json() == text
+    text = camera_to_json(camera)
+    assert camera_from_json(text) == camera
+    assert camera_to_json(camera_from_json(text)) == text
     data = json.loads(text)
     assert set(data) == {"format", "version", "conventions", "image_size", "intrinsics", "extrinsics"}
     assert "pitch > 0 looks down" in data["conventions"]["angles"]
@@ -229,7 +230,7 @@ def test_json_round_trip_is_exact_and_states_conventions() -> None:
 
 
 def _edit(path: str, value: object, delete: bool = False) -> str:
-    data = json.loads(_tilted_camera().to_json())
+    data = json.loads(camera_to_json(_tilted_camera()))
     *parents, last = path.split(".")
     node = data
     for key in parents:
@@ -259,18 +260,18 @@ def _edit(path: str, value: object, delete: bool = False) -> str:
 )
 def test_bad_calib_json_raises_naming_the_key(path: str, value: object, delete: bool, match: str) -> None:
     with pytest.raises(ConfigError, match=match) as info:
-        CameraModel.from_json(_edit(path, value, delete), source="seq/calib.json")
+        camera_from_json(_edit(path, value, delete), source="seq/calib.json")
     assert str(info.value).startswith("seq/calib.json: ")
 
 
 def test_calib_json_without_derived_matrices_and_not_json() -> None:
-    data = json.loads(_tilted_camera().to_json())
+    data = json.loads(camera_to_json(_tilted_camera()))
     del data["intrinsics"]["K"], data["extrinsics"]["R_ego_to_camera"], data["extrinsics"]["t_ego_to_camera_m"]
-    assert CameraModel.from_json(json.dumps(data)) == _tilted_camera()
+    assert camera_from_json(json.dumps(data)) == _tilted_camera()
     with pytest.raises(ValueError, match="not valid JSON"):
-        CameraModel.from_json("{")
+        camera_from_json("{")
     with pytest.raises(ValueError, match="must hold a JSON object"):
-        CameraModel.from_json("[]")
+        camera_from_json("[]")
 
 
 # ---------------------------------------------------------------- bad values
@@ -369,7 +370,7 @@ def test_property_ground_round_trip_and_json(camera: CameraModel) -> None:
     back = camera.ego_to_pixel(points[near])
     np.testing.assert_allclose(back.pixels, pixels[near], atol=1e-6, rtol=0)
     assert (back.depth_m > 0).all()
-    assert CameraModel.from_json(camera.to_json()) == camera
+    assert camera_from_json(camera_to_json(camera)) == camera
 
 
 @settings(max_examples=60, deadline=None, derandomize=True)
