@@ -14,8 +14,9 @@ import pytest
 from roadpred.bench.sources import truth_from_dataset, with_reference_poses
 from roadpred.fusion.shaping import shape_borders
 from roadpred.localization.localizer import run_localization
-from roadpred.pipeline import SOURCES, PipelineConfig, RoadCoursePipeline, component_rngs, parse_variant
+from roadpred.pipeline import PipelineConfig, RoadCoursePipeline, component_rngs, parse_variant
 from roadpred.recording import frames_from_dataset, sequence_info_from_dataset
+from roadpred.road_course import SOURCES
 from roadpred.sensors.records import GnssTrace, OdometryTrace
 from tests.conftest import ROOT
 
