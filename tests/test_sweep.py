@@ -12,9 +12,10 @@ from pathlib import Path
 
 import pytest
 
-from roadpred.bench.sweep import ROWS, TIMING_COLUMNS, main, read_rows, run_sweep, scene_toml
+from roadpred.bench.sweep import ROWS, TIMING_COLUMNS, read_rows, run_sweep, scene_toml
 from roadpred.bench.sweep_report import write_report
 from roadpred.bench.sweepfile import load_sweep
+from roadpred.cli.sweep import main
 from roadpred.scene import load_scene, scene_from_dict
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -196,7 +196,7 @@ def test_unwritable_cache_dir_is_one_line_and_the_default_home_follows_xdg(tmp_p
 
 
 def test_sweep_parser_has_the_same_flags(tmp_path, capsys) -> None:
-    from roadpred.bench.sweep import main as sweep_main
+    from roadpred.cli.sweep import main as sweep_main
 
     sweep = ROOT / "bench" / "sweeps" / "weather.toml"
     assert sweep_main([str(sweep), "--out", str(tmp_path / "s"), "--cache-max-gb", "-1"]) == 2

@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from roadpred.perception import train as train_cli
+from roadpred.cli import train as train_cli
 from roadpred.perception.table1 import PAPER_TABLE1, aggregate, levels_series, levels_summary, table_markdown
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")

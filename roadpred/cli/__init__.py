@@ -124,10 +124,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     # train / evaluate: their parsers live with the code (torch loads only when they run)
     for name, module, text in (
-        ("train", "roadpred.perception.train", "train a multi-scale CNN on generated data sets, write a model file"),
+        ("train", "roadpred.cli.train", "train a multi-scale CNN on generated data sets, write a model file"),
         ("evaluate", "roadpred.perception.evaluate", "MCC, ACC and IU (the paper's Table I columns) of a model on a data set"),
         ("bench", "roadpred.bench.runner", "run a bench suite: Table II analog, figures, AR overlays, regression gate"),
-        ("sweep", "roadpred.bench.sweep", "scenario sweep (weather, markings, traffic, map/GPS) on processes or Ray"),
+        ("sweep", "roadpred.cli.sweep", "scenario sweep (weather, markings, traffic, map/GPS) on processes or Ray"),
         ("gate", "roadpred.bench.gate", "regression gate: compare a results.json with a baseline (exit 1 naming "
          "each regression)"),
         ("budget", "roadpred.bench.budget", "error budget of a bench/error_budget.toml run: each error source's "
@@ -306,7 +306,3 @@ def main(argv: list[str] | None = None) -> int:
             return args.func(args)
 
     return run_guarded(command)
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
