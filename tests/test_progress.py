@@ -140,7 +140,7 @@ def test_bench_without_a_terminal_logs_frames_across_workers_and_q_v_work(tmp_pa
 
     assert main(["bench", "-v", *common, "--workers", "1", "--out", str(tmp_path / "verbose")]) == 0
     err = capsys.readouterr().err
-    assert "DEBUG roadpred.bench.runner: A: world built, 6 frames" in err, err
+    assert "DEBUG roadpred.bench.sequence: A: world built, 6 frames" in err, err
     assert "bench mini: 12/12 frames" in err
     assert (tmp_path / "verbose" / "results.json").read_bytes() == (tmp_path / "two" / "results.json").read_bytes()
 
@@ -197,7 +197,7 @@ def _direct_writes(path: Path) -> list[str]:
 
 
 def test_no_library_module_writes_to_stdout_or_stderr():
-    files = [p for p in PACKAGE.rglob("*.py") if p.name != "cli.py"]
+    files = [p for p in PACKAGE.rglob("*.py") if "cli" not in p.relative_to(PACKAGE).parts]  # the command line writes
     assert len(files) > 50
     found = [hit for p in files for hit in _direct_writes(p)]
     assert found == [], "log through logging.getLogger(__name__) instead:\n" + "\n".join(found)
