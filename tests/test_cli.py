@@ -112,7 +112,7 @@ def test_python_dash_m_roadpred_is_the_cli(tmp_path):
 
 
 def test_gl_flag_means_the_gl_backend_everywhere_and_backend_is_its_old_alias_in_bench():
-    from roadpred.bench.runner import build_parser as bench_parser
+    from roadpred.cli.bench import build_parser as bench_parser
     from roadpred.cli.sweep import build_parser as sweep_parser
 
     assert bench_parser().parse_args(["--gl", "osmesa"]).backend == "osmesa"

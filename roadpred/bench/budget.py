@@ -19,14 +19,11 @@ largest share.
 
 from __future__ import annotations
 
-import argparse
 import json
-import sys
 from pathlib import Path
 
 from roadpred.errors import RoadpredError
 from roadpred.io import write_bytes_atomic, write_json_atomic
-from roadpred.logs import add_verbosity_arguments, cli_logging
 
 #: separator of a sequence key and the source turned off: ``A-no_driver``
 OFF = "-no_"
@@ -165,18 +162,3 @@ def write_budget(run_dir: Path) -> dict:
     write_bytes_atomic(Path(run_dir) / "budget.md", budget_markdown(doc).encode("utf-8"))
     write_bytes_atomic(Path(run_dir) / "figures" / "budget.png", budget_figure(doc))
     return doc
-
-
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="roadpred budget", description="Error budget of a bench run of "
-                                "bench/error_budget.toml: each source's share of each method's error.")
-    p.add_argument("run", type=Path, help="the bench run's output folder (holds results.json)")
-    add_verbosity_arguments(p)
-    args = p.parse_args(argv)
-    with cli_logging(args.log_level):
-        try:
-            write_budget(args.run)
-        except RoadpredError as exc:
-            sys.stderr.write(f"roadpred: error: {exc}\n")
-            return 2
-    return 0

@@ -18,14 +18,11 @@ roadpred.bench.gate``) exits 1 listing every regression.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
-import sys
 from pathlib import Path
 
 from roadpred.errors import RoadpredError
-from roadpred.logs import add_verbosity_arguments, cli_logging
 
 #: metrics the gate knows and the default tolerances of :func:`make_baseline`
 DEFAULT_TOLERANCES = {
@@ -107,7 +104,7 @@ def make_baseline(results: dict, tolerances: dict | None = None) -> dict:
                             for k, vs in results.get("road_course", {}).items()}}
 
 
-def _load(path: Path, what: str) -> dict:
+def load_json(path: Path, what: str) -> dict:
     try:
         data = json.loads(Path(path).read_text(encoding="utf-8"))
     except FileNotFoundError:
@@ -168,39 +165,4 @@ def check_baseline(data: dict, source: Path | str = "baseline") -> dict:
 
 def load_baseline(path: Path | str) -> dict:
     """Read a baseline file; a missing, malformed or unguarding one (:func:`check_baseline`) raises one line."""
-    return check_baseline(_load(Path(path), "baseline"), path)
-
-
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="roadpred gate", description="Compare results.json with a baseline; "
-                                "exit 1 naming every regression.")
-    p.add_argument("results", type=Path, help="DIR/results.json of a bench run")
-    p.add_argument("baseline", type=Path, help="baseline JSON (figures and tolerances)")
-    p.add_argument("--write-baseline", action="store_true",
-                   help="instead of checking, write BASELINE from RESULTS with the default tolerances")
-    add_verbosity_arguments(p)
-    return p
-
-
-def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
-    with cli_logging(args.log_level):
-        try:
-            results = _load(args.results, "results")
-            if args.write_baseline:
-                from roadpred.io import write_json_atomic
-
-                # resolved: a checkout's bench/baseline_tiny.json links to the shipped file, which is updated
-                write_json_atomic(Path(args.baseline).resolve(), make_baseline(results))
-                return 0
-            regressions = check(results, load_baseline(args.baseline))
-        except RoadpredError as exc:
-            sys.stderr.write(f"roadpred: error: {exc}" + "\n")
-            return 2
-        for line in regressions:
-            sys.stderr.write(f"REGRESSION: {line}" + "\n")
-        return 1 if regressions else 0
-
-
-if __name__ == "__main__":  # pragma: no cover
-    raise SystemExit(main())
+    return check_baseline(load_json(Path(path), "baseline"), path)

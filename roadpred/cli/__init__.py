@@ -122,19 +122,19 @@ def build_parser() -> argparse.ArgumentParser:
     _add_preview(sub)
     _add_generate(sub)
 
-    # train / evaluate: their parsers live with the code (torch loads only when they run)
+    # commands with their own parser module in roadpred/cli/ (loaded only when they run: torch, the bench)
     for name, module, text in (
         ("train", "roadpred.cli.train", "train a multi-scale CNN on generated data sets, write a model file"),
-        ("evaluate", "roadpred.perception.evaluate", "MCC, ACC and IU (the paper's Table I columns) of a model on a data set"),
-        ("bench", "roadpred.bench.runner", "run a bench suite: Table II analog, figures, AR overlays, regression gate"),
+        ("evaluate", "roadpred.cli.evaluate", "MCC, ACC and IU (the paper's Table I columns) of a model on a data set"),
+        ("bench", "roadpred.cli.bench", "run a bench suite: Table II analog, figures, AR overlays, regression gate"),
         ("sweep", "roadpred.cli.sweep", "scenario sweep (weather, markings, traffic, map/GPS) on processes or Ray"),
-        ("gate", "roadpred.bench.gate", "regression gate: compare a results.json with a baseline (exit 1 naming "
+        ("gate", "roadpred.cli.gate", "regression gate: compare a results.json with a baseline (exit 1 naming "
          "each regression)"),
-        ("budget", "roadpred.bench.budget", "error budget of a bench/error_budget.toml run: each error source's "
+        ("budget", "roadpred.cli.budget", "error budget of a bench/error_budget.toml run: each error source's "
          "share of each method's error"),
-        ("run", "roadpred.run", "the pipeline on a recorded data set: per-frame courses (JSON Lines) and, where "
+        ("run", "roadpred.cli.run", "the pipeline on a recorded data set: per-frame courses (JSON Lines) and, where "
          "the records carry the truth, the bench's figures"),
-        ("export-lanes", "roadpred.dataset.openlane", "a data set's lanes and the lane baseline's detections in "
+        ("export-lanes", "roadpred.cli.export_lanes", "a data set's lanes and the lane baseline's detections in "
          "OpenLane's format, for its official 3D lane evaluator"),
     ):
         sub.add_parser(name, help=text, add_help=False, description=f"{text}; see `roadpred {name} --help`")

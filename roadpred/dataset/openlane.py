@@ -32,16 +32,13 @@ metre over the extent of its inliers, with ``category`` 0 (it does not classify 
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
 
 from roadpred.errors import RoadpredError
-from roadpred.logs import add_verbosity_arguments, cli_logging
 from roadpred.sensors.camera import CameraModel, camera_position_ego, camera_to_ego_rotation
 
 #: ``p_waymo = WAYMO_FROM_OPENCV @ p_opencv``: camera axes x right, y down, z forward -> x forward, y left, z up
@@ -201,32 +198,3 @@ def _predict(root, out, seq, records, info, frames_from_dataset, n_pred: int, n_
         n_pred += 1
         n_detected += model is not None
     return n_pred, n_detected
-
-
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="roadpred export-lanes",
-        description="Write a data set's lane labels in OpenLane's format (Waymo camera axes, camera-to-vehicle "
-        "extrinsic, attribute, track_id) and the lane baseline's detections as OpenLane predictions, for "
-        "OpenLane's official eval_3D_lane.py: --dataset_dir=DIR/annotations/ --pred_dir=DIR/results/ "
-        "--test_list=DIR/test_list.txt.")
-    p.add_argument("data", type=Path, metavar="DATA", help="a data set folder written by roadpred generate")
-    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
-    p.add_argument("--no-predictions", action="store_true", help="ground truth only (skip the lane baseline)")
-    add_verbosity_arguments(p)
-    return p
-
-
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    with cli_logging(args.log_level):
-        counts = export_lanes(args.data, args.out, predictions=not args.no_predictions)
-        sys.stdout.write(f"{args.out}: {counts['annotations']} annotated frames of {counts['frames']}, "
-                         f"{counts['predictions']} predictions ({counts['detected']} with a detection); score with "
-                         f"eval_3D_lane.py --dataset_dir={args.out}/annotations/ --pred_dir={args.out}/results/ "
-                         f"--test_list={args.out}/test_list.txt\n")
-        return 0
-
-
-if __name__ == "__main__":  # pragma: no cover
-    raise SystemExit(main())

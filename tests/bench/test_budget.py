@@ -7,9 +7,10 @@ from pathlib import Path
 
 import pytest
 
-from roadpred.bench.budget import budget, main, split_key, write_budget
+from roadpred.bench.budget import budget, split_key, write_budget
 from roadpred.bench.report import paper_error, paper_gap, paper_ratio, table_ii
 from roadpred.bench.suite import load_suite
+from roadpred.cli.budget import main
 from roadpred.errors import ConfigError, RoadpredError
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -18,9 +18,10 @@ import pytest
 
 from roadpred.bench import cache as rc
 from roadpred.bench.cache import RecordingCache, cache_from_args, frames_code_files, frames_fingerprint_of
-from roadpred.bench.runner import build_parser, device_for, run_suite
-from roadpred.bench.runner import main as bench_main
+from roadpred.bench.runner import device_for, run_suite
 from roadpred.bench.suite import load_suite
+from roadpred.cli.bench import build_parser
+from roadpred.cli.bench import main as bench_main
 
 ROOT = Path(__file__).resolve().parents[2]
 PKG = ROOT / "roadpred"

@@ -7,6 +7,7 @@ import json
 import pytest
 
 from roadpred.bench import gate
+from roadpred.cli import gate as gate_cli
 from roadpred.errors import RoadpredError
 
 
@@ -28,11 +29,11 @@ def test_gate_tolerances_and_missing_figures() -> None:
 def test_gate_cli_exit_codes(tmp_path) -> None:
     results, base = tmp_path / "results.json", tmp_path / "base.json"
     results.write_text(json.dumps(_results(0.1)))
-    assert gate.main([str(results), str(base), "--write-baseline"]) == 0
-    assert gate.main([str(results), str(base)]) == 0
+    assert gate_cli.main([str(results), str(base), "--write-baseline"]) == 0
+    assert gate_cli.main([str(results), str(base)]) == 0
     results.write_text(json.dumps(_results(0.5)))
-    assert gate.main([str(results), str(base)]) == 1
-    assert gate.main([str(results), str(tmp_path / "nope.json")]) == 2
+    assert gate_cli.main([str(results), str(base)]) == 1
+    assert gate_cli.main([str(results), str(tmp_path / "nope.json")]) == 2
 
 
 def _baseline(**changes) -> dict:
@@ -91,6 +92,6 @@ def test_gate_cli_refuses_nan_baseline_with_one_line(tmp_path, capsys) -> None:
     results, base = tmp_path / "results.json", tmp_path / "base.json"
     results.write_text(json.dumps(_results(0.5)))
     base.write_text(json.dumps(_baseline(tolerances={"error_m": {"abs": float("nan")}})))
-    assert gate.main([str(results), str(base)]) == 2
+    assert gate_cli.main([str(results), str(base)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "nan" in err

@@ -15,9 +15,9 @@ from pathlib import Path
 import pytest
 
 from roadpred.bench import gate
-from roadpred.bench.runner import main as bench_main
 from roadpred.bench.runner import pitch_error, run_suite, summary_table
 from roadpred.bench.suite import check_out_dir, load_suite, preflight
+from roadpred.cli.bench import main as bench_main
 from roadpred.errors import ConfigError, RoadpredError
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -228,7 +228,7 @@ def test_cli_bad_suite_exits_2_with_one_line(tmp_path, capsys) -> None:
 
 
 def test_module_runs_as_a_script(tmp_path) -> None:
-    done = subprocess.run([sys.executable, "-m", "roadpred.bench.runner", "--help"], capture_output=True, text=True,
+    done = subprocess.run([sys.executable, "-m", "roadpred.cli", "bench", "--help"], capture_output=True, text=True,
                           cwd=ROOT, check=False)
     assert done.returncode == 0 and "--suite" in done.stdout
 

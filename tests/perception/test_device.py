@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 import torch
 
+from roadpred.cli import evaluate as evaluate_cli
 from roadpred.cli import train as train_cli
-from roadpred.perception import evaluate as evaluate_cli
 from roadpred.perception.dense import dense_logits
 from roadpred.perception.device import DeviceError, check_device_spec, module_device, resolve_device
 from roadpred.perception.inference import segment_batch

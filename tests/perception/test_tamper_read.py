@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 import torch
 
+from roadpred.cli import evaluate as evaluate_cli
 from roadpred.cli import train as train_cli
-from roadpred.perception import evaluate as evaluate_cli
 from roadpred.perception.data import DataError, RoadpredDataset
 from roadpred.perception.modelfile import ModelError, load_model, save_model
 from roadpred.perception.network import build_network

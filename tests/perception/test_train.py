@@ -10,8 +10,8 @@ import pytest
 import torch
 import torch.nn.functional as F
 
+from roadpred.cli import evaluate as evaluate_cli
 from roadpred.cli import train as train_cli
-from roadpred.perception import evaluate as evaluate_cli
 from roadpred.perception.crops import batch_loss, crop_logits, cut_crop
 from roadpred.perception.data import DataError, RoadpredDataset
 from roadpred.perception.dense import dense_logits

@@ -1,0 +1,26 @@
+"""``roadpred budget``: the command line of :mod:`roadpred.bench.budget`."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from roadpred.bench.budget import write_budget
+from roadpred.errors import RoadpredError
+from roadpred.logs import add_verbosity_arguments, cli_logging
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="roadpred budget", description="Error budget of a bench run of "
+                                "bench/error_budget.toml: each source's share of each method's error.")
+    p.add_argument("run", type=Path, help="the bench run's output folder (holds results.json)")
+    add_verbosity_arguments(p)
+    args = p.parse_args(argv)
+    with cli_logging(args.log_level):
+        try:
+            write_budget(args.run)
+        except RoadpredError as exc:
+            sys.stderr.write(f"roadpred: error: {exc}\n")
+            return 2
+    return 0
