@@ -3,14 +3,13 @@
 Every key of every section with its type, unit, allowed range, default and the comment written above
 it in ``scene.py`` -- one source of truth, so the reference cannot drift from what the loader accepts
 (``tests/test_scene_doc.py`` fails when docs/scenes.md is stale; regenerate it with
-``.venv/bin/python -m roadpred.scene_doc > docs/scenes.md``).
+``.venv/bin/python -m roadpred.cli.scene_doc > docs/scenes.md``).
 """
 
 from __future__ import annotations
 
 import inspect
 import re
-import sys
 
 from annotated_types import Ge, Gt, Le, Lt
 
@@ -93,7 +92,7 @@ def _default(info) -> str:
 def scene_reference_markdown() -> str:
     """docs/scenes.md: one table per section."""
     lines = ["# Scene files: every key", "",
-             "Generated from `roadpred/scene.py` by `python -m roadpred.scene_doc` (a test keeps it current).",
+             "Generated from `roadpred/scene.py` by `python -m roadpred.cli.scene_doc` (a test keeps it current).",
              "A scene file is TOML with the sections below; every key but `[scene] name` and `seed` is optional",
              "and takes the default shown. Unknown keys, wrong types and values outside the range are refused",
              "with one line naming the file, the key, the value and what is allowed. Ranges are inclusive",
@@ -111,7 +110,3 @@ def scene_reference_markdown() -> str:
                          f"{notes.get(name, '').replace('|', '/')} |")
         lines.append("")
     return "\n".join(lines)
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.stdout.write(scene_reference_markdown())

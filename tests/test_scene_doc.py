@@ -9,7 +9,7 @@ from tests.conftest import ROOT
 
 def test_scene_reference_is_current() -> None:
     assert (ROOT / "docs" / "scenes.md").read_text() == scene_reference_markdown(), (
-        "docs/scenes.md is stale: .venv/bin/python -m roadpred.scene_doc > docs/scenes.md")
+        "docs/scenes.md is stale: .venv/bin/python -m roadpred.cli.scene_doc > docs/scenes.md")
 
 
 def test_every_section_and_key_is_documented() -> None:

@@ -62,7 +62,6 @@ def main(argv=None) -> int:
                                 resume=args.resume, retry_errors=args.retry_errors, gl=args.gl,
                                 cache=cache, device=args.device)
             if not args.no_report:
-
                 write_report(out)
         except RoadpredError as exc:
             sys.stderr.write(f"roadpred: error: {exc}" + "\n")
@@ -74,7 +73,3 @@ def main(argv=None) -> int:
                          f"{timings['tasks_failed']} failed, {timings['wall_s']:.1f} s; {ROWS}"
                          + ("" if args.no_report else ", report.md") + "\n")
         return 0
-
-
-if __name__ == "__main__":  # pragma: no cover
-    raise SystemExit(main())

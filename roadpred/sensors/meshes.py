@@ -48,7 +48,7 @@ Geometry (lateral offsets from the centreline, left positive, as in :mod:`roadpr
   station plus :data:`MARKING_LIFT_M` (above the coplanar verge and field: no z-fight); its alpha code
   is the offset from the junction's axis (lying snow keeps its wheel tracks clear too);
 - vehicles and VRUs: one low-poly mesh per agent inside its box (:mod:`roadpred.sensors.agent_meshes`),
-  built once and moved every frame (:func:`agent_box`: the old box, kept for comparisons).
+  built once and moved every frame.
 """
 
 from __future__ import annotations
@@ -250,13 +250,6 @@ def boxes(centre_bottom: np.ndarray, yaw_rad: np.ndarray, extents: np.ndarray,
             codes[:, f] = FACING_CODE if facing else azimuth_code(yaw_rad + np.arctan2(n[1], n[0]))
     colours = encode_attributes(np.repeat(albedo, 24), np.repeat(retro_mcd, 24), np.repeat(codes, 4, axis=1).ravel())
     return vertices, faces, colours
-
-
-def agent_box(length_m: float, width_m: float, height_m: float, albedo: float) -> trimesh.Trimesh:
-    """The box of one traffic agent in its own frame (x forward, bottom centre at the origin)."""
-    v, f, col = boxes(np.zeros((1, 3)), np.zeros(1), np.array([[length_m, width_m, height_m]]),
-                      np.array([albedo]), np.zeros(1), facing=True)
-    return trimesh.Trimesh(vertices=v, faces=f, vertex_colors=col, process=False)
 
 
 # ------------------------------------------------------------------------------------------ builder
