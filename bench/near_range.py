@@ -7,7 +7,7 @@ prints the mean |estimated ego-lane centre - true trajectory| [m] (the bench's
 :func:`~roadpred.bench.metrics.frame_errors`: the digital course where the estimate is invalid) per
 look-ahead bin ``[0, 2.5)``, ``[2.5, 5)``, ``[5, 7.5)``, ``[7.5, 10)``, ``[10, 15)``, ``[15, 20)``,
 ``[20, 30]`` m, plus the error at 0 m and 10 m and its mean over 0-5 m, once with the near-range carry
-(:class:`~roadpred.fusion.shaping.ShapingConfig` ``near_carry=True``, the default) and once without
+(:class:`~roadpred.perception.optical_map.ShapingConfig` ``near_carry=True``, the default) and once without
 (``before``: the shaping as it was, a Taylor extension of the border spline).
 
 The bench holds truth; the pipeline never sees it. Usage::
@@ -34,8 +34,8 @@ VARIANTS = ("labels", "cnn:topo-5-3-16")
 
 
 def _pipelines(variants, model_path: str, carry: bool) -> dict:
-    from roadpred.fusion.shaping import ShapingConfig
     from roadpred.perception.modelfile import load_model
+    from roadpred.perception.optical_map import ShapingConfig
     from roadpred.pipeline import PipelineConfig, RoadCoursePipeline, parse_variant
 
     model = None

@@ -21,11 +21,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from roadpred.fusion.shaping import X_GRID_M, OpticalMapper  # noqa: E402
+from roadpred.fusion.shaping import OpticalMapper  # noqa: E402
 from roadpred.fusion.tracking import BorderTracker  # noqa: E402
-from roadpred.localization.digital_map import RoadMeta  # noqa: E402
+from roadpred.perception.optical_map import X_GRID_M  # noqa: E402
 from roadpred.perception.segmentation import ground_borders  # noqa: E402
-from roadpred.sensors.calib import camera_from_json  # noqa: E402
+from roadpred.records.calib import camera_from_json  # noqa: E402
+from roadpred.records.streams import RoadMeta  # noqa: E402
 
 TRACKS = (("left", "left_border"), ("right", "right_border"), ("centre", "ego_lane_centre"))
 

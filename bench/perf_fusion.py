@@ -20,11 +20,13 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from roadpred.fusion.lane_fusion import digital_road_courses, fuse_optical_map  # noqa: E402
-from roadpred.fusion.shaping import X_GRID_M, OpticalMapper  # noqa: E402
+from roadpred.fusion.shaping import OpticalMapper  # noqa: E402
 from roadpred.fusion.tracking import BorderTracker  # noqa: E402
-from roadpred.localization.digital_map import DigitalMap, RoadMeta  # noqa: E402
+from roadpred.localization.digital_map import DigitalMap  # noqa: E402
+from roadpred.perception.optical_map import X_GRID_M  # noqa: E402
 from roadpred.perception.segmentation import VEHICLE, borders_to_ground, segment_road  # noqa: E402
-from roadpred.sensors.camera import CameraModel  # noqa: E402
+from roadpred.records.camera import CameraModel  # noqa: E402
+from roadpred.records.streams import RoadMeta  # noqa: E402
 from tests.perception.masks import circle_course, curved_road_map  # noqa: E402
 
 RADIUS_M = 300.0

@@ -33,12 +33,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from roadpred.fusion.shaping import X_GRID_M  # noqa: E402
-from roadpred.localization.digital_map import RoadMeta  # noqa: E402
 from roadpred.perception.lane_bev import ridge_candidates, ridge_response, warp_to_bev  # noqa: E402
 from roadpred.perception.lanes import LaneMarkingDetector  # noqa: E402
-from roadpred.sensors.calib import camera_from_json  # noqa: E402
-from roadpred.sensors.camera import CameraModel, camera_position_ego, camera_to_ego_rotation  # noqa: E402
+from roadpred.perception.optical_map import X_GRID_M  # noqa: E402
+from roadpred.records.calib import camera_from_json  # noqa: E402
+from roadpred.records.camera import CameraModel, camera_position_ego, camera_to_ego_rotation  # noqa: E402
+from roadpred.records.streams import RoadMeta  # noqa: E402
 
 PAINT_LINES = ("right_edge", "centre", "left_edge")
 

@@ -16,10 +16,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from roadpred.localization.digital_map import DigitalMap, RoadMeta  # noqa: E402
+from roadpred.localization.digital_map import DigitalMap  # noqa: E402
 from roadpred.localization.gridmap import RadarGridMap  # noqa: E402
 from roadpred.localization.matching import MapMatcher, grid_fit_score, padded_occupancy  # noqa: E402
 from roadpred.localization.matching_config import MatchingConfig  # noqa: E402
+from roadpred.records.streams import RoadMeta  # noqa: E402
 
 
 def main(argv=None) -> int:

@@ -40,9 +40,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import numpy as np  # noqa: E402
 from perf_world import matmul_gflops  # noqa: E402
 
+from roadpred.records.camera import CameraModel  # noqa: E402
 from roadpred.scene import load_scene  # noqa: E402
 from roadpred.sensors import gl  # noqa: E402
-from roadpred.sensors.camera import CameraModel  # noqa: E402
 
 GL_PASSES = ("label_pass", "attribute_pass", "shading")
 

@@ -39,7 +39,7 @@ sys.path.insert(0, str(ROOT))
 
 from roadpred.bench.sources import truth_from_dataset, with_reference_poses  # noqa: E402
 from roadpred.pipeline import STAGES, PipelineConfig, RoadCoursePipeline  # noqa: E402
-from roadpred.recording import frames_from_dataset, sequence_info_from_dataset  # noqa: E402
+from roadpred.records.recording import frames_from_dataset, sequence_info_from_dataset  # noqa: E402
 
 WARMUP = 5
 

@@ -22,8 +22,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a source tree
 
+from roadpred.records.camera import CameraModel  # noqa: E402
 from roadpred.sensors import gl  # noqa: E402
-from roadpred.sensors.camera import CameraModel  # noqa: E402
 
 
 def build_parser() -> argparse.ArgumentParser:

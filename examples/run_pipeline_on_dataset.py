@@ -1,8 +1,8 @@
 """The road-course pipeline on a recorded data set through the Python API.
 
 A data set in the layout of ``roadpred generate`` (``docs/dataset.md``: simulated, or converted from a
-real drive) is opened as a recording: the once-per-sequence :class:`~roadpred.recording.SequenceInfo`
-and the stream of :class:`~roadpred.recording.FrameInput` records (sensor readings and the NIR image;
+real drive) is opened as a recording: the once-per-sequence :class:`~roadpred.records.recording.SequenceInfo`
+and the stream of :class:`~roadpred.records.recording.FrameInput` records (sensor readings and the NIR image;
 never the truth). The pipeline yields one :class:`~roadpred.road_course.FrameEstimate` per frame: the
 ego-lane centre and the road borders at 0..100 m ahead, lateral offsets [m] in the ego frame (x
 forward, y left). Where the records carry the truth, this example prints the 0-30 m error beside it.

@@ -32,8 +32,8 @@ except PackageNotFoundError:  # running from a source tree without installation
 _LAZY = {
     "load_scene": "roadpred.scene",
     "generate": "roadpred.dataset.generate",
-    "sequence_info_from_dataset": "roadpred.recording",
-    "frames_from_dataset": "roadpred.recording",
+    "sequence_info_from_dataset": "roadpred.records.recording",
+    "frames_from_dataset": "roadpred.records.recording",
     "RoadpredDataset": "roadpred.perception.data",
     "RoadCoursePipeline": "roadpred.pipeline",
     "PipelineConfig": "roadpred.pipeline",
@@ -58,7 +58,7 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time the names load on f
     from roadpred.perception.data import RoadpredDataset
     from roadpred.perception.modelfile import load_model
     from roadpred.pipeline import PipelineConfig, RoadCoursePipeline
-    from roadpred.recording import frames_from_dataset, sequence_info_from_dataset
+    from roadpred.records.recording import frames_from_dataset, sequence_info_from_dataset
     from roadpred.resources import data_path, resolve_suite
     from roadpred.run import run_dataset
     from roadpred.scene import load_scene

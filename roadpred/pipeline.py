@@ -1,6 +1,6 @@
 """The road-course pipeline: one recorded sequence, frame by frame, from sensor records to the road course.
 
-Per camera frame (:meth:`RoadCoursePipeline.step`, a :class:`~roadpred.recording.FrameInput` in):
+Per camera frame (:meth:`RoadCoursePipeline.step`, a :class:`~roadpred.records.recording.FrameInput` in):
 
 1. **localization** (:class:`~roadpred.localization.streaming.StreamingLocalizer`): ego-motion EKF,
    radar grid map, digital map, particle-filter map matching; gives the matched pose, its spread and
@@ -72,21 +72,22 @@ from roadpred.fusion.lane_fusion import (
     digital_road_courses,
     fuse_optical_map,
 )
-from roadpred.fusion.shaping import OpticalMap, OpticalMapper, ShapingConfig
+from roadpred.fusion.shaping import OpticalMapper
 from roadpred.fusion.tracking import BorderTracker
-from roadpred.localization.digital_map import RoadMeta
 from roadpred.localization.localizer import LocalizationFrame, LocalizerConfig
 from roadpred.localization.streaming import StreamingLocalizer
 from roadpred.perception.device import check_device_spec
+from roadpred.perception.optical_map import OpticalMap, ShapingConfig
 from roadpred.perception.segmentation import borders_to_ground, segment_road
-from roadpred.recording import FrameInput, SequenceInfo
+from roadpred.records.camera import CameraModel
+from roadpred.records.recording import FrameInput, SequenceInfo
+from roadpred.records.streams import RoadMeta
 from roadpred.road_course import (
     TRACKS,
     FrameDiagnostics,
     FrameEstimate,
     course_estimate,
 )
-from roadpred.sensors.camera import CameraModel
 
 VARIANTS = ("none", "labels", "cnn", "lane_based")
 ALIASES = {"no_optical_map": "none"}

@@ -13,8 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from roadpred.fusion.lane_fusion import FusedCourse
-from roadpred.fusion.shaping import OpticalMap
 from roadpred.localization.localizer import LocalizationFrame
+from roadpred.perception.optical_map import OpticalMap
 
 SOURCES = ("none", "optical", "digital", "fused", "anchored")
 """Per-distance source codes of a course: 0 invalid, 1 optical map only, 2 digital map only, 3 both,

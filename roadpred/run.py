@@ -1,7 +1,7 @@
 """``roadpred run``: the road-course pipeline on a recorded data set (simulated or converted from a drive).
 
 The data set is a folder in the layout ``roadpred generate`` writes (``docs/dataset.md``, "The data set
-as an input format"), read with :mod:`roadpred.recording`, which never reads the ``truth`` entries.
+as an input format"), read with :mod:`roadpred.records.recording`, which never reads the ``truth`` entries.
 For every sequence of the folder (or the one named with ``--sequence``) it writes
 
 * ``OUT/courses.jsonl``: one JSON object per frame, in order: ``sequence``, ``frame`` (the record's
@@ -15,7 +15,7 @@ For every sequence of the folder (or the one named with ``--sequence``) it write
   failure rate), scored exactly as ``roadpred bench`` scores.
 
 The scoring reads the truth here, after the pipeline has produced each frame's course; the pipeline
-itself sees only :class:`~roadpred.recording.FrameInput` records.
+itself sees only :class:`~roadpred.records.recording.FrameInput` records.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ import numpy as np
 from roadpred.errors import RoadpredError, one_line
 from roadpred.io import write_bytes_atomic, write_json_atomic
 from roadpred.pipeline import PipelineConfig, RoadCoursePipeline, parse_variant
-from roadpred.recording import (
+from roadpred.records.recording import (
     RecordingError,
     dataset_sequences,
     frames_from_dataset,

@@ -123,6 +123,14 @@ def test_names_are_imported_from_the_module_that_defines_them() -> None:
     assert bad == []
 
 
+def test_imports_in_the_package_are_absolute() -> None:
+    # the cycle finder and the defined-where check read absolute imports only; a relative one would hide
+    # an edge from both (and from a reader looking for where a name comes from)
+    bad = [f"{p.relative_to(ROOT)}:{n.lineno}" for p in PACKAGE.rglob("*.py")
+           for n in ast.walk(ast.parse(p.read_text(encoding="utf-8"))) if isinstance(n, ast.ImportFrom) and n.level]
+    assert bad == []
+
+
 def test_no_re_export_facade_outside_init_files() -> None:
     bad = [f"{p.relative_to(ROOT)}:{i}" for p in PACKAGE.rglob("*.py") if p.name != "__init__.py"
            for i, line in enumerate(p.read_text(encoding="utf-8").splitlines(), 1) if "noqa: F401" in line]

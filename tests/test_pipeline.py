@@ -15,9 +15,9 @@ from roadpred.bench.sources import truth_from_dataset, with_reference_poses
 from roadpred.fusion.shaping import shape_borders
 from roadpred.localization.localizer import run_localization
 from roadpred.pipeline import PipelineConfig, RoadCoursePipeline, component_rngs, parse_variant
-from roadpred.recording import frames_from_dataset, sequence_info_from_dataset
+from roadpred.records.recording import frames_from_dataset, sequence_info_from_dataset
+from roadpred.records.streams import GnssTrace, OdometryTrace
 from roadpred.road_course import SOURCES
-from roadpred.sensors.records import GnssTrace, OdometryTrace
 from tests.conftest import ROOT
 
 FRAMES = 80  # 8 s of scene A at 640x480: ~15 s to generate here
@@ -297,7 +297,7 @@ def test_variant_names_and_bad_config():
 
 
 def test_pipeline_imports_no_truth():
-    code = ("import sys, roadpred.pipeline, roadpred.recording; "
+    code = ("import sys, roadpred.pipeline, roadpred.records.recording; "
             "print([m for m in sys.modules if m.startswith(('roadpred.world', 'roadpred.scene'))])")
     r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr

@@ -34,7 +34,7 @@ def colour_of(variant: str) -> tuple[int, int, int]:
 
 def ground_px(camera, x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
     """Pixels (N, 2) [px] of ego-frame ground points ``(x_m, y_m, 0)`` (N,) [m]; NaN behind the camera."""
-    from roadpred.sensors.camera import ego_to_pixel
+    from roadpred.records.camera import ego_to_pixel
 
     pts = np.stack([x_m, y_m, np.zeros_like(x_m)], axis=1)
     return ego_to_pixel(camera, pts).pixels
@@ -120,7 +120,7 @@ def ar_overlay(image: np.ndarray, overlay: dict, band_half_width_m: float = 0.9,
     """
     import cv2
 
-    from roadpred.sensors.camera import CameraModel
+    from roadpred.records.camera import CameraModel
 
     cam = CameraModel(**overlay["camera"])
     x = np.asarray(overlay["lookahead_m"], float)

@@ -1,9 +1,9 @@
 """Your own road-course method in the bench: ``python:package.module:Name`` in a suite's variants.
 
 The protocol (:class:`RoadCourseMethod`) is small: per sequence ``reset(info, lookahead_m)`` with the
-once-per-sequence data (:class:`~roadpred.recording.SequenceInfo`: camera model, map database, radar
+once-per-sequence data (:class:`~roadpred.records.recording.SequenceInfo`: camera model, map database, radar
 mounting, UTM origin, vehicle geometry) and the look-ahead distances (M,) [m] the bench scores at;
-per camera frame ``step(frame)`` with the sensor data (:class:`~roadpred.recording.FrameInput`:
+per camera frame ``step(frame)`` with the sensor data (:class:`~roadpred.records.recording.FrameInput`:
 time, odometry, GPS fixes, radar scans, and the NIR image when ``needs_images`` is true) returning a
 :class:`MethodCourse`: the ego-lane centre's lateral offset (M,) [m] in the ego frame (x forward,
 y left) with validity, and ``failed`` when the method had nothing to say this frame. The bench never
@@ -31,7 +31,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from roadpred.errors import ConfigError, RoadpredError, one_line
-from roadpred.recording import FrameInput, SequenceInfo
+from roadpred.records.recording import FrameInput, SequenceInfo
 
 SPEC = re.compile(r"^python:([A-Za-z_][\w]*(?:\.[A-Za-z_][\w]*)*):([A-Za-z_]\w*)$")
 

@@ -34,7 +34,7 @@ from roadpred.bench.sources import frames_from_suite, sequence_info_from_suite
 from roadpred.bench.suite import Suite, variant_base
 from roadpred.perception.metrics import N_CLASSES
 from roadpred.pipeline import STAGES, PipelineConfig, RoadCoursePipeline, parse_variant
-from roadpred.sensors.camera import CameraModel
+from roadpred.records.camera import CameraModel
 
 CameraTransform = Callable[[CameraModel], CameraModel]
 #: the hidden no-camera pipeline that gives python: methods their fallback when no_optical_map is not run
@@ -190,7 +190,7 @@ class Simulation:
         return nir, label
 
     def frames(self):
-        """The sequence's :class:`~roadpred.recording.FrameInput` records, in order."""
+        """The sequence's :class:`~roadpred.records.recording.FrameInput` records, in order."""
         return frames_from_suite(self.sensors, self.world, render=None if self.source is None else self._render,
                                  labels=self.labels, images=self.source is not None, limit=self.n)
 

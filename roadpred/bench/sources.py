@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from roadpred.errors import one_line
-from roadpred.recording import FrameInput, GpsFix, RecordingError, SequenceInfo, dataset_sequences
+from roadpred.records.recording import FrameInput, GpsFix, RecordingError, SequenceInfo, dataset_sequences
 from roadpred.sensors.suite import SensorSuite
 from roadpred.world.world import World
 

@@ -47,10 +47,9 @@ from roadpred.io import unwritable_reason, write_bytes_atomic, write_json_atomic
 from roadpred.parallel import TaskError, check_address, check_backend, report_progress, run_tasks
 from roadpred.progress import Progress
 from roadpred.provenance import code_fingerprint
+from roadpred.records.calib import camera_to_json
+from roadpred.records.checks import path_inside
 from roadpred.scene import SceneConfig, load_mix, load_scene
-from roadpred.sensors.calib import camera_to_json
-
-from .checks import path_inside
 
 log = logging.getLogger(__name__)
 
@@ -150,13 +149,12 @@ def _encode_png(image: np.ndarray) -> bytes:
 
 def render_frames(out: Path, scene_dict: dict, frames: list[tuple[int, int]], backend: str) -> int:
     """Render ``frames`` [(seq_frame, global frame)] of one sequence and write their files + progress records."""
+    from roadpred.dataset.frames import image_paths
     from roadpred.scene import scene_from_dict
     from roadpred.sensors.gl import make_offscreen_renderer
     from roadpred.sensors.nir import NirRenderer
     from roadpred.sensors.suite import actual_camera_of
     from roadpred.world.world import build_world
-
-    from .records import image_paths
 
     scene = scene_from_dict(scene_dict, source="manifest")
     world = build_world(scene)
@@ -302,10 +300,9 @@ class _Exported:
 
 
 def _export(sequences: list[Sequence]) -> _Exported:
+    from roadpred.dataset.frames import frame_record, image_paths, openlane_lanes
     from roadpred.sensors.suite import simulate_sensors
     from roadpred.world.world import build_world
-
-    from .records import frame_record, image_paths, openlane_lanes
 
     done = _Exported([], {}, [], "")
     for seq in sequences:
@@ -334,7 +331,7 @@ def _recover(out: Path, exported: _Exported) -> dict[str, str]:
     A line counts only if it is byte-identical to the line this code writes for that frame of this plan
     (so it is neither torn nor of another data set or code); its ``sha256`` entries then vouch for the
     files. A line of another drive or other code refuses the folder (it is not this data set)."""
-    from .records import image_paths
+    from roadpred.dataset.frames import image_paths
 
     by_frame: dict[int, tuple[bytes, dict]] = {}
     try:
@@ -401,7 +398,7 @@ def generate(source: Path, frames: int, out: Path, *, seed: int | None = None, w
 def _render_missing(out: Path, sequences: list[Sequence], known: dict[str, str], *, workers: int, backend: str,
                     parallel: str | None, address: str | None, progress: bool | None) -> None:
     """Render every frame whose three image files are not all verified."""
-    from .records import image_paths
+    from roadpred.dataset.frames import image_paths
 
     todo: list[tuple[dict, list[tuple[int, int]]]] = []
     for seq in sequences:
@@ -440,7 +437,7 @@ def _render_missing(out: Path, sequences: list[Sequence], known: dict[str, str],
 
 def _write_outputs(out: Path, header: dict, exported: _Exported, known: dict[str, str]) -> dict:
     """Write lanes, records, map and calibration (each atomically), then the manifest (last)."""
-    from .records import image_paths
+    from roadpred.dataset.frames import image_paths
 
     files: dict[str, str] = {}
     lines: list[bytes] = []

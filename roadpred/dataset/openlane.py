@@ -11,7 +11,7 @@ OpenLane (github.com/OpenDriveLab/OpenLane, ``data/README.md``, ``data/Coordinat
   ``attribute`` (1-4: left-left, left, right, right-right lane line; 0 otherwise), ``track_id``.
 
 A data set's ``lanes/`` files keep roadpred's camera convention (OpenCV axes, the camera frame of
-``calib.json``; :func:`roadpred.dataset.records.openlane_lanes`); this module only changes axes and adds
+``calib.json``; :func:`roadpred.dataset.frames.openlane_lanes`); this module only changes axes and adds
 the extrinsic of the camera as actually mounted (``frames.jsonl`` ``truth.camera``, the camera the
 images and the labels were made with). The evaluator moves ground truth to its *ground* frame
 (:func:`ground_from_ego`: x right, y forward, z up, origin on the vehicle's ground plane below the
@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from roadpred.errors import RoadpredError
-from roadpred.sensors.camera import CameraModel, camera_position_ego, camera_to_ego_rotation
+from roadpred.records.camera import CameraModel, camera_position_ego, camera_to_ego_rotation
 
 #: ``p_waymo = WAYMO_FROM_OPENCV @ p_opencv``: camera axes x right, y down, z forward -> x forward, y left, z up
 WAYMO_FROM_OPENCV = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
@@ -113,7 +113,7 @@ def prediction_record(model, camera: CameraModel, file_path: str, step_m: float 
 
 
 def _records(root: Path) -> list[dict]:
-    from roadpred.dataset.checks import frame_record
+    from roadpred.records.checks import frame_record
 
     source = root / "frames.jsonl"
     try:
@@ -125,7 +125,7 @@ def _records(root: Path) -> list[dict]:
 
 
 def _lanes_file(root: Path, rec: dict) -> dict | None:
-    from roadpred.dataset.checks import path_inside
+    from roadpred.records.checks import path_inside
 
     rel = (rec.get("files") or {}).get("lanes")
     if not isinstance(rel, str):
@@ -146,7 +146,7 @@ def export_lanes(data: Path | str, out: Path | str, *, predictions: bool = True)
     """Write the OpenLane tree of a data set (see the module docstring); returns counts."""
     from roadpred.bench.suite import check_out_dir
     from roadpred.io import write_bytes_atomic, write_json_atomic
-    from roadpred.recording import frames_from_dataset, sequence_info_from_dataset
+    from roadpred.records.recording import frames_from_dataset, sequence_info_from_dataset
 
     root = Path(data)
     if not root.is_dir():
@@ -183,8 +183,8 @@ def _file_path(rec: dict) -> str:
 def _predict(root, out, seq, records, info, frames_from_dataset, n_pred: int, n_detected: int) -> tuple[int, int]:
     """Run the lane baseline over one sequence and write its predictions (one detector per sequence)."""
     from roadpred.io import write_json_atomic
-    from roadpred.localization.digital_map import RoadMeta
     from roadpred.perception.lanes import LaneMarkingDetector
+    from roadpred.records.streams import RoadMeta
 
     meta = RoadMeta(lane_count=int(info.map_db.lane_count), lane_width_m=float(info.map_db.lane_width_m))
     detector = LaneMarkingDetector(info.camera, meta, rng=0)

@@ -47,8 +47,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from roadpred.fusion.shaping import BorderCourse, OpticalMap
 from roadpred.localization.digital_map import DigitalMap
+from roadpred.perception.optical_map import BorderCourse, OpticalMap
 
 SCHEMES = ("inverse_variance", "ramp")
 

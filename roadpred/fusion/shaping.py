@@ -5,19 +5,8 @@ The tracked border points of both borders, in the current ego frame, become road
 
 Scheme and conventions
 ----------------------
-* **Bins** (:func:`default_bin_edges`): longitudinal bins in the ego x [m], 2 m wide, widening to
-  ``0.04 * x`` beyond 50 m (3 m at 75 m, 4 m at 100 m) because the ground footprint of an image row
-  grows with ``x^2``. Points outside ``[edges[0], edges[-1])`` are ignored.
-* **Detrending**: a bin's points are detrended by Tukey's resistant line through ``(median x, median
-  y)`` with the slope between the medians of the lower-x and upper-x halves, so the border's own
-  slope across the bin does not count as spread (the line passes through a point *on* a border that
-  is monotonic in the bin, as medians commute with monotonic maps).
-* **Reliability** from the interquartile range ``iqr_m`` of the residuals: a bin is reliable when it
-  holds at least ``min_count`` points and ``iqr_m <= max_iqr_m + iqr_growth * x`` (defaults 3 points,
-  0.3 m + 0.01 m per metre: 0.8 m at 50 m, 1.3 m at 100 m).
-* **Shape point** of a bin: ``x = median x``, ``y = median y + median residual of the points inside
-  Tukey's fences`` (``[Q1 - 1.5 IQR, Q3 + 1.5 IQR]`` of the residuals), so outliers that leave the
-  bin reliable do not pull it either; the fenced residuals' IQR is the bin's spread.
+* **Bins, detrending, reliability and shape points**: :mod:`roadpred.perception.optical_map`
+  (:func:`~roadpred.perception.optical_map.bin_border_points`), shared with the lane baseline.
 * **Screening** across bins (:func:`screen_shape_points`): a bin can pass the IQR rule and still be
   wrong (a few points, most of them outliers on one side). Reliable shape points farther than
   ``screen_k * max(screen_sigma_m, sigma)`` (3 x 0.1 m) from a stiff least-squares cubic spline
@@ -77,7 +66,7 @@ Scheme and conventions
   other's extension by a mere 0.1 m nearer point put the ego-lane centre 0.05 m further off at 0 m
   than at 1 m). Without ``near_carry`` the fixed order above (the former shaping).
 * **Tracks** from the borders and the map's meta-information, for a track at centreline offset ``o``
-  [m] (left positive, :class:`~roadpred.localization.digital_map.RoadMeta`): the ego-lane centre
+  [m] (left positive, :class:`~roadpred.records.streams.RoadMeta`): the ego-lane centre
   (right-hand traffic, lane ``ego_lane_from_right``, default 0 = the rightmost lane) and the
   ``lane_count + 1`` lane borders. Two models (``ShapingConfig.track_model``):
 
@@ -102,217 +91,18 @@ Scheme and conventions
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import numpy as np
 from scipy.interpolate import LSQUnivariateSpline, UnivariateSpline
 
-from roadpred.localization.digital_map import RoadMeta
-
-X_GRID_M = np.arange(0.0, 101.0, 1.0)
-X_GRID_M.setflags(write=False)
-"""The default look-ahead distances of a road course [m] (read-only)."""
-
-
-def default_bin_edges(x_max_m: float = 100.0, base_m: float = 2.0, growth: float = 0.04) -> np.ndarray:
-    """Bin edges (B + 1,) [m] from 0 to ``x_max_m``: width ``max(base_m, growth * x)`` at the left edge."""
-    if not (np.isfinite(x_max_m) and x_max_m > 0.0 and base_m > 0.0 and growth >= 0.0):
-        raise ValueError(f"need x_max_m > 0, base_m > 0, growth >= 0, got {x_max_m}, {base_m}, {growth}")
-    edges = [0.0]
-    while edges[-1] < x_max_m - 1e-9:
-        edges.append(min(x_max_m, edges[-1] + max(base_m, growth * edges[-1])))
-    return np.asarray(edges)
-
-
-@dataclass(frozen=True)
-class ShapingConfig:
-    """Parameters of the border shaping (module docstring). Lengths in [m]."""
-
-    bin_edges_m: np.ndarray = field(default_factory=default_bin_edges)
-    min_count: int = 3
-    max_iqr_m: float = 0.3
-    iqr_growth: float = 0.01
-    sigma_floor_m: float = 0.02
-    max_gap_m: float = 12.0
-    near_extrapolation_m: float = 10.0
-    min_overlap_m: float = 10.0
-    sigma_angle_rad: float = 0.005
-    sigma_extrapolation: float = 0.03
-    width_sigma_m: float = 0.3
-    meta_width_sigma_m: float = 0.5
-    ego_lane_from_right: int = 0
-    screen_sigma_m: float = 0.1
-    screen_k: float = 3.0
-    screen_knot_spacing_m: float = 15.0
-    screen_iterations: int = 3
-    track_model: str = "shoulder"
-    near_carry: bool = True
-    near_window_m: float = 15.0
-    near_heading_sigma_rad: float = 0.035
-    near_curvature_sigma_1pm: float = 0.005
-
-    def __post_init__(self) -> None:
-        edges = np.asarray(self.bin_edges_m, dtype=float)
-        if edges.ndim != 1 or len(edges) < 2 or not np.isfinite(edges).all() or np.any(np.diff(edges) <= 0):
-            raise ValueError("bin_edges_m must be a finite, strictly increasing 1-D array of >= 2 edges [m]")
-        object.__setattr__(self, "bin_edges_m", edges)
-        if isinstance(self.min_count, bool) or not isinstance(self.min_count, int) or self.min_count < 1:
-            raise ValueError(f"min_count must be an integer >= 1, got {self.min_count!r}")
-        for name in ("max_iqr_m", "iqr_growth", "max_gap_m", "near_extrapolation_m", "min_overlap_m",
-                     "sigma_angle_rad", "sigma_extrapolation", "width_sigma_m", "meta_width_sigma_m",
-                     "screen_sigma_m", "screen_k"):
-            value = getattr(self, name)
-            if not np.isfinite(value) or value < 0.0:
-                raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
-        for name in ("near_window_m", "near_heading_sigma_rad", "near_curvature_sigma_1pm"):
-            value = getattr(self, name)
-            if not np.isfinite(value) or value <= 0.0:
-                raise ValueError(f"{name} must be finite and > 0, got {value!r}")
-        if not isinstance(self.near_carry, bool | np.bool_):
-            raise ValueError(f"near_carry must be true or false, got {self.near_carry!r}")
-        if self.track_model not in ("shoulder", "proportional"):
-            raise ValueError(f"track_model must be 'shoulder' or 'proportional', got {self.track_model!r}")
-        if not np.isfinite(self.screen_knot_spacing_m) or self.screen_knot_spacing_m <= 0.0:
-            raise ValueError(f"screen_knot_spacing_m must be finite and > 0, got {self.screen_knot_spacing_m!r}")
-        if isinstance(self.screen_iterations, bool) or not isinstance(self.screen_iterations, int) \
-                or self.screen_iterations < 0:
-            raise ValueError(f"screen_iterations must be an integer >= 0, got {self.screen_iterations!r}")
-        if not np.isfinite(self.sigma_floor_m) or self.sigma_floor_m <= 0.0:
-            raise ValueError(f"sigma_floor_m must be finite and > 0, got {self.sigma_floor_m!r}")
-
-
-@dataclass(frozen=True)
-class ShapePoints:
-    """Per-bin statistics of one border's points (B bins).
-
-    x_m, y_m : (B,) float [m] -- the shape points (NaN for an empty bin); x_lo_m, x_hi_m : (B,) float
-    [m] -- smallest and largest x in the bin; iqr_m : (B,) float [m] -- IQR of the detrended residuals
-    (decides reliability); inlier_iqr_m : (B,) float [m] -- the same within Tukey's fences (the
-    spread used for weights and variances); inlier_count, count : (B,) int; reliable : (B,) bool.
-    """
-
-    x_m: np.ndarray
-    y_m: np.ndarray
-    x_lo_m: np.ndarray
-    x_hi_m: np.ndarray
-    iqr_m: np.ndarray
-    inlier_iqr_m: np.ndarray
-    inlier_count: np.ndarray
-    count: np.ndarray
-    reliable: np.ndarray
-
-
-@dataclass(frozen=True)
-class BorderCourse:
-    """One curve on the grid: ``y_m`` (M,) [m] (NaN where invalid), ``valid`` (M,), ``var_m2`` (M,)."""
-
-    y_m: np.ndarray
-    valid: np.ndarray
-    var_m2: np.ndarray
-
-
-@dataclass(frozen=True)
-class OpticalMap:
-    """The optical map of one frame: road courses ``y(x)`` in the ego frame at ``x_m``.
-
-    Attributes
-    ----------
-    x_m : (M,) float [m]
-        Look-ahead distances.
-    left, right, centre : BorderCourse
-        Left border, right border and ego-lane centre: ``y_m`` (M,) [m], ``valid`` (M,) bool,
-        ``var_m2`` (M,) [m^2].
-    left_from_other, right_from_other : (M,) bool
-        Where that border was extrapolated from the other border.
-    lane_borders_m : (K + 1, M) float [m]
-        Lane borders from the rightmost (row 0) to the leftmost (row K) lane edge, K lanes (with the
-        ``"proportional"`` track model these are the road borders); NaN where either border is
-        invalid.
-    road_width_m : float [m]
-        Width used for extrapolation; ``road_width_source`` says where it came from:
-        ``"measured"``, ``"given"`` or ``"meta"``.
-    measured_width_m : float [m]
-        This frame's own width measurement; NaN without enough overlap.
-    left_shape, right_shape : ShapePoints
-        The bins, for plotting and diagnostics.
-    """
-
-    x_m: np.ndarray
-    left: BorderCourse
-    right: BorderCourse
-    centre: BorderCourse
-    left_from_other: np.ndarray
-    right_from_other: np.ndarray
-    lane_borders_m: np.ndarray
-    road_width_m: float
-    road_width_source: str
-    measured_width_m: float
-    left_shape: ShapePoints
-    right_shape: ShapePoints
-
-    @property
-    def any_valid(self) -> bool:
-        """True when the ego-lane centre is valid somewhere."""
-        return bool(self.centre.valid.any())
-
-
-def _grouped_quantiles(groups: np.ndarray, values: np.ndarray, qs, n_groups: int) -> np.ndarray:
-    """Quantiles (len(qs), n_groups) of ``values`` per integer group (linear interpolation; NaN if empty)."""
-    order = np.lexsort((values, groups))
-    v = values[order]
-    counts = np.bincount(groups, minlength=n_groups)
-    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    out = np.full((len(qs), n_groups), np.nan)
-    has = counts > 0
-    for i, q in enumerate(qs):
-        pos = starts[has] + q * (counts[has] - 1)
-        lo = np.floor(pos).astype(int)
-        hi = np.minimum(lo + 1, starts[has] + counts[has] - 1)
-        frac = pos - lo
-        out[i, has] = v[lo] * (1.0 - frac) + v[hi] * frac
-    return out
-
-
-def bin_border_points(points: np.ndarray, config: ShapingConfig | None = None) -> ShapePoints:
-    """Bin one border's points (N, 2) ``(x, y)`` [m] (ego frame) into shape points (module docstring)."""
-    cfg = config or ShapingConfig()
-    pts = np.asarray(points, dtype=float)
-    if pts.ndim != 2 or pts.shape[1] != 2:
-        raise ValueError(f"points must have shape (N, 2) (x, y) [m], got shape {pts.shape}")
-    pts = pts[np.isfinite(pts).all(axis=1)]
-    edges = cfg.bin_edges_m
-    n_bins = len(edges) - 1
-    b = np.searchsorted(edges, pts[:, 0], side="right") - 1
-    inside = (b >= 0) & (b < n_bins)
-    pts, b = pts[inside], b[inside]
-    x, y = pts[:, 0], pts[:, 1]
-    count = np.bincount(b, minlength=n_bins)
-    mx = _grouped_quantiles(b, x, (0.5,), n_bins)[0]
-    my = _grouped_quantiles(b, y, (0.5,), n_bins)[0]
-    # Resistant-line slope: medians of the lower-x and upper-x halves of each bin.
-    order = np.lexsort((x, b))
-    starts = np.concatenate([[0], np.cumsum(count)[:-1]])
-    rank = np.empty(len(b), dtype=int)
-    rank[order] = np.arange(len(b)) - starts[b[order]]
-    half = (2 * rank >= count[b]).astype(int)
-    g = 2 * b + half
-    hx = _grouped_quantiles(g, x, (0.5,), 2 * n_bins)[0].reshape(n_bins, 2)
-    hy = _grouped_quantiles(g, y, (0.5,), 2 * n_bins)[0].reshape(n_bins, 2)
-    dx = hx[:, 1] - hx[:, 0]
-    ok = np.isfinite(dx) & (dx > 1e-9)
-    slope = np.zeros(n_bins)
-    slope[ok] = (hy[ok, 1] - hy[ok, 0]) / dx[ok]
-    resid = y - (my[b] + slope[b] * (x - mx[b]))
-    q1, q3 = _grouped_quantiles(b, resid, (0.25, 0.75), n_bins)
-    iqr = q3 - q1
-    limit = cfg.max_iqr_m + cfg.iqr_growth * np.nan_to_num(mx)
-    reliable = (count >= cfg.min_count) & np.isfinite(iqr) & (iqr <= limit)
-    # Value and spread from the points inside Tukey's fences (1.5 IQR beyond the quartiles).
-    inlier = (resid >= q1[b] - 1.5 * iqr[b]) & (resid <= q3[b] + 1.5 * iqr[b])
-    r1, r2, r3 = _grouped_quantiles(b[inlier], resid[inlier], (0.25, 0.5, 0.75), n_bins)
-    inlier_count = np.bincount(b[inlier], minlength=n_bins)
-    x_lo, x_hi = _grouped_quantiles(b, x, (0.0, 1.0), n_bins)
-    return ShapePoints(mx, my + r2, x_lo, x_hi, iqr, r3 - r1, inlier_count, count, reliable)
+from roadpred.perception.optical_map import (
+    X_GRID_M,
+    BorderCourse,
+    OpticalMap,
+    ShapePoints,
+    ShapingConfig,
+    bin_border_points,
+)
+from roadpred.records.streams import RoadMeta
 
 
 def screen_shape_points(xs: np.ndarray, ys: np.ndarray, sigma: np.ndarray, cfg: ShapingConfig) -> np.ndarray:

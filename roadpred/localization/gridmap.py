@@ -46,7 +46,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from roadpred.sensors.records import RadarMount, RadarScan
+from roadpred.records.streams import RadarMount, RadarScan
 
 
 @dataclass(frozen=True)

@@ -36,12 +36,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from roadpred.geo import utm_to_local
-from roadpred.localization.digital_map import DigitalMap, MapSideRoad, RoadMeta, select_window
+from roadpred.localization.digital_map import DigitalMap, MapSideRoad, select_window
 from roadpred.localization.ekf import EgoMotionEKF, EgoMotionNoise, relative_pose, wheel_speed_measurement
 from roadpred.localization.gridmap import GridConfig, RadarGridMap
 from roadpred.localization.matching import MapMatcher
 from roadpred.localization.matching_config import MatchingConfig
-from roadpred.sensors.records import GnssTrace, MapDatabase, OdometryTrace, RadarMount, RadarScan
+from roadpred.records.streams import GnssTrace, MapDatabase, OdometryTrace, RadarMount, RadarScan, RoadMeta
 
 DEFAULT_LOOKAHEAD_M = np.arange(0.0, 101.0, 1.0)
 FAULTS = ("no_radar", "no_gps", "rejected_reading", "not_initialized")

@@ -6,7 +6,7 @@ State of one particle: the ego pose *relative to the digital map* (a road-aligne
 * ``d_m``: lateral offset of the ego from the centreline, left positive [m];
 * ``psi_rad``: heading error, ego heading minus the road heading at ``s_m`` [rad].
 
-The ego drives in the map's shape-point order (increasing ``s``, :class:`roadpred.sensors.records.MapDatabase`).
+The ego drives in the map's shape-point order (increasing ``s``, :class:`roadpred.records.streams.MapDatabase`).
 
 Cycle (:class:`MapMatcher`)
 ---------------------------

@@ -20,7 +20,7 @@ import numpy as np
 
 from roadpred.geo import utm_to_local
 from roadpred.localization.localizer import LocalizationFrame, Localizer, LocalizerConfig
-from roadpred.sensors.records import GnssTrace, MapDatabase, OdometryTrace, RadarMount, RadarScan
+from roadpred.records.streams import GnssTrace, MapDatabase, OdometryTrace, RadarMount, RadarScan
 
 
 class _Rows:
@@ -121,7 +121,7 @@ class StreamingLocalizer:
         """Append one frame's readings and run the chain to camera time ``t_s`` [s].
 
         ``odometry`` holds the readings since the previous frame, ``gps`` the GPS fixes
-        (:class:`~roadpred.recording.GpsFix`-like: ``t_s``, ``easting_m``, ``northing_m``, ``valid``,
+        (:class:`~roadpred.records.recording.GpsFix`-like: ``t_s``, ``easting_m``, ``northing_m``, ``valid``,
         ``sigma_m``), ``radar`` the scans since the previous frame.
         """
         self._append_odometry(odometry)

@@ -49,7 +49,9 @@ import torch
 import torch.nn.functional as F
 from torch.utils.data import Dataset
 
-from roadpred.dataset.checks import (
+from roadpred.errors import RoadpredError
+from roadpred.perception.metrics import IGNORE_LABEL, N_CLASSES
+from roadpred.records.checks import (
     Checksums,
     DatasetFileError,
     decode_image,
@@ -57,8 +59,6 @@ from roadpred.dataset.checks import (
     image_size,
     path_inside,
 )
-from roadpred.errors import RoadpredError
-from roadpred.perception.metrics import IGNORE_LABEL, N_CLASSES
 
 EVALUATION_SEEDS: frozenset[int] = frozenset(range(1001, 1006))
 """Seeds of the evaluation sequences A-E (``scenes/A_regular.toml`` .. ``E_bad_markings.toml``)."""

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from roadpred.sensors.camera import CameraModel
+from roadpred.records.camera import CameraModel
 
 if TYPE_CHECKING:  # only the config's type is needed here
     from roadpred.perception.lane_config import LaneConfig

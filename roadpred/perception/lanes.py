@@ -1,7 +1,7 @@
 """The lane-marking baseline of Table II ("lane-based", after Risack et al. 1998, in spirit).
 
 From one NIR image to the ego lane's two painted markings in the ground plane, and from them to an
-:class:`~roadpred.fusion.shaping.OpticalMap` -- or to a *failure* for the frame (no optical map: the
+:class:`~roadpred.perception.optical_map.OpticalMap` -- or to a *failure* for the frame (no optical map: the
 fusion then falls back to the digital map). The detector sees the image, the camera model and the
 map's meta-information only.
 
@@ -97,7 +97,7 @@ Method
    ``J C J^T + sigma_floor_m^2 + (sigma_angle_rad x)^2`` with ``C`` the fit's least-squares
    covariance (``sigma_angle_rad`` = 5 mrad as in the shaping), the borders adding their lane-width
    multiples of ``var(W)``. ``left_shape`` / ``right_shape`` hold the bins of the two markings'
-   inlier points (:func:`~roadpred.fusion.shaping.bin_border_points`), ``road_width_source`` is
+   inlier points (:func:`~roadpred.perception.optical_map.bin_border_points`), ``road_width_source`` is
    ``"measured"`` (lane count x measured lane width + 2 shoulders).
 """
 
@@ -107,14 +107,6 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from roadpred.fusion.shaping import (
-    X_GRID_M,
-    BorderCourse,
-    OpticalMap,
-    ShapePoints,
-    bin_border_points,
-)
-from roadpred.localization.digital_map import RoadMeta
 from roadpred.perception.lane_bev import (
     BevGrid,
     Candidates,
@@ -135,7 +127,9 @@ from roadpred.perception.lane_fit import (
     near_run,
     ransac_lines,
 )
-from roadpred.sensors.camera import CameraModel
+from roadpred.perception.optical_map import X_GRID_M, BorderCourse, OpticalMap, ShapePoints, bin_border_points
+from roadpred.records.camera import CameraModel
+from roadpred.records.streams import RoadMeta
 
 
 def pick_ego_pair(lines: list[Line], meta: RoadMeta, config: LaneConfig) -> tuple[Line, Line] | None:

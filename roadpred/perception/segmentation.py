@@ -42,7 +42,7 @@ Steps and conventions
    so the point is shifted half a pixel outwards: ``(u - 0.5, v)`` on the left, ``(u + 0.5, v)`` on the
    right. With a mask filled at pixel centres this is unbiased, with a uniform +-0.5 px error.
 
-Pixels follow :mod:`roadpred.sensors.camera`: ``(u, v)`` [px], u right, v down, the centre of the
+Pixels follow :mod:`roadpred.records.camera`: ``(u, v)`` [px], u right, v down, the centre of the
 top-left pixel at ``(0, 0)``. Images are indexed ``[v, u]``.
 """
 
@@ -53,7 +53,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from roadpred.sensors.camera import CameraModel
+from roadpred.records.camera import CameraModel
 
 BACKGROUND, ROAD, VEHICLE, SKY, VRU, INFRASTRUCTURE = 0, 1, 2, 3, 4, 5
 """Class ids of the class membership map."""

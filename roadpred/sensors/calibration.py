@@ -20,8 +20,8 @@ from dataclasses import asdict, dataclass, fields, replace
 
 import numpy as np
 
+from roadpred.records.camera import CameraModel
 from roadpred.scene import CalibrationConfig
-from roadpred.sensors.camera import CameraModel
 
 
 @dataclass(frozen=True)

@@ -18,8 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from roadpred.geo import local_to_utm
+from roadpred.records.streams import GnssTrace
 from roadpred.scene import GnssConfig, MapConfig, TimingConfig
-from roadpred.sensors.records import GnssTrace
 from roadpred.sensors.timing import sensor_stamps
 from roadpred.sensors.truth import ego_at, sample_times
 from roadpred.world.world import World

@@ -33,8 +33,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from roadpred.geo import UTM_ZONE, local_to_utm
+from roadpred.records.streams import MapDatabase, SideRoadStub
 from roadpred.scene import MapConfig
-from roadpred.sensors.records import MapDatabase, SideRoadStub
 from roadpred.world.junctions import Junctions
 from roadpred.world.road import Road
 

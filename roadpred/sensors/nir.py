@@ -69,6 +69,11 @@ import numpy as np
 from scipy.spatial import cKDTree
 from scipy.special import ndtr
 
+from roadpred.records.camera import (
+    CameraModel,
+    EgoPose,
+    as_ego_pose,
+)
 from roadpred.sensors import agent_meshes as am
 from roadpred.sensors import meshes as mm
 from roadpred.sensors import nir_camera as nc
@@ -76,11 +81,6 @@ from roadpred.sensors import nir_gl, nir_gl_uniforms, nir_numpy
 from roadpred.sensors import nir_lights as nl
 from roadpred.sensors import nir_optics as nopt
 from roadpred.sensors import nir_weather as nw
-from roadpred.sensors.camera import (
-    CameraModel,
-    EgoPose,
-    as_ego_pose,
-)
 from roadpred.sensors.nir_look import (
     NirLook,
     frame_rng,

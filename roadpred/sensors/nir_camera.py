@@ -54,7 +54,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from roadpred.sensors.camera import CameraModel
+from roadpred.records.camera import CameraModel
 
 #: exposure time [s] and analogue gain at which ``NirLook.exposure_cd`` is the full-scale luminance
 REFERENCE_EXPOSURE_S = 0.020
@@ -285,7 +285,7 @@ def camera_twist(world, camera: CameraModel, t_s: float, half_s: float = TWIST_H
 
 def straight_twist(camera: CameraModel, speed_mps: float) -> Twist:
     """The twist of a camera driving straight ahead at ``speed_mps`` [m/s] (an interactive ego: no yaw rate known)."""
-    from roadpred.sensors.camera import camera_to_ego_rotation
+    from roadpred.records.camera import camera_to_ego_rotation
 
     v = camera_to_ego_rotation(camera).T @ np.array([float(speed_mps), 0.0, 0.0])
     return Twist(v_mps=v, w_radps=np.zeros(3))

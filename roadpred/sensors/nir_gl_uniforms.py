@@ -17,7 +17,7 @@ from roadpred.sensors.nir_gl import COARSE_TILE_CELL_M, TEXTURE_FADE_M
 def pixel_ray_basis(camera) -> np.ndarray:
     """(3, 3) columns ``ray_0, ray_u, ray_v`` with the ego-axes ray of pixel (column, row) at unit camera
     depth ``ray_0 + column * ray_u + row * ray_v`` (as :func:`nir_photometry.shade_geometry`)."""
-    from roadpred.sensors.camera import camera_to_ego_rotation
+    from roadpred.records.camera import camera_to_ego_rotation
 
     r = camera_to_ego_rotation(camera)
     ray_u, ray_v = r[:, 0] / camera.fx, r[:, 1] / camera.fy
@@ -83,7 +83,7 @@ def particle_uniforms(kind, t_s: float, pose, camera, ego_speed_mps: float, beam
     ``camera`` : CameraModel, ``lamps_ego`` (L, 3) [m] with L <= 4), and the label pass's clipping planes
     [m]. The box position is reduced to small numbers here in float64 (:func:`nir_weather.particle_box_offset`).
     """
-    from roadpred.sensors import camera as cm
+    from roadpred.records import camera as cm
     from roadpred.sensors import nir_weather as nw
 
     centre = nw.particle_box_centre(kind, pose, camera)

@@ -144,8 +144,8 @@ def add_vehicle_lamps(radiance: np.ndarray, depth: np.ndarray, label: np.ndarray
     sigma_per_m : float             fog extinction [1/m]; wetness : float 0..1
     psfs : (glare PSF, mirror PSF)  patches of :meth:`Psf.patch`
     """
+    from roadpred.records.camera import camera_position_ego, ego_to_world_matrix
     from roadpred.sensors import meshes as mm
-    from roadpred.sensors.camera import camera_position_ego, ego_to_world_matrix
 
     kind, poses, length_m, width_m = agents
     glare_psf, mirror_psf = psfs

@@ -11,10 +11,10 @@ import math
 
 import numpy as np
 
+from roadpred.records.camera import EgoPose
 from roadpred.sensors import meshes as mm
 from roadpred.sensors import nir_photometry as ph
 from roadpred.sensors import nir_weather as nw
-from roadpred.sensors.camera import EgoPose
 from roadpred.sensors.nir_gl import COARSE_TILE_CELL_M, TEXTURE_FADE_M
 
 

@@ -12,7 +12,7 @@ from typing import Protocol
 
 import numpy as np
 
-from roadpred.sensors.camera import CameraModel, camera_to_ego_rotation
+from roadpred.records.camera import CameraModel, camera_to_ego_rotation
 
 
 class SensorLook(Protocol):

@@ -57,7 +57,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from roadpred.sensors.camera import camera_position_ego, world_to_ego
+from roadpred.records.camera import camera_position_ego, world_to_ego
 
 #: width of the soft edge of lying snow in units of the uniform snow field
 SNOW_EDGE_SOFT = 0.08

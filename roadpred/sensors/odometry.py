@@ -21,8 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from roadpred.records.streams import OdometryTrace
 from roadpred.scene import OdometryConfig, TimingConfig
-from roadpred.sensors.records import OdometryTrace
 from roadpred.sensors.timing import sensor_stamps
 from roadpred.sensors.truth import ego_at, sample_times
 from roadpred.world.world import World

@@ -12,18 +12,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from roadpred.records.camera import CameraModel
+from roadpred.records.streams import GnssTrace, MapDatabase, OdometryTrace, RadarScan
 from roadpred.rng import component_seeds
 from roadpred.sensors.calibration import (
     CalibrationErrors,
     apply_calibration_errors,
     sample_calibration_errors,
 )
-from roadpred.sensors.camera import CameraModel
 from roadpred.sensors.gnss import GnssErrors, simulate_gnss
 from roadpred.sensors.mapdb import MapErrors, build_map_database
 from roadpred.sensors.odometry import OdometryErrors, simulate_odometry
 from roadpred.sensors.radar import RadarModel
-from roadpred.sensors.records import GnssTrace, MapDatabase, OdometryTrace, RadarScan
 from roadpred.sensors.timing import TimingErrors, sensor_stamps
 from roadpred.world.world import World
 

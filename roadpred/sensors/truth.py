@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from roadpred.sensors.camera import EgoPose
+from roadpred.records.camera import EgoPose
 from roadpred.world.world import World
 
 

@@ -13,7 +13,7 @@ from roadpred.bench.ar import (
     colour_of,
     ground_px,
 )
-from roadpred.sensors.camera import CameraModel
+from roadpred.records.camera import CameraModel
 
 CAM = CameraModel(width_px=320, height_px=240, fx=300.0, fy=300.0, cx=160.0, cy=120.0)
 

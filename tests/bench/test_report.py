@@ -11,7 +11,7 @@ from roadpred.bench.ar import ar_overlay
 from roadpred.bench.report import ordered, table_ii, write_report
 from roadpred.bench.sequence import camera_dict as _camera_dict
 from roadpred.errors import RoadpredError
-from roadpred.sensors.camera import CameraModel
+from roadpred.records.camera import CameraModel
 
 
 def _summary(err: float, fail: float = 0.0) -> dict:

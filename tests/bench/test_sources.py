@@ -7,7 +7,7 @@ import json
 import pytest
 
 from roadpred.bench.sources import truth_from_dataset
-from roadpred.recording import RecordingError, dataset_sequences
+from roadpred.records.recording import RecordingError, dataset_sequences
 
 GOOD = {"sequence": 0, "frame": 0,
         "truth": {"pose": {"x_m": 1.0, "y_m": 2.0, "heading_rad": 0.1},

@@ -17,8 +17,8 @@ import pytest
 
 from roadpred.cli import main as roadpred_main
 from roadpred.dataset.openlane import ground_from_ego, gt_in_ego, gt_record
+from roadpred.records.camera import CameraModel, ego_to_world_matrix
 from roadpred.scene import load_scene
-from roadpred.sensors.camera import CameraModel, ego_to_world_matrix
 from roadpred.world.world import build_world
 from tests.conftest import ROOT, SMALL_CAMERA_SCENE
 

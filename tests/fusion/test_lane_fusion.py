@@ -16,9 +16,11 @@ from roadpred.fusion.lane_fusion import (
     inverse_variance_weights,
     ramp_weights,
 )
-from roadpred.fusion.shaping import X_GRID_M, shape_borders
+from roadpred.fusion.shaping import shape_borders
 from roadpred.fusion.tracking import map_to_ego
-from roadpred.localization.digital_map import DigitalMap, RoadMeta
+from roadpred.localization.digital_map import DigitalMap
+from roadpred.perception.optical_map import X_GRID_M
+from roadpred.records.streams import RoadMeta
 
 META = RoadMeta(lane_count=2, lane_width_m=3.5)
 M = len(X_GRID_M)

@@ -11,9 +11,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from roadpred.fusion.shaping import ShapingConfig, near_border_model, shape_borders
+from roadpred.fusion.shaping import near_border_model, shape_borders
 from roadpred.fusion.tracking import BorderTracker
-from roadpred.localization.digital_map import RoadMeta
+from roadpred.perception.optical_map import ShapingConfig
+from roadpred.records.streams import RoadMeta
 
 META = RoadMeta(lane_count=2, lane_width_m=3.25)
 RADIUS_M, SPEED_MPS, DT_S, NOISE_M = 200.0, 25.0, 0.1, 0.03

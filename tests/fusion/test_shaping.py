@@ -5,19 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from roadpred.fusion.shaping import (
-    X_GRID_M,
-    OpticalMapper,
-    ShapingConfig,
-    bin_border_points,
-    default_bin_edges,
-    parallel_curve,
-    shape_borders,
-)
+from roadpred.fusion.shaping import OpticalMapper, parallel_curve, shape_borders
 from roadpred.fusion.tracking import BorderTracker
-from roadpred.localization.digital_map import RoadMeta
+from roadpred.perception.optical_map import X_GRID_M, ShapingConfig, bin_border_points, default_bin_edges
 from roadpred.perception.segmentation import ground_borders
-from roadpred.sensors.camera import CameraModel
+from roadpred.records.camera import CameraModel
+from roadpred.records.streams import RoadMeta
 from tests.perception.masks import circle_course, curved_road_map, straight_road_map
 
 RADIUS_M = 300.0

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from roadpred.localization import gridmap as gm
-from roadpred.sensors.records import RadarMount, RadarScan
+from roadpred.records.streams import RadarMount, RadarScan
 
 MOUNT = RadarMount(x_m=3.7, y_m=0.0, z_m=0.5, max_range_m=150.0, half_fov_rad=np.deg2rad(45.0))
 

@@ -5,11 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from roadpred.localization.digital_map import DigitalMap, MapSideRoad, RoadMeta
+from roadpred.localization.digital_map import DigitalMap, MapSideRoad
 from roadpred.localization.gridmap import RadarGridMap, cell_indices
 from roadpred.localization.junction_match import JunctionDetection, apply_junction_fix
 from roadpred.localization.matching import MapMatcher
 from roadpred.localization.matching_config import MatchingConfig
+from roadpred.records.streams import RoadMeta
 
 NODE_X_M = 300.0
 

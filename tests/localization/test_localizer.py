@@ -11,8 +11,9 @@ from scipy.stats import chi2
 
 from roadpred.geo import utm_to_local
 from roadpred.localization import ekf
-from roadpred.localization.digital_map import DigitalMap, RoadMeta
+from roadpred.localization.digital_map import DigitalMap
 from roadpred.localization.localizer import FAULTS, Localizer, LocalizerConfig, run_localization
+from roadpred.records.streams import RoadMeta
 from roadpred.sensors.odometry import wheel_speeds_from_motion
 
 # ----------------------------------------------------------------------------------- EKF consistency

@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 
 from roadpred.localization import matching as mm
-from roadpred.localization.digital_map import DigitalMap, RoadMeta
+from roadpred.localization.digital_map import DigitalMap
 from roadpred.localization.ekf import relative_pose
 from roadpred.localization.gridmap import GridConfig, RadarGridMap, accumulate_hits
+from roadpred.records.streams import RoadMeta
 
 META = RoadMeta(lane_count=2, lane_width_m=3.25)
 LANE_D = META.lane_centre_offset_m(0)

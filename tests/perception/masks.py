@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from roadpred.sensors.camera import CameraModel
+from roadpred.records.camera import CameraModel
 
 
 def circle_course(x_m: np.ndarray, radius_m: float, offset_m: float) -> np.ndarray:

@@ -16,19 +16,19 @@ import pytest
 
 from roadpred.cli import main as roadpred_main
 from roadpred.fusion.lane_fusion import fuse_optical_map
-from roadpred.fusion.shaping import X_GRID_M, OpticalMap
-from roadpred.localization.digital_map import RoadMeta
 from roadpred.perception.lane_bev import bev_grid, check_image
 from roadpred.perception.lane_config import LaneConfig
 from roadpred.perception.lane_fit import correct_tilt, ransac_lines
 from roadpred.perception.lanes import LaneMarkingDetector, LaneResult
-from roadpred.sensors.calib import camera_from_json
-from roadpred.sensors.camera import (
+from roadpred.perception.optical_map import X_GRID_M, OpticalMap
+from roadpred.records.calib import camera_from_json
+from roadpred.records.camera import (
     CameraModel,
     camera_position_ego,
     camera_to_ego_rotation,
     pixel_rays_ego,
 )
+from roadpred.records.streams import RoadMeta
 
 SCENES = Path(__file__).resolve().parents[2] / "scenes"
 CAMERA = CameraModel.from_hfov(48.0, 640, 480)

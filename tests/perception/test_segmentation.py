@@ -17,7 +17,7 @@ from roadpred.perception.segmentation import (
     ground_borders,
     segment_road,
 )
-from roadpred.sensors.camera import CameraModel
+from roadpred.records.camera import CameraModel
 from tests.perception.masks import curved_road_map, straight_road_map
 
 LEFT_M, RIGHT_M = 5.25, -1.75

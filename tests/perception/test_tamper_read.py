@@ -16,7 +16,7 @@ from roadpred.cli import train as train_cli
 from roadpred.perception.data import DataError, RoadpredDataset
 from roadpred.perception.modelfile import ModelError, load_model, save_model
 from roadpred.perception.network import build_network
-from roadpred.recording import RecordingError, frames_from_dataset
+from roadpred.records.recording import RecordingError, frames_from_dataset
 
 from .tamper import copy, records, resign, write_png, write_records
 

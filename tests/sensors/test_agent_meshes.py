@@ -21,10 +21,10 @@ import trimesh
 from scipy import ndimage
 from scipy.spatial import ConvexHull
 
+from roadpred.records.camera import CameraModel, EgoPose
 from roadpred.sensors import agent_meshes as am
 from roadpred.sensors import meshes as mm
 from roadpred.sensors import nir_lights as nl
-from roadpred.sensors.camera import CameraModel, EgoPose
 from roadpred.sensors.materials import ALBEDO_RANGES, Materials
 from roadpred.world.traffic import AGENT_KINDS
 from roadpred.world.world import build_world
@@ -205,7 +205,7 @@ CHILD = textwrap.dedent(
     import numpy as np
     from roadpred.sensors import gl
     gl.use_backend("egl")
-    from roadpred.sensors.camera import CameraModel
+    from roadpred.records.camera import CameraModel
     from roadpred.sensors.nir import NirRenderer
     from roadpred.world.world import build_world
     from tests.conftest import make_scene

@@ -21,9 +21,9 @@ import numpy as np
 import pytest
 
 from roadpred.bench.sources import sequence_info_from_suite
-from roadpred.recording import sequence_info_from_dataset
+from roadpred.records.calib import camera_to_dict
+from roadpred.records.recording import sequence_info_from_dataset
 from roadpred.scene import CalibrationConfig, scene_from_dict
-from roadpred.sensors.calib import camera_to_dict
 from roadpred.sensors.calibration import CalibrationErrors, apply_calibration_errors, extrinsics_dict
 from roadpred.sensors.suite import actual_camera_of, calibration_errors_of, camera_of, simulate_sensors
 from roadpred.world.world import build_world

@@ -1,4 +1,4 @@
-"""Tests for roadpred.sensors.camera: known values, round trips, the OpenGL pose, calib.json, bad input."""
+"""Tests for roadpred.records.camera: known values, round trips, the OpenGL pose, calib.json, bad input."""
 
 from __future__ import annotations
 
@@ -12,8 +12,8 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from roadpred.errors import ConfigError
-from roadpred.sensors.calib import camera_from_json, camera_to_json
-from roadpred.sensors.camera import (
+from roadpred.records.calib import camera_from_json, camera_to_json
+from roadpred.records.camera import (
     CameraModel,
     EgoPose,
     camera_to_ego_rotation,

@@ -21,8 +21,8 @@ from scipy.ndimage import binary_dilation
 from scipy.spatial import ConvexHull
 
 from roadpred.errors import RoadpredError
+from roadpred.records.camera import CameraModel, EgoPose
 from roadpred.sensors import gl
-from roadpred.sensors.camera import CameraModel, EgoPose
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -43,7 +43,7 @@ CHILD = textwrap.dedent(
     gl.use_backend("egl")
     import pyrender
     import trimesh
-    from roadpred.sensors.camera import CameraModel, EgoPose, ego_to_world_matrix
+    from roadpred.records.camera import CameraModel, EgoPose, ego_to_world_matrix
 
     camera = CameraModel(**{camera!r})
     world_from_ego = ego_to_world_matrix(EgoPose(*{pose!r}))

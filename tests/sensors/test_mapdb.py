@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from roadpred.geo import utm_to_local
+from roadpred.records.streams import MapDatabase
 from roadpred.scene import MapConfig, RoadConfig
 from roadpred.sensors.mapdb import build_map_database, douglas_peucker, smooth_error
-from roadpred.sensors.records import MapDatabase
 from roadpred.world.geometry import build_centreline, sample_layout
 from roadpred.world.junctions import Junctions
 from roadpred.world.road import Road

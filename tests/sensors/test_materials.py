@@ -130,7 +130,7 @@ CHILD = textwrap.dedent(
     from roadpred.sensors import gl
     gl.use_backend("egl")
     from roadpred.scene import load_scene, scene_from_dict
-    from roadpred.sensors.camera import CameraModel
+    from roadpred.records.camera import CameraModel
     from roadpred.sensors.nir import NirRenderer
     from roadpred.sensors.nir_look import look_rng, sample_look, with_materials
     from roadpred.world.world import build_world

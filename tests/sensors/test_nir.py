@@ -18,12 +18,12 @@ import numpy as np
 import pytest
 from scipy.spatial import ConvexHull
 
+from roadpred.records.camera import CameraModel, EgoPose, world_to_ego
 from roadpred.sensors import agent_meshes as am
 from roadpred.sensors import meshes as mm
 from roadpred.sensors import nir, nir_look, nir_photometry
 from roadpred.sensors import nir_lights as nl
 from roadpred.sensors import nir_weather as nw
-from roadpred.sensors.camera import CameraModel, EgoPose, world_to_ego
 from roadpred.world.world import build_world
 from tests.conftest import make_scene
 
@@ -49,7 +49,7 @@ CHILD = textwrap.dedent(
     import numpy as np
     from roadpred.sensors import gl
     gl.use_backend("egl")
-    from roadpred.sensors.camera import CameraModel
+    from roadpred.records.camera import CameraModel
     from roadpred.sensors.nir import NirRenderer
     from roadpred.world.world import build_world
     from tests.conftest import make_scene
@@ -86,7 +86,7 @@ WEATHER_CHILD = textwrap.dedent(
     import numpy as np
     from roadpred.sensors import gl
     gl.use_backend("egl")
-    from roadpred.sensors.camera import CameraModel
+    from roadpred.records.camera import CameraModel
     from roadpred.sensors.nir import NirRenderer
     from roadpred.world.world import build_world
     from tests.conftest import make_scene

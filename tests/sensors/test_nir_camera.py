@@ -18,9 +18,9 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
+from roadpred.records.camera import CameraModel
 from roadpred.scene import CameraConfig
 from roadpred.sensors import nir_camera as nc
-from roadpred.sensors.camera import CameraModel
 from tests.sensors.test_nir import CAMERA, SCENE
 
 REPO = Path(__file__).resolve().parents[2]
@@ -169,7 +169,7 @@ CHILD = textwrap.dedent(
     import numpy as np
     from roadpred.sensors import gl
     gl.use_backend("egl")
-    from roadpred.sensors.camera import CameraModel
+    from roadpred.records.camera import CameraModel
     from dataclasses import replace
     from roadpred.sensors.nir import NirRenderer
     from roadpred.sensors.nir_look import look_rng, sample_look

@@ -112,7 +112,7 @@ CHILD = textwrap.dedent(
     import numpy as np
     from roadpred.sensors import gl
     gl.use_backend("egl")
-    from roadpred.sensors.camera import CameraModel
+    from roadpred.records.camera import CameraModel
     from roadpred.sensors.nir import NirRenderer
     from roadpred.world.world import build_world
     from tests.conftest import make_scene

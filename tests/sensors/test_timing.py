@@ -12,7 +12,7 @@ import pytest
 from scipy import stats
 
 from roadpred.bench.sources import frames_from_suite
-from roadpred.dataset.records import frame_record
+from roadpred.dataset.frames import frame_record
 from roadpred.geo import local_to_utm
 from roadpred.rng import component_seeds
 from roadpred.scene import TimingConfig

@@ -37,7 +37,7 @@ CHILD = textwrap.dedent(
     from roadpred.sensors import gl
     gl.use_backend("egl")
     from roadpred.sensors import nir_weather as nw
-    from roadpred.sensors.camera import CameraModel, camera_position_ego, ego_to_world_matrix
+    from roadpred.records.camera import CameraModel, camera_position_ego, ego_to_world_matrix
     from roadpred.sensors.nir import NirRenderer, ego_pose_at
     from roadpred.world.world import build_world
     from tests.conftest import make_scene

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from scipy import signal
 
+from roadpred.records.camera import ego_to_world_matrix
 from roadpred.scene import BodyConfig
-from roadpred.sensors.camera import ego_to_world_matrix
 from roadpred.world import body
 from roadpred.world.world import build_world
 from tests.conftest import make_scene

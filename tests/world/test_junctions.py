@@ -271,7 +271,7 @@ CHILD = textwrap.dedent(
     from roadpred.sensors import gl
     gl.use_backend("egl")
     from roadpred.scene import scene_from_dict
-    from roadpred.sensors.camera import CameraModel
+    from roadpred.records.camera import CameraModel
     from roadpred.sensors.nir import NirRenderer
     from roadpred.world.junctions import junction_geometry
     from roadpred.world.world import build_world

@@ -17,9 +17,9 @@ import pytest
 from scipy.ndimage import binary_dilation
 
 from roadpred.errors import ConfigError
+from roadpred.records.camera import CameraModel, EgoPose
 from roadpred.scene import RoadsideConfig, SurfaceConfig, WeatherConfig
 from roadpred.sensors import meshes as mm
-from roadpred.sensors.camera import CameraModel, EgoPose
 from roadpred.world.junctions import JunctionFootprints
 from roadpred.world.surface import (
     EDGE_MARGIN_M,
@@ -168,7 +168,7 @@ CHILD = textwrap.dedent(
     import numpy as np
     from roadpred.sensors import gl
     gl.use_backend("egl")
-    from roadpred.sensors.camera import CameraModel
+    from roadpred.records.camera import CameraModel
     from roadpred.sensors.nir import NirRenderer
     from roadpred.world.surface import Surface
     from roadpred.world.world import build_world

@@ -15,8 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from roadpred.records.camera import ego_to_camera, world_to_ego
 from roadpred.sensors.calibration import extrinsics_dict
-from roadpred.sensors.camera import ego_to_camera, world_to_ego
 from roadpred.sensors.suite import SensorSuite
 from roadpred.sensors.truth import body_pose_at
 from roadpred.world.markings import LINE_NAMES

@@ -14,7 +14,7 @@ from dataclasses import asdict
 import numpy as np
 
 from roadpred.errors import ConfigError
-from roadpred.sensors.camera import (
+from roadpred.records.camera import (
     CameraModel,
     ego_to_camera_rotation,
     ego_to_camera_translation,

@@ -23,11 +23,11 @@ from pathlib import Path
 
 import numpy as np
 
-from roadpred.dataset.checks import DatasetFileError, decode_image, frame_record, path_inside
 from roadpred.errors import RoadpredError
-from roadpred.sensors.calib import camera_from_json
-from roadpred.sensors.camera import CameraModel
-from roadpred.sensors.records import MapDatabase, OdometryTrace, RadarMount, RadarScan
+from roadpred.records.calib import camera_from_json
+from roadpred.records.camera import CameraModel
+from roadpred.records.checks import DatasetFileError, decode_image, frame_record, path_inside
+from roadpred.records.streams import MapDatabase, OdometryTrace, RadarMount, RadarScan
 
 
 class RecordingError(RoadpredError, ValueError):

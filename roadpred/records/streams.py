@@ -183,3 +183,49 @@ class MapDatabase:
         return cls(easting_m=pts[:, 0], northing_m=pts[:, 1], lane_count=int(data["lane_count"]),
                    lane_width_m=float(data["lane_width_m"]), road_class=str(data["road_class"]),
                    utm_zone=str(data["utm_zone"]), side_roads=stubs)
+
+
+@dataclass(frozen=True)
+class RoadMeta:
+    """Meta-information of a road from the map database.
+
+    Attributes
+    ----------
+    lane_count : int
+        Total number of lanes across both directions (>= 1), symmetric about the centreline.
+    lane_width_m : float
+        Width of one lane [m], > 0.
+    """
+
+    lane_count: int = 2
+    lane_width_m: float = 3.5
+
+    def __post_init__(self) -> None:
+        if isinstance(self.lane_count, bool) or not isinstance(self.lane_count, int | np.integer):
+            raise ValueError(f"RoadMeta.lane_count must be an integer >= 1, got {self.lane_count!r}")
+        if self.lane_count < 1:
+            raise ValueError(f"RoadMeta.lane_count must be an integer >= 1, got {self.lane_count!r}")
+        if not np.isfinite(self.lane_width_m) or self.lane_width_m <= 0.0:
+            raise ValueError(f"RoadMeta.lane_width_m must be finite and > 0, got {self.lane_width_m!r}")
+
+    @property
+    def left_border_offset_m(self) -> float:
+        """Offset of the left road border, ``+lane_count * lane_width_m / 2`` [m]."""
+        return 0.5 * self.lane_count * self.lane_width_m
+
+    @property
+    def right_border_offset_m(self) -> float:
+        """Offset of the right road border, ``-lane_count * lane_width_m / 2`` [m]."""
+        return -0.5 * self.lane_count * self.lane_width_m
+
+    def lane_centre_offset_m(self, lane_from_right: int = 0) -> float:
+        """Offset [m] of the centre of lane ``lane_from_right`` (0 = rightmost lane).
+
+        ``-lane_count * w / 2 + (lane_from_right + 1/2) * w``: ``-w/2`` for the ego lane of a two-lane
+        road, ``0`` for a single-lane road.
+        """
+        if not 0 <= lane_from_right < self.lane_count:
+            raise ValueError(
+                f"lane_from_right must be in [0, {self.lane_count - 1}], got {lane_from_right!r}"
+            )
+        return self.right_border_offset_m + (lane_from_right + 0.5) * self.lane_width_m
