@@ -34,8 +34,8 @@ def run(scene_path: str, source: str, frames: int, model_path: str | None) -> tu
     from roadpred.perception.modelfile import load_model
     from roadpred.pipeline import PipelineConfig, RoadCoursePipeline, cnn_class_map, scaled_camera
     from roadpred.scene import load_scene
-    from roadpred.sensors.gl import make_offscreen_renderer
-    from roadpred.sensors.nir import NirRenderer
+    from roadpred.sensors.nir.backend import make_offscreen_renderer
+    from roadpred.sensors.nir.renderer import NirRenderer
     from roadpred.sensors.suite import simulate_sensors
     from roadpred.world.world import build_world
 

@@ -54,8 +54,8 @@ def run_scene(scene_path: str, variants, frames: int | None, model_path: str, mo
     from roadpred.bench.metrics import frame_errors
     from roadpred.bench.sources import frames_from_suite, sequence_info_from_suite
     from roadpred.scene import load_scene
-    from roadpred.sensors.gl import make_offscreen_renderer
-    from roadpred.sensors.nir import NirRenderer
+    from roadpred.sensors.nir.backend import make_offscreen_renderer
+    from roadpred.sensors.nir.renderer import NirRenderer
     from roadpred.sensors.suite import simulate_sensors
     from roadpred.world.world import build_world
 

@@ -10,7 +10,7 @@ sequence the max, 95th percentile and mean of that share, the number of frames a
 (5 %) and the worst frame; writes ``<out>/saturation.json`` and ``<out>/saturation.md``.
 
 ``--compare-optics`` also renders every frame with the windscreen/lens PSF
-(:mod:`roadpred.sensors.nir_optics`) switched off, side by side (a second renderer on the same world,
+(:mod:`roadpred.sensors.nir.optics`) switched off, side by side (a second renderer on the same world,
 so the exposure loops stay apart), and reports both. Every frame is a pure function of (seed, frame),
 so ``--every`` only thins the sample.
 
@@ -47,7 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def road_full_scale_share(nir: np.ndarray, label: np.ndarray) -> float:
     """Share of the pixels labelled road (:data:`meshes.CLASS_ROAD`) at 255 in ``nir`` (0 when no road)."""
-    from roadpred.sensors.meshes import CLASS_ROAD
+    from roadpred.sensors.nir.meshes import CLASS_ROAD
 
     road = label == CLASS_ROAD
     n = int(road.sum())
@@ -65,8 +65,8 @@ def measure_scene(path: Path, every: int, limit: float, compare: bool, backend: 
     """Per-frame road full-scale shares of one scene (every ``every``-th frame) and their summary
     (``compare``: also without the optics, under ``"no_optics"``)."""
     from roadpred.scene import load_scene
-    from roadpred.sensors.gl import make_offscreen_renderer
-    from roadpred.sensors.nir import NirRenderer
+    from roadpred.sensors.nir.backend import make_offscreen_renderer
+    from roadpred.sensors.nir.renderer import NirRenderer
     from roadpred.sensors.suite import actual_camera_of
     from roadpred.world.world import build_world
 

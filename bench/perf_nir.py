@@ -42,7 +42,7 @@ from perf_world import matmul_gflops  # noqa: E402
 
 from roadpred.records.camera import CameraModel  # noqa: E402
 from roadpred.scene import load_scene  # noqa: E402
-from roadpred.sensors import gl  # noqa: E402
+from roadpred.sensors.nir import backend  # noqa: E402
 
 GL_PASSES = ("label_pass", "attribute_pass", "shading")
 
@@ -61,7 +61,7 @@ def _rss_mb() -> float | None:
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scene", type=Path, default=Path("scenes/A_regular.toml"))
-    parser.add_argument("--backend", choices=gl.BACKENDS, default="egl")
+    parser.add_argument("--backend", choices=backend.BACKENDS, default="egl")
     parser.add_argument("--frames", type=int, default=60, help="timed frames")
     parser.add_argument("--warmup", type=int, default=3, help="untimed frames first")
     parser.add_argument("--start", type=int, default=0, help="first frame")
@@ -91,8 +91,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.frames < 1 or args.warmup < 0:
         print("perf_nir: --frames must be >= 1 and --warmup >= 0", file=sys.stderr)
         return 2
-    gl.use_backend(args.backend)
-    from roadpred.sensors.nir import NirRenderer
+    backend.use_backend(args.backend)
+    from roadpred.sensors.nir.renderer import NirRenderer
     from roadpred.world.world import build_world
 
     gflops_before = matmul_gflops()
@@ -103,7 +103,7 @@ def main(argv: list[str] | None = None) -> int:
     c = scene.camera
     camera = CameraModel.from_hfov(c.hfov_deg, c.width_px, c.height_px, mount_x_m=c.mount_x_m,
                                    mount_height_m=c.mount_height_m, pitch_deg=c.pitch_deg)
-    renderer = gl.make_offscreen_renderer(camera.width_px, camera.height_px, args.backend)
+    renderer = backend.make_offscreen_renderer(camera.width_px, camera.height_px, args.backend)
     paths = ("gl",) if args.no_baseline else ("gl", "numpy")
     renderers, t_init = {}, {}
     for path in paths:

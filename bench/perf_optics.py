@@ -1,4 +1,4 @@
-"""Cost of the NIR camera's optics (roadpred.sensors.nir_optics): the windscreen and lens PSF per frame.
+"""Cost of the NIR camera's optics (roadpred.sensors.nir.optics): the windscreen and lens PSF per frame.
 
 Applies :meth:`OpticsPsf.apply` (the core Gaussian plus the tails as a sum of Gaussians on a pyramid) to
 a ``--width`` x ``--height`` luminance image (default 640x480, the shipped camera, 48 deg wide), and,
@@ -27,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import numpy as np  # noqa: E402
 from perf_world import matmul_gflops  # noqa: E402
 
-from roadpred.sensors import nir_optics as nopt  # noqa: E402
+from roadpred.sensors.nir import optics as nopt  # noqa: E402
 
 
 def build_parser() -> argparse.ArgumentParser:

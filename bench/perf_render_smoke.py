@@ -23,12 +23,12 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a source tree
 
 from roadpred.records.camera import CameraModel  # noqa: E402
-from roadpred.sensors import gl  # noqa: E402
+from roadpred.sensors.nir import backend  # noqa: E402
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--backend", choices=gl.BACKENDS, default="egl")
+    parser.add_argument("--backend", choices=backend.BACKENDS, default="egl")
     parser.add_argument("--width", type=int, default=640, help="image width [px]")
     parser.add_argument("--height", type=int, default=480, help="image height [px]")
     parser.add_argument("--repeats", type=int, default=30, help="timed renders per pass")
@@ -104,8 +104,8 @@ def time_pass(render, repeats: int, warmup: int) -> tuple[float, object]:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     camera = CameraModel.from_hfov(48.0, args.width, args.height)
-    gl.use_backend(args.backend)
-    renderer = gl.make_offscreen_renderer(camera.width_px, camera.height_px, args.backend)
+    backend.use_backend(args.backend)
+    renderer = backend.make_offscreen_renderer(camera.width_px, camera.height_px, args.backend)
     import pyrender  # after use_backend
     import trimesh
 

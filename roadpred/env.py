@@ -249,8 +249,8 @@ class RuralNightEnv(gym.Env):
         self._np_random = None  # the new scene's own seed first, as for a fresh environment
 
     def _start_renderer(self) -> None:
-        from roadpred.sensors.gl import make_offscreen_renderer
-        from roadpred.sensors.nir import NirRenderer
+        from roadpred.sensors.nir.backend import make_offscreen_renderer
+        from roadpred.sensors.nir.renderer import NirRenderer
 
         cam = actual_camera_of(self.world)  # the camera as mounted (calibration error included)
         if self._gl is None:  # one GL context for the environment's lifetime

@@ -319,7 +319,7 @@ class CameraConfig(_Section):
     mount_x_m: Annotated[float, Field(ge=-2.0, le=5.0)] = 1.6
     #: downward pitch [deg]
     pitch_deg: Annotated[float, Field(ge=-20.0, le=20.0)] = 1.5
-    #: auto-exposure loop (roadpred/sensors/nir_camera.py); false: fixed at the maximum time and gain
+    #: auto-exposure loop (roadpred/sensors/nir/exposure.py); false: fixed at the maximum time and gain
     auto_exposure: bool = True
     #: shortest exposure time [ms]
     min_exposure_ms: Annotated[float, Field(ge=0.001, le=10.0)] = 0.02

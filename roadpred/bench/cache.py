@@ -155,7 +155,7 @@ def frames_code_fingerprint() -> str:
 def gl_identity(backend: str) -> dict[str, str]:
     """``{renderer, version, vendor}`` of the GL implementation ``backend`` opens here (a 16x16 context,
     once per process): e.g. ``llvmpipe (LLVM 15.0.6, 256 bits)``, ``4.5 (Core Profile) Mesa 22.3.6``."""
-    from roadpred.sensors.gl import make_offscreen_renderer
+    from roadpred.sensors.nir.backend import make_offscreen_renderer
 
     r = make_offscreen_renderer(16, 16, backend=backend)  # its context is current once it is open
     try:
@@ -447,9 +447,9 @@ def open_frame_source(world, sensors, frames: int, *, backend: str = "egl",
                       cache: RecordingCache | None = None) -> FrameSource:
     """Frames ``0 .. frames-1`` of ``world`` seen by ``sensors.camera_actual`` (the camera as mounted):
     from ``cache`` if it holds them (:func:`recording_key`), else rendered with a
-    :class:`~roadpred.sensors.nir.NirRenderer` on ``backend`` (and stored in ``cache``, if given)."""
-    from roadpred.sensors.gl import make_offscreen_renderer
-    from roadpred.sensors.nir import NirRenderer
+    :class:`~roadpred.sensors.nir.renderer.NirRenderer` on ``backend`` (and stored in ``cache``, if given)."""
+    from roadpred.sensors.nir.backend import make_offscreen_renderer
+    from roadpred.sensors.nir.renderer import NirRenderer
 
     cam = sensors.camera_actual
     key = doc = None

@@ -45,8 +45,8 @@ def png(image: np.ndarray) -> bytes:
 
 def render_frames(world, frame_ids, out: Path, backend: str = "egl") -> list[np.ndarray]:
     """Render the frames and write ``frame_NNNNNN_{nir,label,overlay}.png``; return the NIR images."""
-    from roadpred.sensors.gl import make_offscreen_renderer
-    from roadpred.sensors.nir import NirRenderer
+    from roadpred.sensors.nir.backend import make_offscreen_renderer
+    from roadpred.sensors.nir.renderer import NirRenderer
     from roadpred.sensors.suite import actual_camera_of
 
     camera = actual_camera_of(world)  # the camera as mounted

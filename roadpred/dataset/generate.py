@@ -151,8 +151,8 @@ def render_frames(out: Path, scene_dict: dict, frames: list[tuple[int, int]], ba
     """Render ``frames`` [(seq_frame, global frame)] of one sequence and write their files + progress records."""
     from roadpred.dataset.frames import image_paths
     from roadpred.scene import scene_from_dict
-    from roadpred.sensors.gl import make_offscreen_renderer
-    from roadpred.sensors.nir import NirRenderer
+    from roadpred.sensors.nir.backend import make_offscreen_renderer
+    from roadpred.sensors.nir.renderer import NirRenderer
     from roadpred.sensors.suite import actual_camera_of
     from roadpred.world.world import build_world
 

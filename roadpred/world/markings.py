@@ -34,7 +34,7 @@ Wear, two separate measured effects:
   retroreflects as the wear curve says (``p`` does not scale it).
 
 The pipeline can only learn about wear by looking at the rendered image. How the renderer uses the
-three coefficients under the scene's weather: :func:`roadpred.sensors.nir_weather.marking_retro_mcd`.
+three coefficients under the scene's weather: :func:`roadpred.sensors.nir.weather.marking_retro_mcd`.
 
 Junctions: the solid edge line is interrupted across every junction mouth (between the tangent points
 of its rounded corners, :mod:`roadpred.world.junctions`), as the German marking rules prescribe: the

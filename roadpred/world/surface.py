@@ -48,7 +48,7 @@ VERGE_KINDS = ("grass", "gravel", "soil")
 #: least distance of every feature point from the road border [m]
 EDGE_MARGIN_M = 0.1
 #: weather.snow_cover from which snow banks stand on the verges (when ``snow_banks`` is left out): the
-#: renderer's lying-snow model (roadpred.sensors.nir_weather.snow_starts) covers the verge wholly from
+#: renderer's lying-snow model (roadpred.sensors.nir.weather.snow_starts) covers the verge wholly from
 #: 0.5 on, a continuous blanket that needs plowing
 SNOW_BANK_COVER = 0.5
 #: share of each side's length a snow bank runs along (the rest: gaps where the plow lifted)

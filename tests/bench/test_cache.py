@@ -129,7 +129,7 @@ def test_eviction_removes_least_recently_used_first_and_a_read_counts_as_use(tmp
 # ----------------------------------------------------------------------------------------------- key
 def test_frame_code_is_world_sensors_and_what_they_import_not_estimators() -> None:
     files = {p.as_posix() for p in frames_code_files(PKG)}
-    assert {"world/traffic.py", "world/world.py", "sensors/nir.py", "sensors/gl.py", "scene.py", "rng.py",
+    assert {"world/traffic.py", "world/world.py", "sensors/nir/renderer.py", "sensors/nir/backend.py", "scene.py", "rng.py",
             "bench/cache.py"} <= files
     assert not any(f.startswith(("perception/", "localization/", "fusion/")) for f in files)
     assert "pipeline.py" not in files and "bench/runner.py" not in files
@@ -144,7 +144,7 @@ def test_editing_a_world_file_changes_the_frame_fingerprint_an_estimator_file_do
         with open(copy / rel, "a") as f:
             f.write("\n# an estimator edit\n")
     assert frames_fingerprint_of(copy) == before
-    for rel in ("world/traffic.py", "sensors/radar.py", "sensors/nir.py"):
+    for rel in ("world/traffic.py", "sensors/radar.py", "sensors/nir/renderer.py"):
         text = (copy / rel).read_text()
         (copy / rel).write_text(text + "\n# a world edit\n")
         assert frames_fingerprint_of(copy) != before, rel

@@ -1,4 +1,4 @@
-"""Tests for roadpred.sensors.agent_meshes: the road users' low-poly meshes and their place in the renderer.
+"""Tests for roadpred.sensors.nir.agent_meshes: the road users' low-poly meshes and their place in the renderer.
 
 Geometry checks rasterize each mesh's triangles orthographically (side, front, back, top views on a
 1 cm grid, independent of GL); the render check draws a short scene with cars, a truck, pedestrians
@@ -22,10 +22,10 @@ from scipy import ndimage
 from scipy.spatial import ConvexHull
 
 from roadpred.records.camera import CameraModel, EgoPose
-from roadpred.sensors import agent_meshes as am
-from roadpred.sensors import meshes as mm
-from roadpred.sensors import nir_lights as nl
-from roadpred.sensors.materials import ALBEDO_RANGES, Materials
+from roadpred.sensors.nir import agent_meshes as am
+from roadpred.sensors.nir import lights as nl
+from roadpred.sensors.nir import meshes as mm
+from roadpred.sensors.nir.materials import ALBEDO_RANGES, Materials
 from roadpred.world.traffic import AGENT_KINDS
 from roadpred.world.world import build_world
 from tests.conftest import make_scene
@@ -203,16 +203,16 @@ CHILD = textwrap.dedent(
     """
     import sys
     import numpy as np
-    from roadpred.sensors import gl
-    gl.use_backend("egl")
+    from roadpred.sensors.nir import backend
+    backend.use_backend("egl")
     from roadpred.records.camera import CameraModel
-    from roadpred.sensors.nir import NirRenderer
+    from roadpred.sensors.nir.renderer import NirRenderer
     from roadpred.world.world import build_world
     from tests.conftest import make_scene
 
     world = build_world(make_scene(**{scene!r}))
     camera = CameraModel(**{camera!r})
-    renderer = gl.make_offscreen_renderer(camera.width_px, camera.height_px)
+    renderer = backend.make_offscreen_renderer(camera.width_px, camera.height_px)
     out = {{}}
     for shading in ("gl", "numpy", "gl_again"):
         nr = NirRenderer(world, camera, renderer, shading=shading[:2] if shading != "numpy" else "numpy")

@@ -1,4 +1,4 @@
-"""Tests for roadpred.sensors.gl: a headless render with spot-light shadows, renderers sharing the EGL
+"""Tests for roadpred.sensors.nir.backend: a headless render with spot-light shadows, renderers sharing the EGL
 display, backend choice, errors.
 
 Rendering runs in a fresh subprocess: PyOpenGL fixes its platform when first imported, so the test must
@@ -22,7 +22,7 @@ from scipy.spatial import ConvexHull
 
 from roadpred.errors import RoadpredError
 from roadpred.records.camera import CameraModel, EgoPose
-from roadpred.sensors import gl
+from roadpred.sensors.nir import backend
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -37,10 +37,10 @@ CHILD = textwrap.dedent(
     import sys
     import numpy as np
     from roadpred.errors import RoadpredError
-    from roadpred.sensors import gl
+    from roadpred.sensors.nir import backend
 
     imported_early = sorted(m for m in ("pyrender", "OpenGL") if m in sys.modules)
-    gl.use_backend("egl")
+    backend.use_backend("egl")
     import pyrender
     import trimesh
     from roadpred.records.camera import CameraModel, EgoPose, ego_to_world_matrix
@@ -75,14 +75,14 @@ CHILD = textwrap.dedent(
         EgoPose(*{pose!r})))
     bounds = np.asarray(scene.bounds)
 
-    renderer = gl.make_offscreen_renderer(camera.width_px, camera.height_px)
+    renderer = backend.make_offscreen_renderer(camera.width_px, camera.height_px)
     shadowed, depth = renderer.render(scene, flags=pyrender.RenderFlags.SHADOWS_SPOT)
     unshadowed, _ = renderer.render(scene)
     seg, _ = renderer.render(scene, flags=pyrender.RenderFlags.SEG, seg_node_map={{box_node: (255, 0, 0)}})
     renderer.delete()
 
     try:
-        gl.use_backend("osmesa")
+        backend.use_backend("osmesa")
         conflict = ""
     except RoadpredError as exc:
         conflict = str(exc)
@@ -108,9 +108,9 @@ FAKE_MISSING_EGL = textwrap.dedent(
 
     ctypes.CDLL.__init__ = no_egl
     from roadpred.errors import RoadpredError
-    from roadpred.sensors import gl
+    from roadpred.sensors.nir import backend
     try:
-        gl.make_offscreen_renderer(32, 32)
+        backend.make_offscreen_renderer(32, 32)
     except RoadpredError as exc:
         print("ROADPRED_ERROR " + str(exc))
     """
@@ -121,8 +121,8 @@ SHARED_DISPLAY = textwrap.dedent(
     """
     import json
     import numpy as np
-    from roadpred.sensors import gl
-    gl.use_backend("egl")
+    from roadpred.sensors.nir import backend
+    backend.use_backend("egl")
     import pyrender
     import trimesh
 
@@ -134,9 +134,9 @@ SHARED_DISPLAY = textwrap.dedent(
         return s
 
     out = {"users": []}
-    counts = getattr(gl, "egl_display_users", dict)
+    counts = getattr(backend, "egl_display_users", dict)
     users = lambda: out["users"].append(sum(counts().values()))
-    a, b = gl.make_offscreen_renderer(32, 24), gl.make_offscreen_renderer(32, 24)
+    a, b = backend.make_offscreen_renderer(32, 24), backend.make_offscreen_renderer(32, 24)
     sa, sb = scene(), scene()
     first = b.render(sb)[0]
     a.render(sa)
@@ -148,7 +148,7 @@ SHARED_DISPLAY = textwrap.dedent(
     a.delete()  # a second delete is a no-op
     b.delete()
     users()
-    c = gl.make_offscreen_renderer(32, 24)  # a fresh one after all were closed
+    c = backend.make_offscreen_renderer(32, 24)  # a fresh one after all were closed
     out["c_same"] = bool(np.array_equal(c.render(scene())[0], first))
     users()
     c.delete()
@@ -232,7 +232,7 @@ def test_scene_bounds_work_under_numpy_2(rendered: dict[str, np.ndarray]) -> Non
 
 
 def test_backend_is_chosen_before_import_and_cannot_change(rendered: dict[str, np.ndarray]) -> None:
-    assert rendered["imported_early"].size == 0  # importing roadpred.sensors.gl loads no GL
+    assert rendered["imported_early"].size == 0  # importing roadpred.sensors.nir.backend loads no GL
     conflict = str(rendered["conflict"])
     assert "already loaded with platform 'egl'" in conflict and "use_backend()" in conflict
 
@@ -259,10 +259,10 @@ def test_context_failure_is_wrapped_in_one_line(monkeypatch: pytest.MonkeyPatch)
     def fail(width_px: int, height_px: int) -> None:
         raise RuntimeError("eglInitialize failed\nEGL_NOT_INITIALIZED")
 
-    monkeypatch.setattr(gl, "_open_renderer", fail)
-    monkeypatch.setattr(gl, "use_backend", lambda name="egl": name)  # keep this process's GL untouched
+    monkeypatch.setattr(backend, "_open_renderer", fail)
+    monkeypatch.setattr(backend, "use_backend", lambda name="egl": name)  # keep this process's GL untouched
     with pytest.raises(RoadpredError) as info:
-        gl.make_offscreen_renderer(64, 48)
+        backend.make_offscreen_renderer(64, 48)
     message = str(info.value)
     assert "\n" not in message
     assert "libegl1 libegl-mesa0 libgl1-mesa-dri libgbm1" in message
@@ -274,19 +274,19 @@ def test_missing_pyrender_is_named(monkeypatch: pytest.MonkeyPatch) -> None:
     def missing(width_px: int, height_px: int) -> None:
         raise ModuleNotFoundError("No module named 'pyrender'", name="pyrender")
 
-    monkeypatch.setattr(gl, "_open_renderer", missing)
-    monkeypatch.setattr(gl, "use_backend", lambda name="egl": name)
+    monkeypatch.setattr(backend, "_open_renderer", missing)
+    monkeypatch.setattr(backend, "use_backend", lambda name="egl": name)
     with pytest.raises(RoadpredError, match="Python package 'pyrender' is missing"):
-        gl.make_offscreen_renderer(64, 48)
+        backend.make_offscreen_renderer(64, 48)
 
 
 @pytest.mark.parametrize("name", ["glx", "EGL", ""])
 def test_unknown_backend_raises(name: str) -> None:
     with pytest.raises(ValueError, match="allowed: egl, osmesa"):
-        gl.use_backend(name)
+        backend.use_backend(name)
 
 
 @pytest.mark.parametrize(("width", "height"), [(0, 48), (64, -1), (64.0, 48), (True, 48)])
 def test_bad_viewport_raises(width: object, height: object) -> None:
     with pytest.raises(ValueError, match="must be a positive integer number of pixels"):
-        gl.make_offscreen_renderer(width, height)  # type: ignore[arg-type]
+        backend.make_offscreen_renderer(width, height)  # type: ignore[arg-type]

@@ -1,4 +1,4 @@
-"""Tests for roadpred.sensors.materials: the draws stay inside the cited ranges, and the rendered ground
+"""Tests for roadpred.sensors.nir.materials: the draws stay inside the cited ranges, and the rendered ground
 brightness under the low beam follows the reflectance ordering of the cited spectra.
 
 The rendering runs in one fresh subprocess (PyOpenGL fixes its platform on first import; see
@@ -20,8 +20,8 @@ import numpy as np
 import pytest
 
 from roadpred.scene import load_scene
-from roadpred.sensors import materials as mt
-from roadpred.sensors import meshes as mm
+from roadpred.sensors.nir import materials as mt
+from roadpred.sensors.nir import meshes as mm
 from tests.conftest import SCENES, make_scene
 
 REPO = Path(__file__).resolve().parents[2]
@@ -127,16 +127,16 @@ CHILD = textwrap.dedent(
     import sys
     from dataclasses import replace
     import numpy as np
-    from roadpred.sensors import gl
-    gl.use_backend("egl")
+    from roadpred.sensors.nir import backend
+    backend.use_backend("egl")
     from roadpred.scene import load_scene, scene_from_dict
     from roadpred.records.camera import CameraModel
-    from roadpred.sensors.nir import NirRenderer
-    from roadpred.sensors.nir_look import look_rng, sample_look, with_materials
+    from roadpred.sensors.nir.renderer import NirRenderer
+    from roadpred.sensors.nir.look import look_rng, sample_look, with_materials
     from roadpred.world.world import build_world
 
     camera = CameraModel.from_hfov(48.0, 320, 240, pitch_deg=1.5)
-    renderer = gl.make_offscreen_renderer(camera.width_px, camera.height_px)
+    renderer = backend.make_offscreen_renderer(camera.width_px, camera.height_px)
     out = {{}}
     for name in {names!r}:
         data = load_scene(sys.argv[2] + "/" + name + ".toml").model_dump()

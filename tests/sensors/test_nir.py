@@ -1,4 +1,4 @@
-"""Tests for roadpred.sensors.nir and roadpred.sensors.meshes: exact labels, determinism, photometry.
+"""Tests for roadpred.sensors.nir.renderer and roadpred.sensors.nir.meshes: exact labels, determinism, photometry.
 
 The GL rendering runs in one fresh subprocess (PyOpenGL fixes its platform on first import; see
 test_gl.py) on a short scene at 160x120 px; the checks here rebuild the same world in this process and
@@ -19,11 +19,11 @@ import pytest
 from scipy.spatial import ConvexHull
 
 from roadpred.records.camera import CameraModel, EgoPose, world_to_ego
-from roadpred.sensors import agent_meshes as am
-from roadpred.sensors import meshes as mm
-from roadpred.sensors import nir, nir_look, nir_photometry
-from roadpred.sensors import nir_lights as nl
-from roadpred.sensors import nir_weather as nw
+from roadpred.sensors.nir import agent_meshes as am
+from roadpred.sensors.nir import lights as nl
+from roadpred.sensors.nir import look, photometry, renderer
+from roadpred.sensors.nir import meshes as mm
+from roadpred.sensors.nir import weather as nw
 from roadpred.world.world import build_world
 from tests.conftest import make_scene
 
@@ -47,17 +47,17 @@ CHILD = textwrap.dedent(
     """
     import sys
     import numpy as np
-    from roadpred.sensors import gl
-    gl.use_backend("egl")
+    from roadpred.sensors.nir import backend
+    backend.use_backend("egl")
     from roadpred.records.camera import CameraModel
-    from roadpred.sensors.nir import NirRenderer
+    from roadpred.sensors.nir.renderer import NirRenderer
     from roadpred.world.world import build_world
     from tests.conftest import make_scene
 
     inf = float("inf")  # in the scene's repr
     world = build_world(make_scene(**{scene!r}))
     camera = CameraModel(**{camera!r})
-    renderer = gl.make_offscreen_renderer(camera.width_px, camera.height_px)
+    renderer = backend.make_offscreen_renderer(camera.width_px, camera.height_px)
     nr = NirRenderer(world, camera, renderer)
     frames = [int(f) for f in sys.argv[2].split(",")]
     out = {{}}
@@ -84,16 +84,16 @@ WEATHER_CHILD = textwrap.dedent(
     """
     import sys
     import numpy as np
-    from roadpred.sensors import gl
-    gl.use_backend("egl")
+    from roadpred.sensors.nir import backend
+    backend.use_backend("egl")
     from roadpred.records.camera import CameraModel
-    from roadpred.sensors.nir import NirRenderer
+    from roadpred.sensors.nir.renderer import NirRenderer
     from roadpred.world.world import build_world
     from tests.conftest import make_scene
 
     inf = float("inf")
     camera = CameraModel(**{camera!r})
-    renderer = gl.make_offscreen_renderer(camera.width_px, camera.height_px)
+    renderer = backend.make_offscreen_renderer(camera.width_px, camera.height_px)
     out = {{}}
     frame, car_frame = (int(f) for f in sys.argv[2].split(","))
     for name, weather in {variants!r}.items():
@@ -321,7 +321,7 @@ def test_sky_is_dark_and_labelled_sky(rendered) -> None:
 # ------------------------------------------------------------------------------- no GL needed
 def test_retroreflection_falls_with_inverse_square_range() -> None:
     camera = CameraModel.from_hfov(48.0, 64, 48, pitch_deg=0.0, mount_height_m=0.65)
-    geometry = nir_photometry.shade_geometry(camera, lamps_ego=((camera.mount_x_m, 0.0, 0.65),))
+    geometry = photometry.shade_geometry(camera, lamps_ego=((camera.mount_x_m, 0.0, 0.65),))
     shape = (48, 64)
     out = []
     for d in (10.0, 20.0, 40.0):
@@ -329,8 +329,8 @@ def test_retroreflection_falls_with_inverse_square_range() -> None:
         normal = np.zeros((3, *shape), np.float32)
         normal[0] = 1.0
         ray = geometry.ray_ego.reshape(3, *shape)
-        radiance = nir_photometry.shade(depth, np.zeros(shape, np.float32), np.full(shape, 250.0, np.float32), normal,
-                             np.zeros(shape, bool), ray, geometry.lamps_cam_ego, nir_photometry.LowBeam(cutoff_deg=2.0, rise_deg=0.0))
+        radiance = photometry.shade(depth, np.zeros(shape, np.float32), np.full(shape, 250.0, np.float32), normal,
+                             np.zeros(shape, bool), ray, geometry.lamps_cam_ego, photometry.LowBeam(cutoff_deg=2.0, rise_deg=0.0))
         out.append(radiance[24, 32])
     # on the axis the intensity is the same: 1/d^2 exactly (up to the half-pixel ray offset)
     assert out[0] / out[1] == pytest.approx(4.0, rel=1e-2)
@@ -338,7 +338,7 @@ def test_retroreflection_falls_with_inverse_square_range() -> None:
 
 
 def test_low_beam_cuts_off_above_the_horizon_on_the_oncoming_side() -> None:
-    beam = nir_photometry.LowBeam()
+    beam = photometry.LowBeam()
     t = np.tan(np.radians([[-1.5, 1.0, 3.0]])).astype(np.float32)
     below = beam.intensity_cd(np.zeros_like(t) + np.float32(0.1), t * 0 - np.float32(0.03))
     left_above = beam.intensity_cd(np.float32(0.1) + 0 * t, np.float32(np.tan(np.radians(1.0))) + 0 * t)
@@ -348,10 +348,10 @@ def test_low_beam_cuts_off_above_the_horizon_on_the_oncoming_side() -> None:
 
 
 def test_frame_rng_is_a_pure_function_of_seed_and_frame() -> None:
-    a = nir_look.frame_rng(3, 17).standard_normal(5)
-    assert np.array_equal(a, nir_look.frame_rng(3, 17).standard_normal(5))
-    assert not np.array_equal(a, nir_look.frame_rng(3, 18).standard_normal(5))
-    assert not np.array_equal(a, nir_look.frame_rng(4, 17).standard_normal(5))
+    a = look.frame_rng(3, 17).standard_normal(5)
+    assert np.array_equal(a, look.frame_rng(3, 17).standard_normal(5))
+    assert not np.array_equal(a, look.frame_rng(3, 18).standard_normal(5))
+    assert not np.array_equal(a, look.frame_rng(4, 17).standard_normal(5))
 
 
 def test_attributes_round_trip() -> None:
@@ -397,7 +397,7 @@ def test_camera_pitch_follows_the_road_grade() -> None:
     cl = w.road.centreline
     worst_grade, worst_z = 0.0, 0.0
     for f in range(0, w.n_frames, 10):
-        pose = nir.ego_pose_at(w, f)
+        pose = renderer.ego_pose_at(w, f)
         s = float(w.ego.s_road_m[int(w.frame_ticks[f])]) + np.array([3.0, 6.0])
         pts = np.column_stack([w.road.curve_points("ego_lane_centre", s), cl.height(s)])
         worst_z = max(worst_z, float(np.abs(world_to_ego(pts, pose)[:, 2]).max()))
@@ -411,7 +411,7 @@ def test_renderer_refuses_a_mismatched_viewport(world) -> None:
         viewport_width, viewport_height = 320, 240
 
     with pytest.raises(ValueError, match="must equal the camera image 160x120"):
-        nir.NirRenderer(world, CAMERA, Fake())
+        renderer.NirRenderer(world, CAMERA, Fake())
 
 
 # ------------------------------------------------------------------------------------ weather
@@ -510,7 +510,7 @@ def test_oncoming_headlamps_glare_without_changing_labels(world, rendered, weath
     uv = np.rint(proj.pixels).astype(int)
     radiance = weathered["clear_car_radiance"]
     for u, v in uv:
-        assert radiance[v, u] > 100.0 * nir_look.NirLook().exposure_cd  # a point source: the core saturates
+        assert radiance[v, u] > 100.0 * look.NirLook().exposure_cd  # a point source: the core saturates
         assert rendered[f"nir{f}"][v, u] == 255
         assert rendered[f"label{f}"][v, u] == mm.CLASS_VEHICLE  # glare is not in the labels
     # the bloom fades with distance from the lamp

@@ -1,4 +1,4 @@
-"""Tests for roadpred.sensors.nir_camera: the auto-exposure loop, motion blur, rolling shutter.
+"""Tests for roadpred.sensors.nir.exposure: the auto-exposure loop, motion blur, rolling shutter.
 
 The loop and the motion maps are checked on synthetic images against the geometry they model; one
 GL subprocess (PyOpenGL fixes its platform on first import; see test_gl.py) renders the short scene
@@ -20,7 +20,7 @@ from pydantic import ValidationError
 
 from roadpred.records.camera import CameraModel
 from roadpred.scene import CameraConfig
-from roadpred.sensors import nir_camera as nc
+from roadpred.sensors.nir import exposure as nc
 from tests.sensors.test_nir import CAMERA, SCENE
 
 REPO = Path(__file__).resolve().parents[2]
@@ -92,7 +92,7 @@ def test_loop_is_finite_memory_and_fills_missing_frames():
 
 
 def test_gain_scales_the_electrons_at_full_scale():
-    from roadpred.sensors.nir_look import NirLook
+    from roadpred.sensors.nir.look import NirLook
 
     look = NirLook(full_well_e=4000.0)
     out = nc.exposed_look(look, nc.Exposure(t_exp_s=0.01, gain=2.0, full_scale_cd=123.0))
@@ -167,18 +167,18 @@ CHILD = textwrap.dedent(
     """
     import sys
     import numpy as np
-    from roadpred.sensors import gl
-    gl.use_backend("egl")
+    from roadpred.sensors.nir import backend
+    backend.use_backend("egl")
     from roadpred.records.camera import CameraModel
     from dataclasses import replace
-    from roadpred.sensors.nir import NirRenderer
-    from roadpred.sensors.nir_look import look_rng, sample_look
+    from roadpred.sensors.nir.renderer import NirRenderer
+    from roadpred.sensors.nir.look import look_rng, sample_look
     from roadpred.world.world import build_world
     from tests.conftest import make_scene
 
     inf = float("inf")
     camera = CameraModel(**{camera!r})
-    renderer = gl.make_offscreen_renderer(camera.width_px, camera.height_px)
+    renderer = backend.make_offscreen_renderer(camera.width_px, camera.height_px)
     out = {{}}
     for name, cam in (("global", {{}}), ("rolling", {{"rolling_shutter_line_us": 60.0}})):
         world = build_world(make_scene(**{scene!r}, camera=cam))

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from roadpred.sensors import agent_meshes as am
-from roadpred.sensors import nir_lights as nl
-from roadpred.sensors import nir_weather as nw
-from roadpred.sensors.nir_look import render_stream
+from roadpred.sensors.nir import agent_meshes as am
+from roadpred.sensors.nir import lights as nl
+from roadpred.sensors.nir import weather as nw
+from roadpred.sensors.nir.look import render_stream
 
 
 def _stream(*key):

@@ -1,4 +1,4 @@
-"""Tests for the NIR renderer's GL shading (roadpred.sensors.nir_gl, nir_glsl) against the numpy path.
+"""Tests for the NIR renderer's GL shading (roadpred.sensors.nir.passes, nir_glsl) against the numpy path.
 
 Rendering runs in one fresh subprocess (PyOpenGL fixes its platform on first import; see test_gl.py)
 on the short scene of test_nir.py at 160x120 px: both shadings render the same frames in several
@@ -17,8 +17,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from roadpred.sensors import nir_glsl
-from roadpred.sensors.nir import NirRenderer
+from roadpred.sensors.nir import glsl
+from roadpred.sensors.nir.renderer import NirRenderer
 from tests.sensors.test_nir import CAMERA, SCENE
 
 REPO = Path(__file__).resolve().parents[2]
@@ -33,18 +33,18 @@ CHILD = textwrap.dedent(
     import gc
     import sys
     import numpy as np
-    from roadpred.sensors import gl
-    gl.use_backend("egl")
-    from roadpred.sensors import nir_gl
+    from roadpred.sensors.nir import backend
+    backend.use_backend("egl")
+    from roadpred.sensors.nir import passes
     from roadpred.records.camera import CameraModel
-    from roadpred.sensors.nir import NirRenderer
-    from roadpred.sensors.nir_look import look_rng, sample_look, with_materials
+    from roadpred.sensors.nir.renderer import NirRenderer
+    from roadpred.sensors.nir.look import look_rng, sample_look, with_materials
     from roadpred.world.world import build_world
     from tests.conftest import make_scene
 
     inf = float("inf")
     camera = CameraModel(**{camera!r})
-    renderer = gl.make_offscreen_renderer(camera.width_px, camera.height_px)
+    renderer = backend.make_offscreen_renderer(camera.width_px, camera.height_px)
     out = {{}}
     for name, weather in {variants!r}.items():
         world = build_world(make_scene(**{scene!r}, weather=weather))
@@ -63,10 +63,10 @@ CHILD = textwrap.dedent(
                         out["radiance_" + key] = nr.render_layers(f).radiance
                 del nr
                 gc.collect()  # a collected renderer's GL objects are freed on the next use of the context
-    out["orphans_left"] = np.array(len(getattr(renderer, nir_gl._ORPHANS, [])))
+    out["orphans_left"] = np.array(len(getattr(renderer, passes._ORPHANS, [])))
     nr = NirRenderer(world, camera, renderer)
     nr.render({frames!r}[0])
-    out["orphans_after_use"] = np.array(len(getattr(renderer, nir_gl._ORPHANS)))
+    out["orphans_after_use"] = np.array(len(getattr(renderer, passes._ORPHANS)))
     nr.close()
     nr.close()  # idempotent
     renderer.delete()
@@ -161,9 +161,9 @@ def test_collected_renderers_free_their_gl_objects(rendered: dict) -> None:
 
 
 def test_weather_features_are_compiled_in_only_when_present() -> None:
-    clear = nir_glsl.shade_source(wet=False, film=False, snow_cover=False, fog=False)
+    clear = glsl.shade_source(wet=False, film=False, snow_cover=False, fog=False)
     assert "#define" not in clear and "FEATURES" not in clear
-    wet = nir_glsl.shade_source(wet=False, film=True, snow_cover=True, fog=True)
+    wet = glsl.shade_source(wet=False, film=True, snow_cover=True, fog=True)
     for name in ("WET", "FILM", "SNOW_COVER", "FOG"):
         assert f"#define {name} 1" in wet
 

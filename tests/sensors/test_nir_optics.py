@@ -1,4 +1,4 @@
-"""Tests for roadpred.sensors.nir_optics: the windscreen and lens point-spread of the whole NIR image.
+"""Tests for roadpred.sensors.nir.optics: the windscreen and lens point-spread of the whole NIR image.
 
 The PSF checks run in numpy on 640x480 images (the shipped camera: 48 deg wide); the renderer hook
 renders two frames of test_nir.py's short scene at 160x120 px in one fresh subprocess (PyOpenGL fixes
@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from roadpred.sensors import nir_optics as nopt
-from roadpred.sensors.nir_look import render_stream
+from roadpred.sensors.nir import optics as nopt
+from roadpred.sensors.nir.look import render_stream
 from tests.sensors.test_nir import CAMERA, SCENE, _frames
 
 REPO = Path(__file__).resolve().parents[2]
@@ -110,10 +110,10 @@ CHILD = textwrap.dedent(
     """
     import sys
     import numpy as np
-    from roadpred.sensors import gl
-    gl.use_backend("egl")
+    from roadpred.sensors.nir import backend
+    backend.use_backend("egl")
     from roadpred.records.camera import CameraModel
-    from roadpred.sensors.nir import NirRenderer
+    from roadpred.sensors.nir.renderer import NirRenderer
     from roadpred.world.world import build_world
     from tests.conftest import make_scene
     from tests.sensors.test_nir import _frames
@@ -121,7 +121,7 @@ CHILD = textwrap.dedent(
     inf = float("inf")
     world = build_world(make_scene(**{scene!r}))
     camera = CameraModel(**{camera!r})
-    renderer = gl.make_offscreen_renderer(camera.width_px, camera.height_px)
+    renderer = backend.make_offscreen_renderer(camera.width_px, camera.height_px)
     out = {{}}
     for shading in ("gl", "numpy"):
         nr = NirRenderer(world, camera, renderer, shading=shading)

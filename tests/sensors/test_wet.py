@@ -1,4 +1,4 @@
-"""Markings and road under water (roadpred.sensors.nir_weather's wet model, in the GL and numpy shading).
+"""Markings and road under water (roadpred.sensors.nir.weather's wet model, in the GL and numpy shading).
 
 One fresh subprocess (PyOpenGL fixes its platform on first import) renders the short scene of
 test_nir.py at 160x120 px dry, damp, in rain (flat and structured markings) and in a drizzle; the
@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from roadpred.sensors import nir_weather as nw
+from roadpred.sensors.nir import weather as nw
 from tests.sensors.test_nir import CAMERA, SCENE
 
 REPO = Path(__file__).resolve().parents[2]
@@ -34,17 +34,17 @@ CHILD = textwrap.dedent(
     """
     import sys
     import numpy as np
-    from roadpred.sensors import gl
-    gl.use_backend("egl")
-    from roadpred.sensors import nir_weather as nw
+    from roadpred.sensors.nir import backend
+    backend.use_backend("egl")
+    from roadpred.sensors.nir import weather as nw
     from roadpred.records.camera import CameraModel, camera_position_ego, ego_to_world_matrix
-    from roadpred.sensors.nir import NirRenderer, ego_pose_at
+    from roadpred.sensors.nir.renderer import NirRenderer, ego_pose_at
     from roadpred.world.world import build_world
     from tests.conftest import make_scene
 
     inf = float("inf")
     camera = CameraModel(**{camera!r})
-    renderer = gl.make_offscreen_renderer(camera.width_px, camera.height_px)
+    renderer = backend.make_offscreen_renderer(camera.width_px, camera.height_px)
     out = {{}}
     for name, (weather, markings, shadings) in {variants!r}.items():
         world = build_world(make_scene(**{scene!r}, weather=weather, markings={{"quality": "good", **markings}}))
@@ -86,7 +86,7 @@ def rendered(tmp_path_factory: pytest.TempPathFactory) -> dict:
 
 
 def _masks(r: dict, f: int, lo: float = 6.0, hi: float = 25.0) -> dict[str, np.ndarray]:
-    from roadpred.sensors import meshes as mm
+    from roadpred.sensors.nir import meshes as mm
 
     depth, label, retro = r[f"depth_{f}"], r[f"label_{f}"], r[f"retro_{f}"]
     band = (depth >= lo) & (depth < hi) & (label == mm.CLASS_ROAD)

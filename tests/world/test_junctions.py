@@ -19,7 +19,7 @@ import pytest
 
 from roadpred.errors import ConfigError
 from roadpred.scene import JunctionsConfig, scene_from_dict
-from roadpred.sensors.materials import Materials
+from roadpred.sensors.nir.materials import Materials
 from roadpred.sensors.radar import SOURCES, build_scatterers
 from roadpred.world.geometry import build_centreline, layout_from_pieces
 from roadpred.world.junctions import (
@@ -214,7 +214,7 @@ def test_truth_road_course_ignores_the_junctions(world, plain_world) -> None:
 
 # ----------------------------------------------------------------------------------- meshes and radar
 def test_junction_pavement_is_road_mesh_joined_to_the_border(world) -> None:
-    from roadpred.sensors import meshes as mm
+    from roadpred.sensors.nir import meshes as mm
 
     parts = mm.junction_meshes(world, Materials(), 2.0)
     assert len(parts) == len(world.junctions)
@@ -268,11 +268,11 @@ CHILD = textwrap.dedent(
     """
     import sys
     import numpy as np
-    from roadpred.sensors import gl
-    gl.use_backend("egl")
+    from roadpred.sensors.nir import backend
+    backend.use_backend("egl")
     from roadpred.scene import scene_from_dict
     from roadpred.records.camera import CameraModel
-    from roadpred.sensors.nir import NirRenderer
+    from roadpred.sensors.nir.renderer import NirRenderer
     from roadpred.world.junctions import junction_geometry
     from roadpred.world.world import build_world
 
@@ -281,7 +281,7 @@ CHILD = textwrap.dedent(
     c = world.scene.camera
     camera = CameraModel.from_hfov(c.hfov_deg, c.width_px, c.height_px, mount_x_m=c.mount_x_m,
                                    mount_height_m=c.mount_height_m, pitch_deg=c.pitch_deg)
-    renderer = gl.make_offscreen_renderer(camera.width_px, camera.height_px)
+    renderer = backend.make_offscreen_renderer(camera.width_px, camera.height_px)
     nr = NirRenderer(world, camera, renderer)
     s_ego = world.ego.s_road_m[world.frame_ticks]
     g = junction_geometry(world.road, world.junctions, 0, step_m=0.5)

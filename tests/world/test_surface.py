@@ -1,4 +1,4 @@
-"""Tests for roadpred.world.surface (the surface and verge layout) and its meshes in roadpred.sensors.meshes.
+"""Tests for roadpred.world.surface (the surface and verge layout) and its meshes in roadpred.sensors.nir.meshes.
 
 The layout checks run on :func:`build_surface` alone (fast); one GL render in a fresh subprocess (as
 in tests/sensors/test_nir.py) shows that the carriageway features change only NIR values, never labels.
@@ -19,7 +19,7 @@ from scipy.ndimage import binary_dilation
 from roadpred.errors import ConfigError
 from roadpred.records.camera import CameraModel, EgoPose
 from roadpred.scene import RoadsideConfig, SurfaceConfig, WeatherConfig
-from roadpred.sensors import meshes as mm
+from roadpred.sensors.nir import meshes as mm
 from roadpred.world.junctions import JunctionFootprints
 from roadpred.world.surface import (
     EDGE_MARGIN_M,
@@ -166,10 +166,10 @@ CHILD = textwrap.dedent(
     import sys
     from dataclasses import replace
     import numpy as np
-    from roadpred.sensors import gl
-    gl.use_backend("egl")
+    from roadpred.sensors.nir import backend
+    backend.use_backend("egl")
     from roadpred.records.camera import CameraModel
-    from roadpred.sensors.nir import NirRenderer
+    from roadpred.sensors.nir.renderer import NirRenderer
     from roadpred.world.surface import Surface
     from roadpred.world.world import build_world
     from tests.conftest import make_scene
@@ -178,7 +178,7 @@ CHILD = textwrap.dedent(
     world = build_world(make_scene(**{scene!r}))
     bare = replace(world, surface=replace(world.surface, features=Surface.empty().features))
     camera = CameraModel(**{camera!r})
-    renderer = gl.make_offscreen_renderer(camera.width_px, camera.height_px)
+    renderer = backend.make_offscreen_renderer(camera.width_px, camera.height_px)
     out = {{}}
     for name, w in (("with", world), ("bare", bare)):
         nr = NirRenderer(w, camera, renderer)

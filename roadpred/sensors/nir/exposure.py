@@ -1,6 +1,6 @@
 """The NIR camera's timing: the auto-exposure loop, motion blur over the exposure, rolling shutter.
 
-Pure numpy / OpenCV functions used by :class:`roadpred.sensors.nir.NirRenderer` (its ``render``),
+Pure numpy / OpenCV functions used by :class:`roadpred.sensors.nir.renderer.NirRenderer` (its ``render``),
 testable without GL.
 
 **Exposure.** The sensor reaches full scale at the luminance ``L_fs = K / (t_exp * gain)``
@@ -292,7 +292,7 @@ def straight_twist(camera: CameraModel, speed_mps: float) -> Twist:
 
 
 def exposed_look(look, exposure: Exposure):
-    """``look`` (a ``NirLook``) as :func:`roadpred.sensors.nir_photometry.expose` needs it for ``exposure``:
+    """``look`` (a ``NirLook``) as :func:`roadpred.sensors.nir.photometry.expose` needs it for ``exposure``:
     its full scale, and the electrons at full scale at this gain."""
     from dataclasses import replace
 

@@ -12,8 +12,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from roadpred.rng import component_seeds
-from roadpred.sensors.materials import Materials, sample_materials
-from roadpred.sensors.nir_photometry import LowBeam
+from roadpred.sensors.nir.materials import Materials, sample_materials
+from roadpred.sensors.nir.photometry import LowBeam
 
 
 @dataclass(frozen=True)
@@ -21,7 +21,7 @@ class NirLook:
     """Everything that sets the grey values of one sequence; drawn by :func:`sample_look`.
 
     ``exposure_cd``: luminance [cd m^-2] that reaches full scale before vignetting at the reference
-    exposure time and gain (:mod:`roadpred.sensors.nir_camera`: the sensor's sensitivity; the
+    exposure time and gain (:mod:`roadpred.sensors.nir.exposure`: the sensor's sensitivity; the
     auto-exposure loop sets each frame's full scale from it); ``gamma``: the
     encoding exponent is ``1 / gamma``; ``vignetting``: relative fall-off at the image corner;
     ``full_well_e`` and ``read_noise_e``: electrons at full scale and read noise [e-];
@@ -46,7 +46,7 @@ class NirLook:
 
 def sample_look(rng: np.random.Generator, scene=None) -> NirLook:
     """Draw a sequence's look within realistic ranges (domain randomization); ``scene``: see
-    :func:`roadpred.sensors.materials.sample_materials`."""
+    :func:`roadpred.sensors.nir.materials.sample_materials`."""
     u = rng.uniform
     materials = sample_materials(rng, scene)
     beam = LowBeam(peak_cd=u(15000.0, 30000.0), cutoff_deg=u(-0.9, -0.4), sigma_h_deg=u(10.0, 16.0),
@@ -60,7 +60,7 @@ def render_stream(seed: int, *key: int) -> np.random.Generator:
     """A generator on the scene seed's ``"render"`` stream (:mod:`roadpred.rng`), sub-keyed by ``key``.
 
     Sub-keys: 0 the look, 1 per-frame noise (then the frame index), 2 texture tiles, 3 particles,
-    4 windscreen drops (then the wiper cycle), 5 agent paint (then the agent index), 7 the optics (:mod:`nir_optics`).
+    4 windscreen drops (then the wiper cycle), 5 agent paint (then the agent index), 7 the optics (:mod:`~roadpred.sensors.nir.optics`).
     Each is a pure function of its arguments, independent of what else was drawn.
     """
     base = component_seeds(seed)["render"]

@@ -74,7 +74,7 @@ def use_backend(name: str = "egl") -> str:
     if loaded is not None and loaded != name:
         raise RoadpredError(
             f"OpenGL backend {name!r} requested, but PyOpenGL is already loaded with platform {loaded!r}; "
-            "call roadpred.sensors.gl.use_backend() before anything imports pyrender or OpenGL"
+            "call roadpred.sensors.nir.backend.use_backend() before anything imports pyrender or OpenGL"
         )
     os.environ[_ENV] = name
     return name

@@ -1,11 +1,11 @@
 """The NIR materials of a sequence: diffuse reflectance at ~850 nm and retroreflection of every surface.
 
-The renderer's meshes carry these values in their vertex attributes (:mod:`roadpred.sensors.meshes`);
+The renderer's meshes carry these values in their vertex attributes (:mod:`roadpred.sensors.nir.meshes`);
 :func:`sample_materials` draws one sequence's set (domain randomization inside ranges taken from
 published spectral reflectance measurements; every range and its source is a row of
 ``docs/realism.md``).
 
-Two quantities per surface reach the shading (:func:`roadpred.sensors.nir_photometry.shade`):
+Two quantities per surface reach the shading (:func:`roadpred.sensors.nir.photometry.shade`):
 
 - ``*_albedo``: the diffuse (Lambertian) reflectance at ~850 nm, the value of field and laboratory
   spectra at that wavelength;

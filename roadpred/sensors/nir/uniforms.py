@@ -1,7 +1,7 @@
-"""The uniforms of the NIR renderer's GL passes (:mod:`roadpred.sensors.nir_gl`) from its models.
+"""The uniforms of the NIR renderer's GL passes (:mod:`roadpred.sensors.nir.passes`) from its models.
 
 Pure functions from the camera, the look, the weather and the frame's pose to the values the GLSL of
-:mod:`roadpred.sensors.nir_glsl` reads; float64 where a quantity is large (world positions), reduced
+:mod:`roadpred.sensors.nir.glsl` reads; float64 where a quantity is large (world positions), reduced
 to small numbers here before the GL's float32.
 """
 
@@ -11,12 +11,12 @@ import math
 
 import numpy as np
 
-from roadpred.sensors.nir_gl import COARSE_TILE_CELL_M, TEXTURE_FADE_M
+from roadpred.sensors.nir.passes import COARSE_TILE_CELL_M, TEXTURE_FADE_M
 
 
 def pixel_ray_basis(camera) -> np.ndarray:
     """(3, 3) columns ``ray_0, ray_u, ray_v`` with the ego-axes ray of pixel (column, row) at unit camera
-    depth ``ray_0 + column * ray_u + row * ray_v`` (as :func:`nir_photometry.shade_geometry`)."""
+    depth ``ray_0 + column * ray_u + row * ray_v`` (as :func:`~roadpred.sensors.nir.photometry.shade_geometry`)."""
     from roadpred.records.camera import camera_to_ego_rotation
 
     r = camera_to_ego_rotation(camera)
@@ -25,7 +25,7 @@ def pixel_ray_basis(camera) -> np.ndarray:
 
 
 def beam_uniform(beam) -> np.ndarray:
-    """The (11,) float32 ``beam`` uniform of :data:`nir_glsl.RADIANCE` from a :class:`LowBeam`."""
+    """The (11,) float32 ``beam`` uniform of :data:`~roadpred.sensors.nir.glsl.RADIANCE` from a :class:`LowBeam`."""
     t = lambda deg: math.tan(math.radians(deg))  # noqa: E731
     return np.array([t(beam.cutoff_deg), t(beam.step_deg), t(beam.rise_deg), 1.0 / t(beam.edge_deg),
                      1.0 / t(beam.sigma_h_deg), 1.0 / t(beam.sigma_v_deg), beam.foreground_fraction,
@@ -35,19 +35,19 @@ def beam_uniform(beam) -> np.ndarray:
 
 def radiance_uniforms(look, weather, camera, pose, normal_lut: np.ndarray, lamps_cam_ego: np.ndarray,
                       lane_width_m: float, znear_m: float, zfar_m: float) -> dict:
-    """The uniforms of :data:`nir_glsl.SHADE` for one frame (all but the texture units).
+    """The uniforms of :data:`~roadpred.sensors.nir.glsl.SHADE` for one frame (all but the texture units).
 
     Parameters
     ----------
-    look : NirLook; weather : nir_weather.Weather; camera : CameraModel; pose : EgoPose
+    look : NirLook; weather : weather.Weather; camera : CameraModel; pose : EgoPose
     normal_lut : (3, 256) float32   unit normal in ego axes of each normal code (0 = the ground)
     lamps_cam_ego : (L, 3) [m] lamps minus camera, ego axes (L <= 4)
     lane_width_m : float [m]
     znear_m, zfar_m : float [m]   the clipping planes of the label pass
     """
-    from roadpred.sensors import meshes as mm
-    from roadpred.sensors import nir_photometry as ph
-    from roadpred.sensors import nir_weather as nw
+    from roadpred.sensors.nir import meshes as mm
+    from roadpred.sensors.nir import photometry as ph
+    from roadpred.sensors.nir import weather as nw
     c, s = math.cos(pose.heading_rad), math.sin(pose.heading_rad)
     cam = (camera.mount_x_m, camera.mount_y_m)
     cam_world = (pose.x_m + c * cam[0] - s * cam[1], pose.y_m + s * cam[0] + c * cam[1])
@@ -77,14 +77,14 @@ def radiance_uniforms(look, weather, camera, pose, normal_lut: np.ndarray, lamps
 
 def particle_uniforms(kind, t_s: float, pose, camera, ego_speed_mps: float, beam, lamps_ego: np.ndarray,
                       sigma_per_m: float, znear_m: float, zfar_m: float) -> dict:
-    """The uniforms of the particle pass (:data:`nir_glsl.PARTICLE_VERTEX`) for ``kind`` at frame time ``t_s``.
+    """The uniforms of the particle pass (:data:`~roadpred.sensors.nir.glsl.PARTICLE_VERTEX`) for ``kind`` at frame time ``t_s``.
 
-    The arguments of :func:`nir_weather.add_particles` (``kind`` : nir_weather.Particles, ``pose`` : EgoPose,
+    The arguments of :func:`~roadpred.sensors.nir.weather.add_particles` (``kind`` : weather.Particles, ``pose`` : EgoPose,
     ``camera`` : CameraModel, ``lamps_ego`` (L, 3) [m] with L <= 4), and the label pass's clipping planes
-    [m]. The box position is reduced to small numbers here in float64 (:func:`nir_weather.particle_box_offset`).
+    [m]. The box position is reduced to small numbers here in float64 (:func:`~roadpred.sensors.nir.weather.particle_box_offset`).
     """
     from roadpred.records import camera as cm
-    from roadpred.sensors import nir_weather as nw
+    from roadpred.sensors.nir import weather as nw
 
     centre = nw.particle_box_centre(kind, pose, camera)
     lamps = np.zeros((4, 3), np.float32)

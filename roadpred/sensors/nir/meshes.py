@@ -2,7 +2,7 @@
 
 Every mesh is a :class:`trimesh.Trimesh` (built with ``process=False``, so vertices are exactly the
 ones given) whose vertex colours do not hold a colour but the *material attributes* the NIR shading in
-:mod:`roadpred.sensors.nir` needs (decode them with :func:`decode_attributes`):
+:mod:`roadpred.sensors.nir.renderer` needs (decode them with :func:`decode_attributes`):
 
 =======  ==================================================================================
 R        diffuse NIR reflectance (albedo) ``rho`` in [0, 1], ``R = round(255 rho)``
@@ -47,7 +47,7 @@ Geometry (lateral offsets from the centreline, left positive, as in :mod:`roadpr
   (``MOUTH_OVERLAP_M`` inside it, so there is no gap), every vertex at the terrain height of its own
   station plus :data:`MARKING_LIFT_M` (above the coplanar verge and field: no z-fight); its alpha code
   is the offset from the junction's axis (lying snow keeps its wheel tracks clear too);
-- vehicles and VRUs: one low-poly mesh per agent inside its box (:mod:`roadpred.sensors.agent_meshes`),
+- vehicles and VRUs: one low-poly mesh per agent inside its box (:mod:`roadpred.sensors.nir.agent_meshes`),
   built once and moved every frame.
 """
 
@@ -58,8 +58,8 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
-from roadpred.sensors import nir_weather as nw
-from roadpred.sensors.materials import Materials
+from roadpred.sensors.nir import weather as nw
+from roadpred.sensors.nir.materials import Materials
 from roadpred.world.junctions import frenet_near, junction_geometry
 from roadpred.world.roadside import KINDS, LINEAR_KINDS
 from roadpred.world.surface import FEATURE_KINDS, VERGE_KINDS
@@ -436,7 +436,7 @@ def build_static_chunks(world, materials: Materials = DEFAULT_MATERIALS, ds_m: f
 def _markings(world, m: Materials, ds_m: float, soup, line) -> None:
     """One strip per marking run, :data:`MARKING_LIFT_M` above the road, label road."""
     mk = world.markings
-    # each run's coefficient for the sequence's weather (dry R_L -> RW -> RR, nir_weather.marking_retro_mcd)
+    # each run's coefficient for the sequence's weather (dry R_L -> RW -> RR, weather.marking_retro_mcd)
     mk_retro = nw.marking_retro_mcd(mk.retro_mcd, mk.wet_mcd, mk.rain_mcd, world.scene.weather.wetness,
                                     world.scene.weather.rain)
     for i in range(len(mk)):

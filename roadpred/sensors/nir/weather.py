@@ -1,5 +1,5 @@
 """Weather in the NIR image: wet road, lying snow, fog (attenuation and headlight backscatter),
-falling snow and rain. Pure numpy functions called by :class:`roadpred.sensors.nir.NirRenderer`.
+falling snow and rain. Pure numpy functions called by :class:`roadpred.sensors.nir.renderer.NirRenderer`.
 
 Intensities come only from ``scene.weather`` (:class:`roadpred.scene.WeatherConfig`), never from the
 scene's name. Weather changes what the camera sees, never the labels or the depth: the road under snow
@@ -30,7 +30,7 @@ is still road, a flake in front of a car does not make it sky.
   nearer (how RR changes at steeper angles is not measured). The fraction of the surface under a
   continuous film is a smooth step in ``h / TEXTURE_DEPTH_MM`` (0 below 0.2, 1 from 1.0), so a
   damp road (B-like) is untouched and a sweep over ``rain`` changes smoothly.
-  Mirror images of oncoming lights on the wet road are in :mod:`nir_lights`.
+  Mirror images of oncoming lights on the wet road are in :mod:`~roadpred.sensors.nir.lights`.
 - **Wheel tracks in the wet**: the tracks of both lanes (as for lying snow: ``WHEEL_TRACK_*``) dry
   first once the rain stops (tyres squeeze and spray the water out), so on a damp road without
   rain they hold ``1 - TRACK_DRYING`` of the wetness (lighter); in rain the ruts collect water: the
@@ -39,9 +39,9 @@ is still road, a flake in front of a car does not make it sky.
   the verge is covered where the field exceeds about ``1 - 2c``, the road ``1 - c``, except
   in the wheel tracks of both lanes (cleared by traffic), so markings (outside the tracks) vanish
   first. Snow's albedo and R_L are the look's materials (``snow_albedo``, ``snow_retro_mcd``,
-  :mod:`roadpred.sensors.materials`).
+  :mod:`roadpred.sensors.nir.materials`).
 - **Fog** (extinction ``sigma`` [1/m]): lamp -> surface -> camera light is attenuated by
-  ``exp(-sigma (d_lamp + d_camera))`` (inside :func:`roadpred.sensors.nir.shade`), and the beam
+  ``exp(-sigma (d_lamp + d_camera))`` (inside :func:`roadpred.sensors.nir.photometry.shade`), and the beam
   scattered back along each pixel's ray adds the veil ``int sigma p E(s) exp(-sigma (r + s)) ds``
   (:func:`fog_veil`, on a coarse pixel grid, then upsampled).
 - **Falling snow and rain** (``snow``, ``rain``): particles in a box that travels with the camera,
@@ -223,7 +223,7 @@ def marking_retro_mcd(dry_mcd: np.ndarray, wet_mcd: np.ndarray, rain_mcd: np.nda
 
 def paint_albedo_threshold(materials) -> float:
     """Albedo above which a road pixel is marking paint: halfway between the paint and the brighter
-    road surface (asphalt or concrete) of ``materials`` (:class:`roadpred.sensors.materials.Materials`)."""
+    road surface (asphalt or concrete) of ``materials`` (:class:`roadpred.sensors.nir.materials.Materials`)."""
     return 0.5 * (float(materials.paint_albedo) + max(float(materials.asphalt_albedo), float(materials.concrete_albedo)))
 
 

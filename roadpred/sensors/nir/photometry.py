@@ -1,6 +1,6 @@
 """Photometry of the NIR camera: the headlamps' beam, the shading of surface points, the sensor.
 
-Pure numpy functions over arrays, used by :class:`roadpred.sensors.nir.NirRenderer` (see its module
+Pure numpy functions over arrays, used by :class:`roadpred.sensors.nir.renderer.NirRenderer` (see its module
 docstring for the model) and testable without GL.
 """
 
@@ -16,7 +16,7 @@ from roadpred.records.camera import CameraModel, camera_to_ego_rotation
 
 
 class SensorLook(Protocol):
-    """What :func:`expose` reads of a look (:class:`roadpred.sensors.nir_look.NirLook` has it)."""
+    """What :func:`expose` reads of a look (:class:`roadpred.sensors.nir.look.NirLook` has it)."""
 
     exposure_cd: float
     gamma: float

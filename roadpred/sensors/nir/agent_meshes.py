@@ -10,9 +10,9 @@ Each mesh is a union of convex parts (:func:`agent_parts`), each part the convex
 points (closed, wound outwards: the label pass culls back faces). Parts that touch the outside never
 share a plane with another part's outer face (housings, plates and reflectors stand 5-15 mm proud of
 the body), so no face fights another in the depth buffer. The vertex colours encode the materials
-as in :mod:`roadpred.sensors.meshes` (:func:`~roadpred.sensors.meshes.encode_attributes`): albedo,
+as in :mod:`roadpred.sensors.nir.meshes` (:func:`~roadpred.sensors.nir.meshes.encode_attributes`): albedo,
 retroreflection, and normal code 0 ("up") for faces within ~25 deg of horizontal (roofs, bonnets, as
-the old box's top) or :data:`~roadpred.sensors.meshes.FACING_CODE` (faces the lamps) for the rest.
+the old box's top) or :data:`~roadpred.sensors.nir.meshes.FACING_CODE` (faces the lamps) for the rest.
 
 Parts per kind (lengths along the body scale with the box, parts of fixed size such as tyres, lamps and
 plates do not; rows of docs/realism.md give the figures):
@@ -32,10 +32,10 @@ plates do not; rows of docs/realism.md give the figures):
   lamps, a rear reflector, and the rider (legs on the pedals, torso leaning forward, arms, head).
 
 Body paint is drawn per agent (:func:`paint_albedo`, from the seeded generator the renderer passes:
-:func:`roadpred.sensors.nir_look.render_stream` sub-key 5): a colour by the fleet's colour shares, then
+:func:`roadpred.sensors.nir.look.render_stream` sub-key 5): a colour by the fleet's colour shares, then
 its NIR reflectance within that colour's measured range (:data:`PAINT_COLOURS`).
 
-The lamps of :mod:`roadpred.sensors.nir_lights` sit on the housings built here: both read
+The lamps of :mod:`roadpred.sensors.nir.lights` sit on the housings built here: both read
 :func:`lamp_points`.
 """
 
@@ -45,8 +45,8 @@ import numpy as np
 import trimesh
 from scipy.spatial import ConvexHull
 
-from roadpred.sensors import meshes as mm
-from roadpred.sensors.materials import ALBEDO_RANGES, Materials
+from roadpred.sensors.nir import meshes as mm
+from roadpred.sensors.nir.materials import ALBEDO_RANGES, Materials
 from roadpred.world.traffic import AGENT_KINDS
 
 #: mesh kinds built here (``van``: for a traffic model that has vans; roadpred.world.traffic has none yet)
@@ -66,7 +66,7 @@ PAINT_COLOURS = (
     ("red", 0.07, (0.40, 0.70)),
     ("other", 0.04, (0.30, 0.60)),
 )
-#: sub-key of :func:`roadpred.sensors.nir_look.render_stream` whose per-agent generators draw the paint
+#: sub-key of :func:`roadpred.sensors.nir.look.render_stream` whose per-agent generators draw the paint
 PAINT_STREAM_KEY = 5
 #: faces whose normal is within this of straight up get the "up" code (roofs), the rest "faces the lamps"
 UP_NORMAL_Z = 0.9
@@ -364,7 +364,7 @@ def agent_mesh(kind: str | int, length_m: float, width_m: float, height_m: float
 
     ``kind``: a name of :data:`KINDS` or an index into ``roadpred.world.traffic.AGENT_KINDS``. Every
     triangle has its own three vertices (flat attributes per face); the normal code is 0 for faces
-    pointing up (``n_z > UP_NORMAL_Z``) and :data:`~roadpred.sensors.meshes.FACING_CODE` otherwise.
+    pointing up (``n_z > UP_NORMAL_Z``) and :data:`~roadpred.sensors.nir.meshes.FACING_CODE` otherwise.
     """
     name = AGENT_KINDS[int(kind)] if not isinstance(kind, str) else kind
     verts, cols = [], []

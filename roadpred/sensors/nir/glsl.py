@@ -1,19 +1,19 @@
-"""GLSL source of the NIR renderer's GL passes (:mod:`roadpred.sensors.nir_gl`), as Python strings.
+"""GLSL source of the NIR renderer's GL passes (:mod:`roadpred.sensors.nir.passes`), as Python strings.
 
 Geometry passes share :data:`VERTEX` (pyrender's vertex transform, ``P V M inst_m p``, so depth is
 bit-identical to pyrender's passes):
 
 - :data:`LABEL`: the class code (class id + 1) of the drawn mesh (no multisampling: labels + depth);
-- :data:`ATTRIBUTES`: the vertex attributes of :mod:`roadpred.sensors.meshes` (multisampled);
+- :data:`ATTRIBUTES`: the vertex attributes of :mod:`roadpred.sensors.nir.meshes` (multisampled);
 - :data:`BARE`: a constant colour (the floor the benchmark measures against).
 
 :data:`SHADE` runs once per pixel on a full-screen triangle (:data:`FULLSCREEN`): the headlamp
-photometry of :func:`roadpred.sensors.nir_photometry.shade` at the label pass's depth along the
+photometry of :func:`roadpred.sensors.nir.photometry.shade` at the label pass's depth along the
 pixel's ray, with the world-anchored ground texture, the wet road, the water film and lying snow of
-:mod:`roadpred.sensors.nir_weather` (the same formulas, in float32). The weather features present
+:mod:`roadpred.sensors.nir.weather` (the same formulas, in float32). The weather features present
 (``WET``, ``FILM``, ``SNOW_COVER``, ``FOG``: :func:`shade_source`) are compiled in or out, because
 llvmpipe runs every branch of a shader for every pixel; every material, beam, texture and
-weather parameter is a uniform (set per frame from :class:`roadpred.sensors.nir.NirLook` and the
+weather parameter is a uniform (set per frame from :class:`roadpred.sensors.nir.look.NirLook` and the
 weather), none is a constant of the GLSL text, so changing a material needs no new shader.
 """
 
@@ -73,7 +73,7 @@ void main()
 }
 """
 
-#: the low-beam pattern (:meth:`roadpred.sensors.nir_photometry.LowBeam.intensity_cd`) and its uniform
+#: the low-beam pattern (:meth:`roadpred.sensors.nir.photometry.LowBeam.intensity_cd`) and its uniform
 BEAM = """
 // LowBeam: tan(cutoff), tan(step), tan(rise), 1/tan(edge), 1/tan(sigma_h), 1/tan(sigma_v),
 // foreground fraction, 1/tan(fg sigma_v), 1/tan(fg sigma_h), above fraction, peak [cd]
@@ -180,7 +180,7 @@ void main()
         bool on_road = abs(texelFetch(label_tex, px, 0).r - road_code) < 0.5 / 255.0;
 #endif
 #ifdef WET
-        if (on_road) {  // nir_weather.wet_road and water_film, wheel tracks from the lateral code
+        if (on_road) {  // weather.wet_road and water_film, wheel tracks from the lateral code
             bool paint = albedo > wet[1];
             float lateral_w = (float(byte.a) - 128.0) / lateral_per_m;
             float lane_w = abs(abs(lateral_w) - snow[3]);
@@ -250,7 +250,7 @@ def shade_source(wet: bool, film: bool, snow_cover: bool, fog: bool) -> str:
     return SHADE.replace("FEATURES", "".join(f"#define {n} 1\n" for n in names)).replace("BEAM_FUNCTIONS", BEAM)
 
 
-#: falling snow and rain (:func:`roadpred.sensors.nir_weather.add_particles`, the same float32 steps): the
+#: falling snow and rain (:func:`roadpred.sensors.nir.weather.add_particles`, the same float32 steps): the
 #: vertex shader moves each particle (its start offset in a static buffer) with the box, lights it and
 #: projects both ends of its streak; the geometry shader emits one point per streak sample at the
 #: centre of its nearest pixel where it is in front of the scene; the fragments are added to the
@@ -400,7 +400,7 @@ def particle_sources(streak_samples: int) -> tuple[str, str, str]:
     return vertex, PARTICLE_GEOMETRY.replace("STREAK_SAMPLES", str(int(streak_samples))), PARTICLE_FRAGMENT
 
 
-#: the fog's backscatter veil (:func:`roadpred.sensors.nir_weather.fog_veil`, the same float32 steps) on the
+#: the fog's backscatter veil (:func:`roadpred.sensors.nir.weather.fog_veil`, the same float32 steps) on the
 #: coarse grid of pixels ``(step / 2 + step * i, step / 2 + step * j)``, one fragment per grid point
 FOG_VEIL = """
 #version 330 core

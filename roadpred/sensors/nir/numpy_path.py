@@ -1,8 +1,8 @@
 """The old NIR path (``NirRenderer(shading="numpy")``): pyrender's label and attribute passes, shading in numpy.
 
 Kept for the side-by-side benchmark (``bench/perf_nir.py``) and the equivalence tests against the GL
-shading (:mod:`roadpred.sensors.nir_gl`, ``tests/sensors/test_nir_gl.py``): same labels and depth,
-the same formulas (:func:`roadpred.sensors.nir_photometry.shade`, :mod:`roadpred.sensors.nir_weather`).
+shading (:mod:`roadpred.sensors.nir.passes`, ``tests/sensors/test_nir_gl.py``): same labels and depth,
+the same formulas (:func:`roadpred.sensors.nir.photometry.shade`, :mod:`roadpred.sensors.nir.weather`).
 """
 
 from __future__ import annotations
@@ -12,10 +12,10 @@ import math
 import numpy as np
 
 from roadpred.records.camera import EgoPose
-from roadpred.sensors import meshes as mm
-from roadpred.sensors import nir_photometry as ph
-from roadpred.sensors import nir_weather as nw
-from roadpred.sensors.nir_gl import COARSE_TILE_CELL_M, TEXTURE_FADE_M
+from roadpred.sensors.nir import meshes as mm
+from roadpred.sensors.nir import photometry as ph
+from roadpred.sensors.nir import weather as nw
+from roadpred.sensors.nir.passes import COARSE_TILE_CELL_M, TEXTURE_FADE_M
 
 
 class PyrenderPasses:
@@ -116,7 +116,7 @@ def snow_field(nr, wx: np.ndarray, wy: np.ndarray) -> np.ndarray:
 def shade_numpy(nr, pose: EgoPose, label: np.ndarray, depth: np.ndarray, attributes: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Luminance, albedo and retroreflection (H, W) float32 of the hit pixels of ``nr`` (a
-    :class:`~roadpred.sensors.nir.NirRenderer`) from its label pass (``label``, ``depth`` (H, W)) and
+    :class:`~roadpred.sensors.nir.renderer.NirRenderer`) from its label pass (``label``, ``depth`` (H, W)) and
     attribute pass (``attributes`` (H, W, 4) uint8)."""
     f32 = np.float32
     shape = depth.shape

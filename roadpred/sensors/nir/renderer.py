@@ -1,13 +1,13 @@
 """The NIR night camera: three GL passes in one OpenGL context, the per-pixel shading on the GL side.
 
-Per frame the renderer runs (``bench/perf_nir.py`` times each stage; :mod:`roadpred.sensors.nir_gl`
-and :mod:`roadpred.sensors.nir_glsl` hold the GL side)
+Per frame the renderer runs (``bench/perf_nir.py`` times each stage; :mod:`roadpred.sensors.nir.passes`
+and :mod:`roadpred.sensors.nir.glsl` hold the GL side)
 
 1. a **label pass** (no multisampling, so every pixel is its pixel centre's surface; the vertex
    transform, culling, draw order and depth linearization of pyrender's ``SEG`` pass): class id per
    pixel and depth [m] along the optical axis (0 where nothing is hit), read back;
 2. an **attribute pass** (multisampled, so edges are anti-aliased, as pyrender's ``FLAT``): the
-   vertex colours of :mod:`roadpred.sensors.meshes`, i.e. diffuse albedo, retroreflection
+   vertex colours of :mod:`roadpred.sensors.nir.meshes`, i.e. diffuse albedo, retroreflection
    coefficient and a normal code per pixel, resolved into a texture that stays on the GPU;
 3. **shading** (a full-screen GL pass, once per pixel, on the label pass's depth and the resolved
    attributes; the same float32 formulas as :func:`shade`, which the ``shading="numpy"`` path still
@@ -29,14 +29,14 @@ and :mod:`roadpred.sensors.nir_glsl` hold the GL side)
    Every material, beam, texture and weather parameter reaches the shader as a uniform, so a
    changed :class:`NirLook` needs no new shader; only the row band where the label pass hit
    something is shaded;
-4. **lights and weather**: falling snow and rain (:mod:`nir_weather`; with ``shading="gl"`` a GL
+4. **lights and weather**: falling snow and rain (:mod:`~roadpred.sensors.nir.weather`; with ``shading="gl"`` a GL
    particle pass moves, lights, projects and depth-tests every particle's streak samples against the
    label pass's depth and hands them back by transform feedback, their start offsets drawn in numpy
    from the seed's particle stream as before) and the fog's backscatter veil (a GL pass on the coarse
    grid with ``shading="gl"``), then in numpy: oncoming headlamps as point sources with glare and
-   bloom (and their mirror images on a wet road, :mod:`nir_lights`), the rain blur and windscreen drops,
-   and last the point-spread of windscreen and lens over the whole image (:mod:`nir_optics`);
-5. the **camera's timing** (:mod:`roadpred.sensors.nir_camera`): the auto-exposure loop sets the
+   bloom (and their mirror images on a wet road, :mod:`~roadpred.sensors.nir.lights`), the rain blur and windscreen drops,
+   and last the point-spread of windscreen and lens over the whole image (:mod:`~roadpred.sensors.nir.optics`);
+5. the **camera's timing** (:mod:`roadpred.sensors.nir.exposure`): the auto-exposure loop sets the
    frame's exposure time and gain from the metering of the frames before it, motion blur over the
    exposure from the ego's motion, rolling shutter as an option (``[camera]``);
 6. a **sensor model** (:func:`expose`): exposure gain, vignetting, shot and read noise, black level,
@@ -54,7 +54,7 @@ road), so the sky is what lies above the horizon and beyond that range.
 Randomness: the per-sequence look (:class:`NirLook`: albedos, beam intensity, exposure, noise
 levels, textures) is drawn from the scene seed's ``"render"`` stream (:mod:`roadpred.rng`); the per
 frame noise from :func:`frame_rng`, a pure function of (seed, frame index), so parallel workers and
-resumed runs render identical frames. Weather (:mod:`roadpred.sensors.nir_weather`: wet road, lying
+resumed runs render identical frames. Weather (:mod:`roadpred.sensors.nir.weather`: wet road, lying
 snow, fog attenuation and backscatter, falling snow and rain) is read only from ``scene.weather``,
 never from the scene's name, and never changes labels or depth.
 """
@@ -74,14 +74,15 @@ from roadpred.records.camera import (
     EgoPose,
     as_ego_pose,
 )
-from roadpred.sensors import agent_meshes as am
-from roadpred.sensors import meshes as mm
-from roadpred.sensors import nir_camera as nc
-from roadpred.sensors import nir_gl, nir_gl_uniforms, nir_numpy
-from roadpred.sensors import nir_lights as nl
-from roadpred.sensors import nir_optics as nopt
-from roadpred.sensors import nir_weather as nw
-from roadpred.sensors.nir_look import (
+from roadpred.sensors.nir import agent_meshes as am
+from roadpred.sensors.nir import exposure as nc
+from roadpred.sensors.nir import lights as nl
+from roadpred.sensors.nir import meshes as mm
+from roadpred.sensors.nir import numpy_path, passes
+from roadpred.sensors.nir import optics as nopt
+from roadpred.sensors.nir import uniforms as nir_uniforms
+from roadpred.sensors.nir import weather as nw
+from roadpred.sensors.nir.look import (
     NirLook,
     frame_rng,
     look_rng,
@@ -90,7 +91,7 @@ from roadpred.sensors.nir_look import (
     sample_look,
     texture_rng,
 )
-from roadpred.sensors.nir_photometry import (
+from roadpred.sensors.nir.photometry import (
     LAMP_POSITIONS_EGO,
     expose,
     shade_geometry,
@@ -102,9 +103,9 @@ from roadpred.sensors.truth import body_pose_at
 #: where the per-pixel shading runs: in the radiance GL pass (fast) or in numpy after an attribute pass
 SHADINGS = ("gl", "numpy")
 #: pixel step of the coarse grid the fog veil is integrated on (then upsampled)
-FOG_GRID_PX = nir_gl.FOG_GRID_PX
+FOG_GRID_PX = passes.FOG_GRID_PX
 #: cell of the smooth (coarse) ground texture tile [m]; its correlation length is ``NirLook.coarse_cell_m``
-COARSE_TILE_CELL_M = nir_gl.COARSE_TILE_CELL_M
+COARSE_TILE_CELL_M = passes.COARSE_TILE_CELL_M
 
 
 class NirLayers(NamedTuple):
@@ -162,7 +163,7 @@ class NirRenderer:
         :func:`roadpred.sensors.suite.actual_camera_of`: the nominal calibration plus its error);
         it rides on the body pose. Its image size must equal the renderer's viewport.
     renderer : pyrender.OffscreenRenderer
-        From :func:`roadpred.sensors.gl.make_offscreen_renderer` (which selects the GL backend);
+        From :func:`roadpred.sensors.nir.backend.make_offscreen_renderer` (which selects the GL backend);
         the caller owns it and deletes it.
     look : NirLook, optional
         Default: drawn from the world's seed (:func:`sample_look` on :func:`look_rng`).
@@ -221,7 +222,7 @@ class NirRenderer:
         self._flake_base = prng.random((nw.SNOWFLAKES.count, 3))
         self._drop_base = prng.random((nw.RAINDROPS.count, 3))
         scale = camera.width_px / 640.0
-        # lamps are points here: the image-wide optics (nir_optics) spread them like every other source
+        # lamps are points here: the image-wide optics (optics) spread them like every other source
         self._glare_psf = nl.Psf(**nopt.LAMP_POINT_PSF).scaled(scale).patch()
         #: windscreen and lens point-spread of the whole image (None: off, for side-by-side tests)
         self.optics: nopt.OpticsPsf | None = nopt.OpticsPsf(
@@ -250,14 +251,14 @@ class NirRenderer:
         if shading == "gl":
             self._build_gl(chunks, boxes)
         else:
-            self._pyrender = nir_numpy.PyrenderPasses(pyrender, chunks, boxes, intrinsics)
+            self._pyrender = numpy_path.PyrenderPasses(pyrender, chunks, boxes, intrinsics)
 
     def _build_gl(self, chunks, boxes) -> None:
         meshes = [(c.mesh.vertices, c.mesh.faces, c.mesh.visual.vertex_colors, c.class_id) for c in chunks]
         meshes += [(b.vertices, b.faces, b.visual.vertex_colors, cid) for b, cid in boxes]
         tiles = {"tex_fine": self._tex_fine, "tex_coarse": self._tex_coarse, "tex_snow": self._tex_snow}
-        self._gl = nir_gl.GlPasses(self.renderer, meshes, (self.camera.width_px, self.camera.height_px),
-                                   nir_gl_uniforms.pixel_ray_basis(self.camera), tiles, self.weather, self.attribute_samples,
+        self._gl = passes.GlPasses(self.renderer, meshes, (self.camera.width_px, self.camera.height_px),
+                                   nir_uniforms.pixel_ray_basis(self.camera), tiles, self.weather, self.attribute_samples,
                                    particles={name: base for name, _, base in self._particle_kinds()})
         self._identity = np.eye(4)
 
@@ -387,7 +388,7 @@ class NirRenderer:
         label, depth = self._label_pass()
         clock("label_pass")
         if self.shading == "gl":
-            uniforms = nir_gl_uniforms.radiance_uniforms(self.look, self.weather, self.camera, pose, self._normal_lut(pose),
+            uniforms = nir_uniforms.radiance_uniforms(self.look, self.weather, self.camera, pose, self._normal_lut(pose),
                                                 self._geometry.lamps_cam_ego, self.world.road.lane_width_m,
                                                 self.znear_m, self.cull_m)
             hit_rows = np.flatnonzero((depth > 0).any(axis=1))
@@ -407,7 +408,7 @@ class NirRenderer:
         else:
             attribute_colours = self._pyrender.attribute_pass(self.renderer)
             clock("attribute_pass")
-            lum, albedo, retro = nir_numpy.shade_numpy(self, pose, label, depth, attribute_colours)
+            lum, albedo, retro = numpy_path.shade_numpy(self, pose, label, depth, attribute_colours)
             samples = veil = None
         clock("shading")
         radiance = self._lights_and_weather(lum, depth, label, frame, pose, samples, veil)
@@ -415,17 +416,17 @@ class NirRenderer:
         return NirLayers(radiance=radiance, label=label, depth=depth, albedo=albedo, retro_mcd=retro)
 
     def _particle_draws(self, frame: int, pose: EgoPose) -> list[tuple[str, int, dict]]:
-        """The GL particle pass's draws of ``frame`` (:meth:`nir_gl.GlPasses.particle_pass`)."""
+        """The GL particle pass's draws of ``frame`` (:meth:`~roadpred.sensors.nir.passes.GlPasses.particle_pass`)."""
         t_s, speed = self._time_speed(frame)
-        return [(name, len(base), nir_gl_uniforms.particle_uniforms(
+        return [(name, len(base), nir_uniforms.particle_uniforms(
             kind, t_s, pose, self.camera, speed, self.look.beam, np.asarray(LAMP_POSITIONS_EGO),
             self.weather.fog_density_per_m, self.znear_m, self.cull_m)) for name, kind, base in self._particle_kinds()]
 
     def _lights_and_weather(self, radiance: np.ndarray, depth: np.ndarray, label: np.ndarray, frame: int,
                             pose: EgoPose, samples: list | None = None, veil: np.ndarray | None = None) -> np.ndarray:
         """Fog veil, oncoming headlamps (glare, wet mirror images), falling snow and rain, rain blur,
-        added to ``radiance`` (H, W), then the optics' point-spread (:mod:`nir_optics`) (returns a new array). ``samples``: the falling particles' streak
-        samples of the GL particle pass (:meth:`nir_gl.GlPasses.particle_pass`), ``veil``: the fog veil
+        added to ``radiance`` (H, W), then the optics' point-spread (:mod:`~roadpred.sensors.nir.optics`) (returns a new array). ``samples``: the falling particles' streak
+        samples of the GL particle pass (:meth:`~roadpred.sensors.nir.passes.GlPasses.particle_pass`), ``veil``: the fog veil
         on the coarse grid of the GL fog pass; None: computed here in numpy."""
         import cv2
 
@@ -454,13 +455,13 @@ class NirRenderer:
             radiance = nw.gaussian_blur(radiance, 1.2 * weather.rain * w / 640.0)
             centres, radii = nw.windscreen_drops(lambda *k: render_stream(self.seed, *k), t_s, weather.rain, (h, w))
             radiance = nw.apply_windscreen_drops(radiance, centres, radii)
-        if self.optics is not None:  # windscreen haze and lens: the whole image's point-spread (nir_optics)
+        if self.optics is not None:  # windscreen haze and lens: the whole image's point-spread (optics)
             radiance = self.optics.apply(radiance)
         return radiance
 
     def _add_headlamps(self, radiance: np.ndarray, depth: np.ndarray, label: np.ndarray, frame: int,
                        pose: EgoPose) -> None:
-        """Glare of oncoming headlamps and tail lamps and, on a wet road, their mirror images (:mod:`nir_lights`)."""
+        """Glare of oncoming headlamps and tail lamps and, on a wet road, their mirror images (:mod:`~roadpred.sensors.nir.lights`)."""
         idx, poses = self.agent_poses(frame)
         tr = self.world.traffic
         nl.add_vehicle_lamps(radiance, depth, label, self.camera, pose,
@@ -472,8 +473,8 @@ class NirRenderer:
         """``(nir (H, W) uint8, label (H, W) uint8 class ids, depth (H, W) float32 [m], 0 = sky)`` of ``frame``.
 
         ``timings`` as in :meth:`render_layers`, plus ``camera`` (exposure loop, motion blur, rolling
-        shutter: :mod:`roadpred.sensors.nir_camera`) and ``sensor``. The exposure depends on the metering of
-        the few frames before ``frame``, rendered here when not cached (:class:`nir_camera.ExposureLoop`),
+        shutter: :mod:`roadpred.sensors.nir.exposure`) and ``sensor``. The exposure depends on the metering of
+        the few frames before ``frame``, rendered here when not cached (:class:`~roadpred.sensors.nir.exposure.ExposureLoop`),
         so every frame is a pure function of (seed, frame); :attr:`last_exposure` holds its setting.
         """
         interactive = self._override is not None

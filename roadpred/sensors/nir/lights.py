@@ -11,7 +11,7 @@ sensor; the halo is the bloom around oncoming lights.
 On a wet road the water film mirrors each lamp at the road plane: the mirror image is drawn where the
 camera sees the road, smeared vertically (the film is not flat), with reflectance ``0.2 * wetness``.
 Neither changes labels or depth. Every lamp sits on its housing in the agent's mesh: both read
-:func:`roadpred.sensors.agent_meshes.lamp_points`.
+:func:`roadpred.sensors.nir.agent_meshes.lamp_points`.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from roadpred.sensors.agent_meshes import lamp_points
+from roadpred.sensors.nir.agent_meshes import lamp_points
 
 #: water-film reflectance of a fully wet road at grazing angles
 WET_MIRROR_REFLECTANCE = 0.2
@@ -145,7 +145,7 @@ def add_vehicle_lamps(radiance: np.ndarray, depth: np.ndarray, label: np.ndarray
     psfs : (glare PSF, mirror PSF)  patches of :meth:`Psf.patch`
     """
     from roadpred.records.camera import camera_position_ego, ego_to_world_matrix
-    from roadpred.sensors import meshes as mm
+    from roadpred.sensors.nir import meshes as mm
 
     kind, poses, length_m, width_m = agents
     glare_psf, mirror_psf = psfs

@@ -3,7 +3,7 @@
 Every point of the scene is imaged not into one pixel but spread by the point-spread function (PSF)
 of the optical path in front of the sensor. :class:`NirRenderer` applies it to the luminance image
 [cd m^-2] after the lights and weather (the windscreen drops included) and before the sensor
-(:func:`roadpred.sensors.nir_photometry.expose`). Its radial profile [px^-2], ``r`` in pixels:
+(:func:`roadpred.sensors.nir.photometry.expose`). Its radial profile [px^-2], ``r`` in pixels:
 
 ``PSF(r) = (1 - g_lens - g_ws) G(r; sigma_core) + g_lens T(r; a_lens) + g_ws T(r; a_ws)``
 
@@ -17,7 +17,7 @@ of the optical path in front of the sensor. :class:`NirRenderer` applies it to t
 - **windscreen scatter** ``T(r; a_ws)``, weighted so that the share beyond 2.5 deg equals the drawn
   haze (ASTM D1003: the share of transmitted light deviated by more than 2.5 deg).
 
-Every bright source therefore blooms: oncoming headlamps (whose own PSF in :mod:`nir_lights` is now a
+Every bright source therefore blooms: oncoming headlamps (whose own PSF in :mod:`~roadpred.sensors.nir.lights` is now a
 point, :data:`LAMP_POINT_PSF`, so the glare is not counted twice), signs and markings near the car,
 snow in the beam. Light spread beyond the image border is lost (zero border); light from sources
 outside the field of view is not modelled. Sensor blooming (charge spilling from saturated pixels
@@ -41,7 +41,7 @@ import numpy as np
 from scipy.optimize import nnls
 from scipy.special import exp1
 
-#: the renderer's stream sub-key of the per-sequence optics draw (:func:`roadpred.sensors.nir_look.render_stream`)
+#: the renderer's stream sub-key of the per-sequence optics draw (:func:`roadpred.sensors.nir.look.render_stream`)
 OPTICS_STREAM_KEY = 7
 #: radius of the black spot of the ISO 9358 veiling glare measurement [deg] (recalled; to verify)
 VGI_SPOT_DEG = 1.0
@@ -51,7 +51,7 @@ HAZE_ANGLE_DEG = 2.5
 MIN_LEVEL_SIGMA = 2.0
 #: smallest pyramid level size [px]
 MIN_LEVEL_PX = 8
-#: the point-spread oncoming headlamps and tail lamps get in :mod:`nir_lights` (``Psf`` arguments at
+#: the point-spread oncoming headlamps and tail lamps get in :mod:`~roadpred.sensors.nir.lights` (``Psf`` arguments at
 #: 640 px): a point, the optics (this module) spread it
 LAMP_POINT_PSF = {"core_px": 0.3, "halo_fraction": 0.0, "radius_px": 2}
 

@@ -1,6 +1,6 @@
 """The NIR renderer's own GL passes in the pyrender context: labels + depth, attributes, shading.
 
-:class:`GlPasses` owns the GL objects of one :class:`roadpred.sensors.nir.NirRenderer` (``shading="gl"``):
+:class:`GlPasses` owns the GL objects of one :class:`roadpred.sensors.nir.renderer.NirRenderer` (``shading="gl"``):
 all meshes (static chunks, then one box per agent) in one vertex and one index buffer, the ground
 texture tiles, the per-pixel rays, and per frame
 
@@ -12,14 +12,14 @@ texture tiles, the per-pixel rays, and per frame
 2. the **attribute pass**: 4x multisampled, no culling, the vertex attributes as pyrender's ``FLAT``
    pass writes them, resolved into an RGBA8 texture (not read back);
 3. the **shading pass**: one full-screen triangle (scissored to the rows where the label pass hit
-   something), :data:`nir_glsl.SHADE` once per pixel (the photometry of the numpy path on the same
+   something), :data:`glsl.SHADE` once per pixel (the photometry of the numpy path on the same
    inputs), read back as float32 luminance;
-4. the **particle pass** (falling snow and rain, :data:`nir_glsl.PARTICLE_VERTEX`): the particles' start
+4. the **particle pass** (falling snow and rain, :data:`glsl.PARTICLE_VERTEX`): the particles' start
    offsets sit in static buffers; per frame a vertex shader moves, lights and projects each one, a
    geometry shader depth-tests its streak samples against the label pass's depth, and transform
    feedback hands the visible samples (pixel, luminance) back for numpy to add (nothing is rasterized:
    on llvmpipe a point primitive per sample costs more than the ``bincount``);
-5. the **fog pass** (:data:`nir_glsl.FOG_VEIL`): the fog's backscatter veil on the coarse grid.
+5. the **fog pass** (:data:`glsl.FOG_VEIL`): the fog's backscatter veil on the coarse grid.
 
 :meth:`GlPasses.bare_pass` is the benchmark's floor: the same geometry, a constant colour.
 
@@ -36,7 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from roadpred.sensors import nir_glsl
+from roadpred.sensors.nir import glsl
 
 #: samples per pixel of the multisampled framebuffers (pyrender's)
 SAMPLES = 4
@@ -132,16 +132,16 @@ class GlPasses:
     size : (width, height) [px]
     rays : (3, 3) float
         Columns ``ray_0, ray_u, ray_v``: each pixel's ray in ego axes at unit camera depth is
-        ``ray_0 + column * ray_u + row * ray_v`` (rows top down; :func:`nir_gl_uniforms.pixel_ray_basis`).
+        ``ray_0 + column * ray_u + row * ray_v`` (rows top down; :func:`~roadpred.sensors.nir.uniforms.pixel_ray_basis`).
     tiles : dict name -> (512, 512) float32
         ``tex_fine``, ``tex_coarse``, ``tex_snow``.
-    weather : nir_weather.Weather
-        Which weather features the shading program compiles in (:func:`nir_glsl.shade_source`).
+    weather : weather.Weather
+        Which weather features the shading program compiles in (:func:`glsl.shade_source`).
     attribute_samples : {4, 1}
         Samples per pixel of the attribute pass: 4 as pyrender (anti-aliased edges), 1 faster
         (aliased edges: a look change, measured by ``bench/perf_nir.py --attribute-samples 1``).
     particles : dict name -> (M, 3) float, optional
-        Start offsets in [0, 1) of each kind of falling particle (:func:`nir_weather.particle_positions`),
+        Start offsets in [0, 1) of each kind of falling particle (:func:`~roadpred.sensors.nir.weather.particle_positions`),
         uploaded once; :meth:`particle_pass` draws the first ``n`` of a kind.
     """
 
@@ -149,7 +149,7 @@ class GlPasses:
                  weather, attribute_samples: int = SAMPLES, particles: dict | None = None) -> None:
         from OpenGL import GL as gl
 
-        from roadpred.sensors import nir_weather as nw
+        from roadpred.sensors.nir import weather as nw
 
         self.gl = gl
         self._context = context
@@ -159,15 +159,15 @@ class GlPasses:
         self._make_current()
         self._upload_meshes(meshes)
         self.programs = {name: _compile(gl, vertex, fragment) for name, vertex, fragment in (
-            ("label", nir_glsl.VERTEX, nir_glsl.LABEL), ("attributes", nir_glsl.VERTEX, nir_glsl.ATTRIBUTES),
-            ("bare", nir_glsl.VERTEX, nir_glsl.BARE), ("shade", nir_glsl.FULLSCREEN, nir_glsl.shade_source(
+            ("label", glsl.VERTEX, glsl.LABEL), ("attributes", glsl.VERTEX, glsl.ATTRIBUTES),
+            ("bare", glsl.VERTEX, glsl.BARE), ("shade", glsl.FULLSCREEN, glsl.shade_source(
                 wet=weather.wetness > 0.0, film=nw.has_film(weather.wetness, weather.rain),
                 snow_cover=weather.snow_cover > 0.0, fog=weather.fog_density_per_m > 0.0)))}
-        vertex, geometry, fragment = nir_glsl.particle_sources(nw.STREAK_SAMPLES)
-        self.programs["particles"] = _compile(gl, vertex, fragment, geometry, nir_glsl.PARTICLE_CAPTURE)
+        vertex, geometry, fragment = glsl.particle_sources(nw.STREAK_SAMPLES)
+        self.programs["particles"] = _compile(gl, vertex, fragment, geometry, glsl.PARTICLE_CAPTURE)
         self.fog_grid = (len(range(FOG_GRID_PX // 2, w, FOG_GRID_PX)), len(range(FOG_GRID_PX // 2, h, FOG_GRID_PX)))
         if weather.fog_density_per_m > 0.0:
-            self.programs["fog"] = _compile(gl, nir_glsl.FULLSCREEN, nir_glsl.fog_veil_source())
+            self.programs["fog"] = _compile(gl, glsl.FULLSCREEN, glsl.fog_veil_source())
         self._upload_particles(particles or {})
         self._locations: dict[tuple[int, str], int] = {}
         t = {"depth_tex": _texture(gl, 0, gl.GL_DEPTH_COMPONENT24, gl.GL_DEPTH_COMPONENT, gl.GL_FLOAT, w, h),
@@ -232,7 +232,7 @@ class GlPasses:
     def _upload_particles(self, particles: dict) -> None:
         """One static buffer and vertex array per particle kind: (M, 3) float32 start offsets at location 0;
         the capture buffer of :meth:`particle_pass`, large enough for every streak sample."""
-        from roadpred.sensors import nir_weather as nw
+        from roadpred.sensors.nir import weather as nw
 
         gl = self.gl
         self._particles: dict[str, tuple[int, int, int]] = {}  # name -> (buffer, vertex array, count)
@@ -410,7 +410,7 @@ class GlPasses:
         shading target (read back by :meth:`read_radiance`; waits for the GL to finish, so it can be timed).
 
         Shades image rows ``rows[0] <= row < rows[1]`` (the rest, where nothing was hit, is 0);
-        ``uniforms`` of :data:`nir_glsl.SHADE` (:func:`nir_gl_uniforms.radiance_uniforms`).
+        ``uniforms`` of :data:`glsl.SHADE` (:func:`~roadpred.sensors.nir.uniforms.radiance_uniforms`).
         """
         gl = self.gl
         self._make_current()
@@ -436,9 +436,9 @@ class GlPasses:
     def particle_pass(self, draws: list[tuple[str, int, dict]]) -> list[tuple[np.ndarray, np.ndarray]]:
         """The visible streak samples of falling particles after :meth:`label_pass` (its depth hides them).
 
-        ``draws``: (kind name, number of its particles, uniforms of :data:`nir_glsl.PARTICLE_VERTEX`
-        and :data:`nir_glsl.PARTICLE_GEOMETRY`, :func:`nir_gl_uniforms.particle_uniforms`). Returns per draw the samples
-        in :func:`nir_weather.add_particles` order: flat pixel index (K,) int64 (``row * W + column``) and
+        ``draws``: (kind name, number of its particles, uniforms of :data:`glsl.PARTICLE_VERTEX`
+        and :data:`glsl.PARTICLE_GEOMETRY`, :func:`~roadpred.sensors.nir.uniforms.particle_uniforms`). Returns per draw the samples
+        in :func:`~roadpred.sensors.nir.weather.add_particles` order: flat pixel index (K,) int64 (``row * W + column``) and
         luminance (K,) float32 [cd m^-2] (captured by transform feedback; nothing is rasterized).
         """
         gl = self.gl
@@ -469,8 +469,8 @@ class GlPasses:
         return out
 
     def fog_pass(self, uniforms: dict) -> np.ndarray:
-        """The fog veil [cd m^-2] on the coarse grid, (H', W') float32 (:data:`nir_glsl.FOG_VEIL`), after
-        :meth:`label_pass`; ``uniforms``: those of the shading pass (:func:`nir_gl_uniforms.radiance_uniforms`)."""
+        """The fog veil [cd m^-2] on the coarse grid, (H', W') float32 (:data:`glsl.FOG_VEIL`), after
+        :meth:`label_pass`; ``uniforms``: those of the shading pass (:func:`~roadpred.sensors.nir.uniforms.radiance_uniforms`)."""
         gl = self.gl
         self._make_current()
         gw, gh = self.fog_grid
