@@ -22,7 +22,7 @@ $(STAMP): requirements.lock pyproject.toml
 	@touch $@
 
 lint: setup
-	$(BIN)/ruff check roadpred tests bench scripts examples
+	$(BIN)/ruff check roadpred tests benchmarks analysis scripts examples
 	$(BIN)/lint-imports
 
 test: lint

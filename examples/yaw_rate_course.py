@@ -11,7 +11,7 @@ Run it in a suite from the repository root::
     [suite]
     variants = ["no_optical_map", "python:examples.yaw_rate_course:YawRateCourse"]
 
-(``bench/tiny_plugin.toml``), e.g. ``python -m roadpred.bench.runner --suite bench/tiny_plugin.toml --out DIR``.
+(``examples/tiny_plugin.toml``), e.g. ``python -m roadpred.bench.runner --suite examples/tiny_plugin.toml --out DIR``.
 """
 
 from __future__ import annotations

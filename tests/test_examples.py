@@ -33,7 +33,7 @@ def dataset(tmp_path_factory):
 def test_plugin_example_in_the_bench(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(ROOT)  # the suite names examples.yaw_rate_course, importable from the root
     out = tmp_path / "bench"
-    assert main(["bench", "--suite", "bench/tiny_plugin.toml", "--out", str(out), "--no-report", "--workers", "1"]) == 0
+    assert main(["bench", "--suite", "examples/tiny_plugin.toml", "--out", str(out), "--no-report", "--workers", "1"]) == 0
     results = json.loads((out / "results.json").read_text())
     course = results["road_course"]["A"]["python:examples.yaw_rate_course:YawRateCourse"]
     assert course["frames"] > 50 and math.isfinite(course["error_m"]["0-30"])

@@ -106,8 +106,8 @@ def _defined_and_imported(path: Path) -> tuple[set[str], set[str]]:
 
 
 def test_names_are_imported_from_the_module_that_defines_them() -> None:
-    files = [*PACKAGE.rglob("*.py"), *(ROOT / "tests").rglob("*.py"), *(ROOT / "bench").glob("*.py"),
-             *(ROOT / "examples").glob("*.py")]
+    files = [*PACKAGE.rglob("*.py"), *(ROOT / "tests").rglob("*.py"), *(ROOT / "benchmarks").glob("*.py"),
+             *(ROOT / "analysis").glob("*.py"), *(ROOT / "examples").glob("*.py")]
     cache: dict[str, tuple[set[str], set[str]]] = {}
     bad = []
     for path in files:

@@ -27,7 +27,7 @@ def _suite(tmp_path: Path, variants: list[str]) -> Path:
 
 def test_worked_example_is_scored_like_a_builtin(tmp_path, monkeypatch) -> None:
     monkeypatch.chdir(ROOT)
-    results = run_suite(load_suite(ROOT / "bench" / "tiny_plugin.toml"), tmp_path, show_progress=False)
+    results = run_suite(load_suite(ROOT / "examples" / "tiny_plugin.toml"), tmp_path, show_progress=False)
     got = results["road_course"]["A"]
     baseline = json.loads((ROOT / "bench" / "baseline_tiny.json").read_text())["road_course"]["A"]
     assert got["no_optical_map"]["error_m"] == baseline["no_optical_map"]["error_m"]

@@ -217,10 +217,10 @@ def test_map_matching_beats_raw_gps_on_scene_a(scene_a, base_run):
     # longitudinal: NOT below GPS. Median 2.2-4.4 m vs GPS 3.8 m, p95 7.8-9.3 m vs 8.3 m: on straights
     # and constant-radius arcs the road shape says nothing about s, and the 2 m shape-point noise
     # makes spurious locks; the trajectory-shape feature (matching.py) helps where curvature changes.
-    # Only "not much worse than GPS" is claimed here: bench/longitudinal_bound.py puts the best any
+    # Only "not much worse than GPS" is claimed here: analysis/longitudinal_bound.py puts the best any
     # estimator can do with this map at 0.95-1.00 of GPS's median (reports/localization/longitudinal.md).
     assert med[0][0] < med[0][1] + 1.0 and p95[0][0] < p95[0][1] + 2.0, (med, p95)
-    # the road course without optical map at 0-30 m (bench/localization_report.py reports it): 0.86-0.97 m
+    # the road course without optical map at 0-30 m (analysis/localization_report.py reports it): 0.86-0.97 m
     assert np.mean(err[:, 2]) < 1.5
     assert not any(fr.degraded for fr in frames[5:])
 

@@ -1,6 +1,6 @@
 """The lane-marking baseline on generated data sets: ms per frame, failure rate, 0-30 m error.
 
-Usage: ``.venv/bin/python bench/perf_lanes.py DATASET [DATASET ...] [--max-x 30]`` with folders written
+Usage: ``.venv/bin/python -m benchmarks.perf_lanes DATASET [DATASET ...] [--max-x 30]`` with folders written
 by ``roadpred generate`` (e.g. ``roadpred generate --scene scenes/A_regular.toml --frames 150 --out
 /tmp/lanes/A``, likewise B_wet, C_rain, D_snow, E_bad_markings). Per data set it runs
 :class:`~roadpred.perception.lanes.LaneMarkingDetector` over every frame in order (the map's lane
@@ -24,21 +24,18 @@ from __future__ import annotations
 import argparse
 import collections
 import json
-import sys
 import time
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from roadpred.perception.lane_bev import ridge_candidates, ridge_response, warp_to_bev  # noqa: E402
-from roadpred.perception.lanes import LaneMarkingDetector  # noqa: E402
-from roadpred.perception.optical_map import X_GRID_M  # noqa: E402
-from roadpred.records.calib import camera_from_json  # noqa: E402
-from roadpred.records.camera import CameraModel, camera_position_ego, camera_to_ego_rotation  # noqa: E402
-from roadpred.records.streams import RoadMeta  # noqa: E402
+from roadpred.perception.lane_bev import ridge_candidates, ridge_response, warp_to_bev
+from roadpred.perception.lanes import LaneMarkingDetector
+from roadpred.perception.optical_map import X_GRID_M
+from roadpred.records.calib import camera_from_json
+from roadpred.records.camera import CameraModel, camera_position_ego, camera_to_ego_rotation
+from roadpred.records.streams import RoadMeta
 
 PAINT_LINES = ("right_edge", "centre", "left_edge")
 

@@ -14,7 +14,7 @@ sequence the max, 95th percentile and mean of that share, the number of frames a
 so the exposure loops stay apart), and reports both. Every frame is a pure function of (seed, frame),
 so ``--every`` only thins the sample.
 
-    .venv/bin/python bench/nir_saturation.py [--every 20] [--scenes scenes/A_regular.toml ...] [--out reports/nir]
+    .venv/bin/python -m analysis.nir_saturation [--every 20] [--scenes scenes/A_regular.toml ...] [--out reports/nir]
 """
 
 from __future__ import annotations
@@ -25,9 +25,7 @@ import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a source tree
-
-import numpy as np  # noqa: E402
+import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 SCENES = tuple(REPO / "scenes" / f"{n}.toml" for n in ("A_regular", "B_wet", "C_rain", "D_snow", "E_bad_markings"))
@@ -100,7 +98,7 @@ def measure_scene(path: Path, every: int, limit: float, compare: bool, backend: 
 
 def markdown(results: list[dict], limit: float) -> str:
     lines = ["# NIR saturation: share of road pixels at full scale (255) per frame", "",
-             f"Issue 19 asks for at most {limit:.0%} on every frame. `bench/nir_saturation.py` (whole renderer: "
+             f"Issue 19 asks for at most {limit:.0%} on every frame. `python -m analysis.nir_saturation` (whole renderer: "
              "optics PSF, exposure loop, sensor; rows 'no optics': the same frames with the PSF off).", "",
              f"| sequence | frames measured (every) | max | p95 | mean | frames > {limit:.0%} | worst frame |",
              "| --- | --- | --- | --- | --- | --- | --- |"]

@@ -12,22 +12,19 @@ look-ahead bin ``[0, 2.5)``, ``[2.5, 5)``, ``[5, 7.5)``, ``[7.5, 10)``, ``[10, 1
 
 The bench holds truth; the pipeline never sees it. Usage::
 
-    .venv/bin/python bench/near_range.py --frames 150
-    .venv/bin/python bench/near_range.py --scenes scenes/A_regular.toml scenes/D_snow.toml --frames 150
-    .venv/bin/python bench/near_range.py --mode after --variants labels
+    .venv/bin/python -m analysis.near_range --frames 150
+    .venv/bin/python -m analysis.near_range --scenes scenes/A_regular.toml scenes/D_snow.toml --frames 150
+    .venv/bin/python -m analysis.near_range --mode after --variants labels
 """
 
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 from dataclasses import replace
 
-os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
-
-import numpy as np  # noqa: E402
+import numpy as np
 
 EDGES_M = (0.0, 2.5, 5.0, 7.5, 10.0, 15.0, 20.0, 30.0)
 VARIANTS = ("labels", "cnn:topo-5-3-16")

@@ -5,7 +5,7 @@ the old code (e.g. ``git archive <commit> | tar -x -C OLD`` and ``PYTHONPATH=OLD
 
     PYTHONPATH=/tmp/old .venv/bin/python -m roadpred preview --all-sequences --frame-ids 60,200 --out /tmp/prev_old
     .venv/bin/python -m roadpred preview --all-sequences --frame-ids 60,200 --out /tmp/prev_new
-    .venv/bin/python bench/nir_old_new.py /tmp/prev_old /tmp/prev_new --out reports/nir/old_new.png
+    .venv/bin/python -m analysis.nir_old_new /tmp/prev_old /tmp/prev_new --out reports/nir/old_new.png
 
 Every frame both folders hold goes in, labelled with the sequence and frame; nothing is rescaled in grey.
 """

@@ -1,6 +1,6 @@
 """Time one map-matching update (grid fit + GPS + resampling) with 1,000 particles.
 
-Usage: ``.venv/bin/python bench/perf_matching.py [--particles 1000] [--repeat 200]``. Builds a
+Usage: ``.venv/bin/python -m benchmarks.perf_matching [--particles 1000] [--repeat 200]``. Builds a
 synthetic straight-and-curve road, a grid map with reflector lines along both borders, and times
 :meth:`MapMatcher.predict` + :meth:`MapMatcher.update` (the issue's target: well under 5 ms).
 """
@@ -8,19 +8,15 @@ synthetic straight-and-curve road, a grid map with reflector lines along both bo
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from roadpred.localization.digital_map import DigitalMap  # noqa: E402
-from roadpred.localization.gridmap import RadarGridMap  # noqa: E402
-from roadpred.localization.matching import MapMatcher, grid_fit_score, padded_occupancy  # noqa: E402
-from roadpred.localization.matching_config import MatchingConfig  # noqa: E402
-from roadpred.records.streams import RoadMeta  # noqa: E402
+from roadpred.localization.digital_map import DigitalMap
+from roadpred.localization.gridmap import RadarGridMap
+from roadpred.localization.matching import MapMatcher, grid_fit_score, padded_occupancy
+from roadpred.localization.matching_config import MatchingConfig
+from roadpred.records.streams import RoadMeta
 
 
 def main(argv=None) -> int:

@@ -2,7 +2,7 @@
 
 Usage::
 
-    .venv/bin/python bench/perf_workers.py [--suite bench/quick.toml] [--sequences A B] [--frames 100] \\
+    .venv/bin/python -m benchmarks.perf_workers [--suite bench/quick.toml] [--sequences A B] [--frames 100] \\
         [--workers K [K ...]] [--markdown reports/quick/perf_workers.md]
 
 Runs a cut of ``--suite`` (the named sequences, ``--frames`` camera frames each, every variant) twice
@@ -29,6 +29,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+from benchmarks.common import write_markdown
 from roadpred.bench.runner import run_suite
 from roadpred.bench.suite import load_suite
 from roadpred.parallel import default_workers, usable_cpus
@@ -70,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
                          "results": (out / "results.json").read_bytes()})
     one = rows[0]
     identical = all(r["results"] == one["results"] for r in rows)
-    lines = [f"`bench/perf_workers.py`: {args.suite}, sequences {' '.join(args.sequences)}, {args.frames} frames each, "
+    lines = [f"`python -m benchmarks.perf_workers`: {args.suite}, sequences {' '.join(args.sequences)}, {args.frames} frames each, "
              f"all its variants; {usable_cpus()} CPUs ({platform.machine()}), one invocation, runs back to back.", "",
              "| workers | threads each | wall s | speed-up | render ms/frame | CNN ms/frame |",
              "| --- | --- | --- | --- | --- | --- |"]
@@ -82,8 +83,7 @@ def main(argv: list[str] | None = None) -> int:
     text = "\n".join(lines) + "\n"
     print(text, end="")
     if args.markdown is not None:
-        args.markdown.parent.mkdir(parents=True, exist_ok=True)
-        args.markdown.write_text(text, encoding="utf-8")
+        write_markdown(args.markdown, text)
     return 0 if identical else 1
 
 

@@ -6,24 +6,21 @@ lights. Passes: flat (unlit colours), lit (spot lights, no shadows), lit with sp
 segmentation (flat colour per node) and depth only. Each is rendered ``--warmup`` times untimed, then
 timed ``--repeats`` times; the median is reported.
 
-    .venv/bin/python bench/perf_render_smoke.py [--backend egl] [--repeats 30] [--json out.json]
+    .venv/bin/python -m benchmarks.perf_render_smoke [--backend egl] [--repeats 30] [--json out.json]
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a source tree
-
-from roadpred.records.camera import CameraModel  # noqa: E402
-from roadpred.sensors.nir import backend  # noqa: E402
+from benchmarks.common import write_json
+from roadpred.records.camera import CameraModel
+from roadpred.sensors.nir import backend
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -127,9 +124,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  {name:18s} {ms:8.2f} ms   (mean pixel {np.mean(image):.2f})")
     renderer.delete()
     if args.json is not None:
-        args.json.write_text(json.dumps({"width_px": camera.width_px, "height_px": camera.height_px,
-                                         "backend": args.backend, "repeats": args.repeats,
-                                         "passes": results}, indent=2) + "\n")
+        write_json(args.json, {"width_px": camera.width_px, "height_px": camera.height_px, "backend": args.backend,
+                               "repeats": args.repeats, "passes": results})
     return 0
 
 

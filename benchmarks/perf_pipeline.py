@@ -2,7 +2,7 @@
 
 Usage::
 
-    .venv/bin/python bench/perf_pipeline.py [--dataset DIR | --frames 300] [--json OUT.json]
+    .venv/bin/python -m benchmarks.perf_pipeline [--dataset DIR | --frames 300] [--json OUT.json]
 
 Runs :class:`roadpred.pipeline.RoadCoursePipeline` over a data set of scene A (``--dataset``, or one
 generated into a temporary folder with ``roadpred generate --scene scenes/A_regular.toml --frames
@@ -25,7 +25,7 @@ not timed. The first 5 frames are left out of the timings (warm-up).
 from __future__ import annotations
 
 import argparse
-import json
+import importlib.util
 import subprocess
 import sys
 import tempfile
@@ -34,22 +34,16 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from roadpred.bench.sources import truth_from_dataset, with_reference_poses  # noqa: E402
-from roadpred.pipeline import STAGES, PipelineConfig, RoadCoursePipeline  # noqa: E402
-from roadpred.records.recording import frames_from_dataset, sequence_info_from_dataset  # noqa: E402
+from benchmarks.common import ROOT, write_json
+from roadpred.bench.sources import truth_from_dataset, with_reference_poses
+from roadpred.pipeline import STAGES, PipelineConfig, RoadCoursePipeline
+from roadpred.records.recording import frames_from_dataset, sequence_info_from_dataset
 
 WARMUP = 5
 
 
 def _has_lanes() -> bool:
-    try:
-        import roadpred.perception.lanes  # noqa: F401
-    except ImportError:
-        return False
-    return True
+    return importlib.util.find_spec("roadpred.perception.lanes") is not None
 
 
 def configurations() -> dict[str, tuple[dict, bool]]:
@@ -131,8 +125,7 @@ def main(argv=None) -> int:
         print(f"{'':20s} error 0-30 m: fused vs trajectory {e['fused_vs_trajectory']:.3f} m, vs lane centre "
               f"{e['fused_vs_lane_centre']:.3f} m, optical vs lane centre {opt} m; failure rate {r['failure_rate']:.2f}")
     if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(results, indent=2))
+        write_json(args.json, results)
     return 0
 
 

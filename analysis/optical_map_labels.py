@@ -1,6 +1,6 @@
 """Upper-bound check of the geometry chain on a generated data set: exact labels + truth pose.
 
-Usage: ``.venv/bin/python bench/optical_map_labels.py DATASET`` (a folder written by ``roadpred
+Usage: ``.venv/bin/python -m analysis.optical_map_labels DATASET`` (a folder written by ``roadpred
 generate``, e.g. ``roadpred generate --scene scenes/A_regular.toml --frames 300 --out /tmp/dsA``).
 Per frame: labels -> segmentation -> ground points -> tracking (truth pose x, y, heading; 1 s / 10
 frames) -> shaping with the map's lane meta. Prints the mean absolute error at 0-30 m of the left
@@ -13,20 +13,17 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from roadpred.fusion.shaping import OpticalMapper  # noqa: E402
-from roadpred.fusion.tracking import BorderTracker  # noqa: E402
-from roadpred.perception.optical_map import X_GRID_M  # noqa: E402
-from roadpred.perception.segmentation import ground_borders  # noqa: E402
-from roadpred.records.calib import camera_from_json  # noqa: E402
-from roadpred.records.streams import RoadMeta  # noqa: E402
+from roadpred.fusion.shaping import OpticalMapper
+from roadpred.fusion.tracking import BorderTracker
+from roadpred.perception.optical_map import X_GRID_M
+from roadpred.perception.segmentation import ground_borders
+from roadpred.records.calib import camera_from_json
+from roadpred.records.streams import RoadMeta
 
 TRACKS = (("left", "left_border"), ("right", "right_border"), ("centre", "ego_lane_centre"))
 

@@ -3,28 +3,27 @@
 Runs the real command in subprocesses, side by side in one run, on fresh output folders; the time
 includes world building, sensor simulation, rendering, PNG encoding, records and checksums.
 
-    .venv/bin/python bench/perf_generate.py [--scene scenes/A_regular.toml] [--frames 120]
+    .venv/bin/python -m benchmarks.perf_generate [--scene scenes/A_regular.toml] [--frames 120] [--json OUT.json]
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from benchmarks.common import ROOT, write_json
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scene", type=Path, default=ROOT / "scenes/A_regular.toml")
     ap.add_argument("--frames", type=int, default=120)
     ap.add_argument("--json", type=Path, default=None)
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     results = {}
     with tempfile.TemporaryDirectory() as tmp:
         for workers in (1, 2):
@@ -37,7 +36,7 @@ def main() -> int:
             results[f"workers_{workers}"] = {"seconds": round(dt, 2), "fps": round(args.frames / dt, 2)}
             print(f"workers={workers}: {args.frames} frames in {dt:.1f} s -> {args.frames / dt:.2f} frames/s")
     if args.json:
-        args.json.write_text(json.dumps(results, indent=2) + "\n")
+        write_json(args.json, results)
     return 0
 
 

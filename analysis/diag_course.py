@@ -13,20 +13,17 @@ and splits the ego-lane-centre error at 0-30 m (against the true trajectory) int
 This is the diagnosis behind ``bench/pattern_misses.md``. The bench may hold truth; the pipeline never
 sees it. Usage::
 
-    .venv/bin/python bench/diag_course.py --scene scenes/E_bad_markings.toml --frames 300
-    .venv/bin/python bench/diag_course.py --scene scenes/E_bad_markings.toml --source labels
+    .venv/bin/python -m analysis.diag_course --scene scenes/E_bad_markings.toml --frames 300
+    .venv/bin/python -m analysis.diag_course --scene scenes/E_bad_markings.toml --source labels
 """
 
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from dataclasses import replace
 
-os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
-
-import numpy as np  # noqa: E402
+import numpy as np
 
 
 def run(scene_path: str, source: str, frames: int, model_path: str | None) -> tuple[np.ndarray, dict]:

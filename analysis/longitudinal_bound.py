@@ -2,8 +2,8 @@
 
 Usage::
 
-    .venv/bin/python bench/longitudinal_bound.py [--scenes A ...] [--seed N] [--noise-m 2.0 1.0 0.5]
-                                                 [--gps-sigma-m 3.04] [--offset-sigma-m 3.0]
+    .venv/bin/python -m analysis.longitudinal_bound [--scenes A ...] [--seed N] [--noise-m 2.0 1.0 0.5]
+                                                    [--gps-sigma-m 3.04] [--offset-sigma-m 3.0]
 
 Model (the map database's, roadpred/sensors/mapdb.py): shape point ``p_i = road(s_i) + e(s_i) + n_i``
 with the smooth error ``e`` (second-order Gauss-Markov per axis, std ``offset_sigma_m``, correlation
@@ -38,20 +38,13 @@ real matching does worse.
 from __future__ import annotations
 
 import argparse
-import sys
-from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "bench"))
-
-from localization_report import scene_path  # noqa: E402
-
-from roadpred.scene import load_scene  # noqa: E402
-from roadpred.sensors.mapdb import build_map_database  # noqa: E402
-from roadpred.world.world import build_world  # noqa: E402
+from analysis.localization_report import scene_path
+from roadpred.scene import load_scene
+from roadpred.sensors.mapdb import build_map_database
+from roadpred.world.world import build_world
 
 
 def bound(world, stations, sigma, back=250.0, ahead=40.0, rot_std=0.05, shift_std=5.0, gps_map_sigma=4.3,
@@ -108,7 +101,8 @@ def floor_std(world, stations, sigma, rng, n=400) -> float:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--scenes", nargs="+", default=["A", "B", "C", "D", "E"])
+    p.add_argument("--scenes", nargs="+", default=["A", "B", "C", "D", "E"],
+                   help="sequence letters A-E (scenes/<letter>_*.toml) or scene files (.toml)")
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--noise-m", type=float, nargs="+", default=None,
                    help="shape-point jitter per axis [m] (default: the scene's [map] noise_m)")

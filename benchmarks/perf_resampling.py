@@ -2,7 +2,7 @@
 
 Usage::
 
-    .venv/bin/python bench/perf_resampling.py [--particles 1000 --repeats 2000]
+    .venv/bin/python -m benchmarks.perf_resampling [--particles 1000 --repeats 2000]
 
 Weights are drawn once from a seeded generator (seed 0, log-normal, so a few particles dominate as
 after a peaked map-matching likelihood); each timed call resamples them with a generator reused

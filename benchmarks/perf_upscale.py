@@ -2,7 +2,7 @@
 
 Usage::
 
-    .venv/bin/python bench/perf_upscale.py [--topologies topo-3-3-16 topo-5-3-16] [--pairs 10] \\
+    .venv/bin/python -m benchmarks.perf_upscale [--topologies topo-3-3-16 topo-5-3-16] [--pairs 10] \\
         [--threads 1] [--markdown reports/cnn/perf_upscale.md]
 
 For each topology (random weights, seed 0; timing does not depend on them) on one random frame at the
@@ -22,6 +22,7 @@ from pathlib import Path
 
 import torch
 
+from benchmarks.common import write_markdown
 from roadpred.perception.dense import dense_logits
 from roadpred.perception.network import build_network
 
@@ -56,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
     rows = [time_pairs(n, args.height, args.width, args.pairs) for n in args.topologies]
     lines = [f"Dense inference at {args.width}x{args.height}, {args.threads} thread(s), {args.pairs} interleaved "
              f"pairs, medians ({platform.processor() or platform.machine()}, torch {torch.__version__}; "
-             "`bench/perf_upscale.py`):", "",
+             "`python -m benchmarks.perf_upscale`):", "",
              "| topology | nearest ms | linear ms | linear / nearest | nearest's max - min ms |",
              "| --- | --- | --- | --- | --- |"]
     lines += [f"| {r['topology']} | {r['nearest_ms']:.1f} | {r['linear_ms']:.1f} | {r['ratio']:.3f} | "
@@ -64,8 +65,7 @@ def main(argv: list[str] | None = None) -> int:
     text = "\n".join(lines) + "\n"
     print(text, end="")
     if args.markdown is not None:
-        args.markdown.parent.mkdir(parents=True, exist_ok=True)
-        args.markdown.write_text(text, encoding="utf-8")
+        write_markdown(args.markdown, text)
     return 0
 
 

@@ -1,8 +1,8 @@
-"""The CNN benchmark of ``bench/perf_cnn.py`` on a CUDA GPU: same figures, the floor from the GPU's matmul rate.
+"""The CNN benchmark of ``benchmarks/perf_cnn.py`` on a CUDA GPU: same figures, the floor from the GPU's matmul rate.
 
 Usage::
 
-    .venv/bin/python bench/perf_gpu.py [--device cuda|cuda:N|auto] [--height 240 --width 320 --repeats 5 \\
+    .venv/bin/python -m benchmarks.perf_gpu [--device cuda|cuda:N|auto] [--height 240 --width 320 --repeats 5 \\
         --patch-pixels 4096 --batches 1 4 16 --markdown reports/perf/perf_gpu.md]
 
 Needs the CUDA build of torch and a GPU (docs/cnn.md, "GPU"); without one it exits with a one-line
@@ -31,13 +31,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from benchmarks.common import timed, torch_matmul_gflops, write_markdown
+from benchmarks.perf_cnn import DEFAULT_TOPOLOGIES, bench_topology, report
 from roadpred.errors import RoadpredError
 from roadpred.perception.device import resolve_device
 from roadpred.perception.inference import segment_batch
 from roadpred.perception.modelfile import load_model
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from perf_cnn import DEFAULT_TOPOLOGIES, _timed, bench_topology, matmul_gflops, report  # noqa: E402
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -61,7 +60,7 @@ def batch_timings(device: torch.device, batches: list[int], repeats: int) -> lis
         frames = np.random.default_rng(b).integers(0, 256, size=(b, *model.input_size[::-1]), dtype=np.uint8)
         for mode in ("dense", "strided"):
             segment_batch(model, frames, mode)  # warm-up (cuDNN picks its algorithms)
-            s = statistics.median(_timed(lambda m=mode, f=frames: segment_batch(model, f, m), device)
+            s = statistics.median(timed(lambda m=mode, f=frames: segment_batch(model, f, m), device)
                                   for _ in range(repeats))
             rows.append(f"| {model.name} | {mode} | {b} | {1e3 * s / b:.1f} |")
     return rows
@@ -76,12 +75,12 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if device.type != "cuda":
         sys.stderr.write(f"perf_gpu: --device {args.device} resolved to {device}: no CUDA GPU here "
-                         "(bench/perf_cnn.py measures the CPU)\n")
+                         "(benchmarks/perf_cnn.py measures the CPU)\n")
         return 2
-    gflops = matmul_gflops(n=8192, repeats=5, device=device)
+    gflops = torch_matmul_gflops(n=8192, repeats=5, device=device)
     results = [bench_topology(name, args.height, args.width, args.repeats, args.patch_pixels, gflops, device)
                for name in args.topologies]
-    gflops_after = matmul_gflops(n=8192, repeats=5, device=device)
+    gflops_after = torch_matmul_gflops(n=8192, repeats=5, device=device)
     props = torch.cuda.get_device_properties(device)
     header = (f"### {args.width}x{args.height}, torch {torch.__version__} (CUDA {torch.version.cuda}), "
               f"{props.name} ({props.total_memory / 2**30:.0f} GiB), host {platform.processor() or platform.machine()} "
@@ -95,8 +94,7 @@ def main(argv: list[str] | None = None) -> int:
              + "\n".join(batch_timings(device, args.batches, args.repeats)) + "\n")
     print(text, end="")
     if args.markdown is not None:
-        args.markdown.parent.mkdir(parents=True, exist_ok=True)
-        args.markdown.write_text(text, encoding="utf-8")
+        write_markdown(args.markdown, text)
     return 0
 
 

@@ -8,7 +8,7 @@ Reports the median ms of each, their ratio, how far the fast result is from the 
 |difference| relative to the image's mean, and the 99th percentile), and the machine's float32 matmul
 GFLOP/s before and after.
 
-    .venv/bin/python bench/perf_optics.py [--repeats 30] [--json out.json]
+    .venv/bin/python -m benchmarks.perf_optics [--repeats 30] [--json out.json]
 """
 
 from __future__ import annotations
@@ -21,13 +21,10 @@ import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a source tree
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+import numpy as np
 
-import numpy as np  # noqa: E402
-from perf_world import matmul_gflops  # noqa: E402
-
-from roadpred.sensors.nir import optics as nopt  # noqa: E402
+from benchmarks.common import matmul_gflops, write_json
+from roadpred.sensors.nir import optics as nopt
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -40,7 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def test_image(h: int, w: int) -> np.ndarray:
+def night_image(h: int, w: int) -> np.ndarray:
     """A night-like luminance image [cd m^-2]: dim noisy road below the horizon, a few lamp points."""
     rng = np.random.default_rng(0)
     img = np.zeros((h, w), np.float32)
@@ -70,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
     gflops_before = matmul_gflops()
     fx = 0.5 * args.width / math.tan(math.radians(0.5 * args.hfov_deg))
     psf = nopt.OpticsPsf(nopt.Optics(), args.width, args.height, fx)
-    img = test_image(args.height, args.width)
+    img = night_image(args.height, args.width)
     fast, ref = psf.apply(img), exact(psf, img)  # warm-up
     times: dict[str, list[float]] = {"pyramid": [], "fft_exact": []}
     for _ in range(args.repeats):
@@ -92,8 +89,7 @@ def main(argv: list[str] | None = None) -> int:
     }
     print(json.dumps(result, indent=2))
     if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(result, indent=2) + "\n")
+        write_json(args.json, result)
     return 0
 
 

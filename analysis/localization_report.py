@@ -2,13 +2,14 @@
 
 Usage::
 
-    .venv/bin/python bench/localization_report.py [--scenes A B ...] [--json OUT.json] [--figure FIG.png]
-                                                  [--figure-frames N ...] [--pf-seed 0]
-                                                  [--map-noise-m X] [--map-offset-sigma-m X] [--seed N]
-                                                  [--side-roads-every-m M [--road-length-m L] [--driveways]]
-                                                  [--matching KEY=VALUE ...]
+    .venv/bin/python -m analysis.localization_report [--scenes A B ...] [--json OUT.json] [--figure FIG.png]
+                                                     [--figure-frames N ...] [--pf-seed 0]
+                                                     [--map-noise-m X] [--map-offset-sigma-m X] [--seed N]
+                                                     [--side-roads-every-m M [--road-length-m L] [--driveways]]
+                                                     [--matching KEY=VALUE ...]
 
-For each scene (letters A-E map to ``scenes/<letter>_*.toml``) it simulates the sensors, runs the
+For each scene (letters A-E map to ``scenes/<letter>_*.toml``; a path to a ``.toml`` scene file, e.g.
+``bench/scenes/tiny_A.toml``, is taken as it is) it simulates the sensors, runs the
 localization chain (:mod:`roadpred.localization.localizer`) and scores against the truth:
 
 * localization error of the raw GPS (latest valid fix) and of the matched pose, split into the
@@ -39,20 +40,18 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from roadpred.geo import utm_to_local
+from roadpred.localization.localizer import Localizer
+from roadpred.scene import load_scene, scene_from_dict
+from roadpred.sensors.suite import simulate_sensors
+from roadpred.world.world import build_world
 
-from roadpred.geo import utm_to_local  # noqa: E402
-from roadpred.localization.localizer import Localizer  # noqa: E402
-from roadpred.scene import load_scene, scene_from_dict  # noqa: E402
-from roadpred.sensors.suite import simulate_sensors  # noqa: E402
-from roadpred.world.world import build_world  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 BINS = ((0, 30), (30, 60), (60, 100))
 JUNCTION_RANGE_M = 60.0
@@ -60,6 +59,12 @@ JUNCTION_RANGE_M = 60.0
 
 
 def scene_path(letter: str) -> Path:
+    """The scene file of sequence ``letter`` (``scenes/<letter>_*.toml``), or ``letter`` itself when it
+    names a ``.toml`` file (e.g. ``bench/scenes/tiny_A.toml``, a short road for a quick run)."""
+    if letter.endswith(".toml"):
+        if not Path(letter).is_file():
+            raise SystemExit(f"no scene file {letter}")
+        return Path(letter)
     hits = sorted((ROOT / "scenes").glob(f"{letter}_*.toml"))
     if not hits:
         raise SystemExit(f"no scene file scenes/{letter}_*.toml")
@@ -346,7 +351,8 @@ def localizer_config(changes: dict):
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--scenes", nargs="+", default=["A"])
+    p.add_argument("--scenes", nargs="+", default=["A"],
+                   help="sequence letters A-E (scenes/<letter>_*.toml) or scene files (.toml)")
     p.add_argument("--json", type=Path, default=None)
     p.add_argument("--figure", type=Path, default=None)
     p.add_argument("--figure-frames", type=int, nargs="+", default=[100, 250])

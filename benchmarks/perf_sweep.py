@@ -9,23 +9,25 @@ the local Ray instance). Other users of the machine make the numbers noisy: run 
 to measure, and read the speed-up against the number of free cores: for ``processes`` the script
 also gives the CPU seconds its workers got and so how many cores they had on average.
 
-    .venv/bin/python bench/perf_sweep.py [--frames 20] [--json reports/sweeps/scaling.json]
+    .venv/bin/python -m benchmarks.perf_sweep [--frames 20] [--json reports/sweeps/scaling.json]
+
+``--sweep``, ``--pipelines`` and ``--backends`` (comma-separated) pick another sweep file, pipelines and
+backends (``--backends processes`` where Ray is not installed).
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import resource
 import tempfile
 from dataclasses import replace
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from benchmarks.common import ROOT, write_json
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
     from roadpred.bench.sweep import ROWS, TIMING_COLUMNS, read_rows, run_sweep
     from roadpred.bench.sweepfile import load_sweep
 
@@ -35,7 +37,7 @@ def main() -> int:
     ap.add_argument("--pipelines", default="no_optical_map,lane_based,labels")
     ap.add_argument("--backends", default="processes,ray")
     ap.add_argument("--json", type=Path, default=None)
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     os.chdir(ROOT)
     full = load_sweep(args.sweep)
     sweep = replace(full, frames=args.frames, seeds=full.seeds[:1], pipelines=tuple(args.pipelines.split(",")))
@@ -72,8 +74,7 @@ def main() -> int:
     print(f"rows identical across runs: {results['rows_identical']}; load average before/after: "
           f"{results['load_avg_before'][0]:.2f} / {results['load_avg_after'][0]:.2f}")
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(results, indent=2) + "\n")
+        write_json(args.json, results)
     return 0 if results["rows_identical"] else 1
 
 

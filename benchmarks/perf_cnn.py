@@ -2,7 +2,7 @@
 
 Usage::
 
-    .venv/bin/python bench/perf_cnn.py [--height 240 --width 320 --repeats 3 --patch-pixels 256 \\
+    .venv/bin/python -m benchmarks.perf_cnn [--height 240 --width 320 --repeats 3 --patch-pixels 256 \\
         --threads 2 --markdown reports/cnn/perf_cnn.md]
 
 For each topology, on one random frame of ``--width x --height`` (the bench resolution 320x240 by
@@ -18,7 +18,8 @@ default) with random weights (seed 0; timing does not depend on their values):
   computes, borders and fragmentation included), patch-wise (``H * W`` patches) and strided; the
   **MAC ratio** patch-wise / dense is the speed-up dense inference can give;
 * the **floor**: ``2 * dense MACs`` FLOPs divided by this machine's float32 matmul throughput, measured
-  in the same run (median of 5 products of 2048 x 2048 matrices with the same thread count).
+  in the same run (:func:`benchmarks.common.torch_matmul_gflops`: median of 5 products of 2048 x 2048
+  matrices with the same thread count).
 
 Targets (issue 6): measured speed-up >= half the MAC ratio, and dense time <= 2x the floor.
 
@@ -40,11 +41,11 @@ import json
 import os
 import platform
 import statistics
-import time
 from pathlib import Path
 
 import torch
 
+from benchmarks.common import timed, torch_matmul_gflops, write_markdown
 from roadpred.io import write_json_atomic
 from roadpred.perception.dense import dense_logits
 from roadpred.perception.macs import dense_macs, patch_macs, strided_macs
@@ -109,29 +110,6 @@ def strided_cost(folder: Path) -> str:
     return text
 
 
-def _sync(device: torch.device) -> None:
-    """Wait for the device's queued work (CUDA runs asynchronously; a no-op on the CPU)."""
-    if device.type == "cuda":
-        torch.cuda.synchronize(device)
-
-
-def _timed(fn, device: torch.device = CPU) -> float:
-    _sync(device)
-    start = time.perf_counter()
-    fn()
-    _sync(device)
-    return time.perf_counter() - start
-
-
-def matmul_gflops(n: int = 2048, repeats: int = 5, device: torch.device = CPU) -> float:
-    """Measured float32 matmul throughput [GFLOP/s] (``2 n**3`` FLOPs per product, median run) on ``device``."""
-    gen = torch.Generator().manual_seed(2)
-    a, b = torch.randn(n, n, generator=gen).to(device), torch.randn(n, n, generator=gen).to(device)
-    a @ b  # warm-up
-    seconds = statistics.median(_timed(lambda: a @ b, device) for _ in range(repeats))
-    return 2.0 * n**3 / seconds / 1e9
-
-
 def bench_topology(name: str, height: int, width: int, repeats: int, patch_pixels: int, gflops: float,
                    device: torch.device = CPU) -> dict:
     """Timings [ms/frame] on ``device``, MAC counts and the two targets of one topology."""
@@ -143,17 +121,17 @@ def bench_topology(name: str, height: int, width: int, repeats: int, patch_pixel
     batch = torch.zeros_like(rows)
     size = net.topology.patch_size
 
-    def timed(fn) -> float:
-        return _timed(fn, device)
+    def on_device(fn) -> float:
+        return timed(fn, device)
 
     with torch.inference_mode():
         dense_logits(net, image)  # warm-up
-        dense_s = statistics.median(timed(lambda: dense_logits(net, image)) for _ in range(repeats))
+        dense_s = statistics.median(on_device(lambda: dense_logits(net, image)) for _ in range(repeats))
         strided_logits(net, image)
-        strided_s = statistics.median(timed(lambda: strided_logits(net, image)) for _ in range(repeats))
+        strided_s = statistics.median(on_device(lambda: strided_logits(net, image)) for _ in range(repeats))
 
         padded: list[torch.Tensor] = []
-        pre_s = timed(lambda: padded.extend(pad_levels(normalized_pyramid(image, net.topology.n_levels), size)))
+        pre_s = on_device(lambda: padded.extend(pad_levels(normalized_pyramid(image, net.topology.n_levels), size)))
 
         def run_patches() -> None:
             for i in range(0, patch_pixels, 256):
@@ -161,7 +139,7 @@ def bench_topology(name: str, height: int, width: int, repeats: int, patch_pixel
                 net(extract_patches(padded, batch[sl], rows[sl], cols[sl], size))
 
         run_patches()  # warm-up
-        patch_s = timed(run_patches)
+        patch_s = on_device(run_patches)
     patch_frame_s = pre_s + patch_s * (height * width) / patch_pixels
     macs_dense = dense_macs(name, height, width)
     macs_patch = height * width * patch_macs(name)
@@ -279,7 +257,7 @@ def run_settings(folder: Path, *, model_path: Path | None, max_frames: int, repe
             "channels_last": copy.deepcopy(model.net).to(memory_format=torch.channels_last)}
     start_threads = torch.get_num_threads()
     torch.set_num_threads(2)
-    gflops = matmul_gflops()
+    gflops = torch_matmul_gflops()
     load_before = os.getloadavg()[0]
     timing_batch = x[:4]
     for setting in settings:  # warm-up
@@ -288,11 +266,11 @@ def run_settings(folder: Path, *, model_path: Path | None, max_frames: int, repe
     for _ in range(repeats):  # round-robin: load changes hit every setting alike
         for setting in settings:
             b = setting[5]
-            seconds = _timed(lambda s=setting, b=b: _class_maps(nets, timing_batch[:b], s))
+            seconds = timed(lambda s=setting, b=b: _class_maps(nets, timing_batch[:b], s))
             times[setting[0]].append(seconds / b)
     refs = {mode: _class_maps(nets, x, ("ref", mode, 2, False, False, 1)) for mode in ("dense", "strided")}
     torch.set_num_threads(2)
-    gflops_after = matmul_gflops()
+    gflops_after = torch_matmul_gflops()
     torch.set_num_threads(start_threads)
     macs = {"dense": dense_macs(model.name, height, width), "strided": strided_macs(model.name, height, width)}
     rows = []
@@ -329,16 +307,15 @@ def main(argv: list[str] | None = None) -> int:
                             bf16=not args.no_bf16)
         print(text, end="")
         if args.markdown is not None:
-            args.markdown.parent.mkdir(parents=True, exist_ok=True)
-            args.markdown.write_text(text, encoding="utf-8")
+            write_markdown(args.markdown, text)
         return 0
     if args.threads is not None:
         torch.set_num_threads(args.threads)
     load_before = os.getloadavg()[0]
-    gflops = matmul_gflops()
+    gflops = torch_matmul_gflops()
     results = [bench_topology(name, args.height, args.width, args.repeats, args.patch_pixels, gflops)
                for name in args.topologies]
-    gflops_after = matmul_gflops()
+    gflops_after = torch_matmul_gflops()
     header = (f"### {args.width}x{args.height}, torch {torch.__version__}, {torch.get_num_threads()} threads, "
               f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs\n\n"
               f"matmul throughput (float32, 2048^2) {gflops:.0f} GFLOP/s before, {gflops_after:.0f} after; "
@@ -348,9 +325,7 @@ def main(argv: list[str] | None = None) -> int:
     text = report(results, header)
     print(text, end="")
     if args.markdown is not None:
-        args.markdown.parent.mkdir(parents=True, exist_ok=True)
-        old = args.markdown.read_text(encoding="utf-8") + "\n" if args.append and args.markdown.exists() else ""
-        args.markdown.write_text(old + text, encoding="utf-8")
+        write_markdown(args.markdown, text, append=args.append)
     return 0
 
 

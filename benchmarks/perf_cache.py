@@ -2,7 +2,7 @@
 
 Usage::
 
-    .venv/bin/python bench/perf_cache.py [--suite bench/tiny.toml] [--workers 1] [--json OUT.json]
+    .venv/bin/python -m benchmarks.perf_cache [--suite bench/tiny.toml] [--workers 1] [--json OUT.json]
 
 Runs ``roadpred bench --no-report`` three times in fresh processes (what a user runs): ``--no-cache``,
 then with an empty temporary ``--cache-dir`` (cold: every frame rendered and stored), then again with
@@ -11,7 +11,7 @@ cache read) time per frame [ms] from ``timings.json``, checks that the three ``r
 byte-identical, and reports the cache's size per frame [KB]. It also times what the cache does *not*
 store, per frame: drawing the sensor records of a frame from the simulated sensors (odometry window,
 GPS fixes, radar scans) on the suite's first scene. The machine's float32 matmul throughput
-(:func:`perf_world.matmul_gflops`) is measured before and after, so that figures from different
+(:func:`benchmarks.common.matmul_gflops`) is measured before and after, so that figures from different
 (or differently loaded) machines can be compared.
 """
 
@@ -27,12 +27,7 @@ import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a source tree
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-from perf_world import matmul_gflops  # noqa: E402
-
-ROOT = Path(__file__).resolve().parents[1]
+from benchmarks.common import ROOT, matmul_gflops, write_json
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -105,8 +100,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"warm / cold = {result['ratio_warm_cold']}, cold / no cache = {result['ratio_cold_no_cache']}; float32 matmul "
           f"{gflops_before:.1f} GFLOP/s before, {gflops_after:.1f} after")
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(result, indent=2) + "\n")
+        write_json(args.json, result)
     return 0 if same else 1
 
 

@@ -22,7 +22,7 @@ GL passes / floor, new frame / floor), the machine's float32 matmul GFLOP/s befo
 process RSS after the warm-up and at the end (frames cycle through the sequence, so ``--frames 10000``
 is a memory soak).
 
-    .venv/bin/python bench/perf_nir.py [--scene scenes/A_regular.toml] [--frames 60] [--json out.json]
+    .venv/bin/python -m benchmarks.perf_nir [--scene scenes/A_regular.toml] [--frames 60] [--json out.json]
 """
 
 from __future__ import annotations
@@ -34,15 +34,12 @@ import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a source tree
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+import numpy as np
 
-import numpy as np  # noqa: E402
-from perf_world import matmul_gflops  # noqa: E402
-
-from roadpred.records.camera import CameraModel  # noqa: E402
-from roadpred.scene import load_scene  # noqa: E402
-from roadpred.sensors.nir import backend  # noqa: E402
+from benchmarks.common import matmul_gflops, write_json
+from roadpred.records.camera import CameraModel
+from roadpred.scene import load_scene
+from roadpred.sensors.nir import backend
 
 GL_PASSES = ("label_pass", "attribute_pass", "shading")
 
@@ -166,7 +163,7 @@ def main(argv: list[str] | None = None) -> int:
             "max_abs_ddn": int(ddn.max())}
     print(json.dumps(result, indent=2))
     if args.json is not None:
-        args.json.write_text(json.dumps(result, indent=2) + "\n")
+        write_json(args.json, result)
     return 0
 
 

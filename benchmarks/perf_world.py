@@ -2,11 +2,11 @@
 
 Usage::
 
-    .venv/bin/python bench/perf_world.py [--long] [--scene scenes/A_regular.toml] [--json OUT.json]
+    .venv/bin/python -m benchmarks.perf_world [--long] [--scene scenes/A_regular.toml] [--json OUT.json]
 
 Builds the world of the scene (default A_regular: 4 oncoming vehicles per km, one preceding) with
 ``road.length_m`` set to 1, 2 and 4 km (``--long``: also 10 and 20 km, the documented maximum), one
-build each, and reports per length the wall time [s], the simulation ticks, the vehicle-steps the
+build each (``--lengths-km``: other lengths, e.g. short ones for a smoke run), and reports per length the wall time [s], the simulation ticks, the vehicle-steps the
 traffic simulation evaluated and the most vehicles on the road at one tick. The target (issue
 "inputs inside the documented ranges must finish", part 7) is ``t(20 km) / t(2 km) < 10``; the
 vehicle-step ratio shows the same without the noise of a shared machine, and the time per
@@ -21,16 +21,13 @@ so that timings from different machines can be compared.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
-import statistics
 import time
 from pathlib import Path
 
-import numpy as np
-
 import roadpred.world.world as world_mod
+from benchmarks.common import matmul_gflops, write_json
 from roadpred.scene import load_scene, scene_from_dict
 from roadpred.world import traffic
 
@@ -42,22 +39,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--long", action="store_true", help="also 10 and 20 km (minutes)")
     parser.add_argument("--scene", type=Path, default=Path("scenes/A_regular.toml"), help="base scene")
+    parser.add_argument("--lengths-km", type=float, nargs="+", default=list(SHORT_KM),
+                        help="road lengths [km] (default 1 2 4; --long adds 10 and 20)")
     parser.add_argument("--json", type=Path, default=None, help="write the figures there as JSON")
     return parser
-
-
-def matmul_gflops(n: int = 1024, repeats: int = 5) -> float:
-    """Measured float32 matmul throughput [GFLOP/s] (``2 n**3`` FLOPs per product, median run)."""
-    rng = np.random.default_rng(0)
-    a = rng.standard_normal((n, n), dtype=np.float32)
-    b = rng.standard_normal((n, n), dtype=np.float32)
-    a @ b  # warm-up
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        a @ b
-        times.append(time.perf_counter() - start)
-    return 2.0 * n**3 / statistics.median(times) / 1e9
 
 
 def time_world(scene_path: Path, length_km: float) -> dict:
@@ -88,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     gflops = matmul_gflops()
     rows = []
-    for km in SHORT_KM + (LONG_KM if args.long else ()):
+    for km in (*args.lengths_km, *(LONG_KM if args.long else ())):
         row = time_world(args.scene, km)
         rows.append(row)
         print(f"{km:5.1f} km: {row['seconds']:7.1f} s, {row['ticks']} ticks, {row['vehicle_steps']} vehicle-steps "
@@ -97,18 +82,19 @@ def main(argv: list[str] | None = None) -> int:
     by_km = {r["length_km"]: r for r in rows}
     result = {"scene": str(args.scene), "machine": platform.machine(), "cpus": os.cpu_count(),
               "matmul_gflops_float32": round(gflops, 1), "worlds": rows}
-    if 20.0 in by_km:
+    if 20.0 in by_km and 2.0 in by_km:
         result["ratio_t20_t2"] = round(by_km[20.0]["seconds"] / by_km[2.0]["seconds"], 2)
         result["ratio_steps20_steps2"] = round(by_km[20.0]["vehicle_steps"] / by_km[2.0]["vehicle_steps"], 2)
         result["ratio_ticks20_ticks2"] = round(by_km[20.0]["ticks"] / by_km[2.0]["ticks"], 2)
-    result["ratio_t4_t2"] = round(by_km[4.0]["seconds"] / by_km[2.0]["seconds"], 2)
-    print(f"float32 matmul: {gflops:.1f} GFLOP/s; t(4 km)/t(2 km) = {result['ratio_t4_t2']}"
+    if 4.0 in by_km and 2.0 in by_km:
+        result["ratio_t4_t2"] = round(by_km[4.0]["seconds"] / by_km[2.0]["seconds"], 2)
+    print(f"float32 matmul: {gflops:.1f} GFLOP/s"
+          + (f"; t(4 km)/t(2 km) = {result['ratio_t4_t2']}" if "ratio_t4_t2" in result else "")
           + (f"; t(20 km)/t(2 km) = {result['ratio_t20_t2']} (target < 10; the work itself grows "
              f"{result['ratio_steps20_steps2']}x in vehicle-steps, {result['ratio_ticks20_ticks2']}x in ticks)"
              if "ratio_t20_t2" in result else ""))
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(result, indent=2) + "\n")
+        write_json(args.json, result)
     return 0
 
 

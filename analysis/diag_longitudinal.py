@@ -2,7 +2,7 @@
 
 Usage::
 
-    .venv/bin/python bench/diag_longitudinal.py [--scenes A ...] [--seed N] [--pf-seed 0] [--sweep-every 5]
+    .venv/bin/python -m analysis.diag_longitudinal [--scenes A ...] [--seed N] [--pf-seed 0] [--sweep-every 5]
 
 Per frame (truth is used here for scoring only; the chain never sees it):
 
@@ -21,27 +21,16 @@ Per frame (truth is used here for scoring only; the chain never sees it):
 from __future__ import annotations
 
 import argparse
-import sys
-from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "bench"))
-
-from localization_report import localizer_config, map_error_at, scene_variant  # noqa: E402
-
-from roadpred.geo import utm_to_local  # noqa: E402
-from roadpred.localization.localizer import Localizer  # noqa: E402
-from roadpred.localization.longitudinal import shape_point_log_likelihood  # noqa: E402
-from roadpred.localization.matching import (  # noqa: E402
-    grid_fit_score,
-    padded_occupancy,
-    trajectory_log_likelihood,
-)
-from roadpred.sensors.suite import simulate_sensors  # noqa: E402
-from roadpred.world.world import build_world  # noqa: E402
+from analysis.localization_report import localizer_config, map_error_at, scene_variant
+from roadpred.geo import utm_to_local
+from roadpred.localization.localizer import Localizer
+from roadpred.localization.longitudinal import shape_point_log_likelihood
+from roadpred.localization.matching import grid_fit_score, padded_occupancy, trajectory_log_likelihood
+from roadpred.sensors.suite import simulate_sensors
+from roadpred.world.world import build_world
 
 DELTAS = np.arange(-15.0, 15.01, 0.5)
 
@@ -184,7 +173,8 @@ def summarize(rows, label: str) -> None:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--scenes", nargs="+", default=["A"])
+    p.add_argument("--scenes", nargs="+", default=["A"],
+                   help="sequence letters A-E (scenes/<letter>_*.toml) or scene files (.toml)")
     p.add_argument("--seed", type=int, default=None, help="world seed override")
     p.add_argument("--pf-seed", type=int, default=0)
     p.add_argument("--sweep-every", type=int, default=5)

@@ -2,8 +2,8 @@
 
 Usage::
 
-    .venv/bin/python bench/map_shape_conflict.py [--scenes A B C D E] [--noise-m 2.0 1.0 0.5 0.25]
-                                                 [--window-m 30] [--offset-sigma-m S] [--json OUT.json]
+    .venv/bin/python -m analysis.map_shape_conflict [--scenes A B C D E] [--noise-m 2.0 1.0 0.5 0.25]
+                                                    [--window-m 30] [--offset-sigma-m S] [--json OUT.json]
 
 The map database's shape points (``roadpred/sensors/mapdb.py``, the scene's own map stream; only
 ``noise_m`` replaced, and ``offset_sigma_m`` with ``--offset-sigma-m``) are interpolated by the digital map's Hermite spline, as the pipeline does. Against
@@ -30,23 +30,17 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
 from scipy.ndimage import uniform_filter1d
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "bench"))
-
-from localization_report import scene_path  # noqa: E402
-
-from roadpred.localization.digital_map import DigitalMap  # noqa: E402
-from roadpred.rng import component_seeds  # noqa: E402
-from roadpred.scene import load_scene  # noqa: E402
-from roadpred.sensors.mapdb import build_map_database  # noqa: E402
-from roadpred.world.world import build_world  # noqa: E402
+from analysis.localization_report import scene_path
+from roadpred.localization.digital_map import DigitalMap
+from roadpred.rng import component_seeds
+from roadpred.scene import load_scene
+from roadpred.sensors.mapdb import build_map_database
+from roadpred.world.world import build_world
 
 STEP_M = 1.0
 SMOOTH_M = 30.0
@@ -83,7 +77,8 @@ def analyse(world, map_cfg, map_seed, window_m: float) -> dict:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--scenes", nargs="+", default=["A", "B", "C", "D", "E"])
+    p.add_argument("--scenes", nargs="+", default=["A", "B", "C", "D", "E"],
+                   help="sequence letters A-E (scenes/<letter>_*.toml) or scene files (.toml)")
     p.add_argument("--noise-m", type=float, nargs="+", default=[2.0, 1.0, 0.5, 0.25])
     p.add_argument("--window-m", type=float, default=30.0)
     p.add_argument("--offset-sigma-m", type=float, default=None, help="replace [map] offset_sigma_m (what-if)")
