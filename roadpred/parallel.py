@@ -179,7 +179,7 @@ def rounds_makespan(tasks: int, workers: int, cpus: int) -> float:
 
     In units of one task's time alone on a core: the tasks go out in rounds of ``workers``; a round of
     ``k`` takes ``max(1, k / cpus)`` (more workers than cores share them). A model, not a measurement:
-    it leaves out set-up and contention (``bench/perf_workers.py`` measures those for the bench).
+    it leaves out set-up and contention (``benchmarks/perf_workers.py`` measures those for the bench).
     """
     total, left = 0.0, tasks
     while left > 0:

@@ -15,7 +15,7 @@ and every ``roadpred`` module they import, found in their source). Estimator cod
 
 What is *not* cached: the world and the sensor records. The bench needs the world anyway (it is the
 truth every frame is scored against), and the sensor records of a frame cost 3-5 ms to draw from it
-(``bench/perf_cache.py``), 2 % of a render; the depth image is not stored because no variant reads it.
+(``benchmarks/perf_cache.py``), 2 % of a render; the depth image is not stored because no variant reads it.
 
 **Entry**: ``<root>/frames-v1/<key>.zip``, an uncompressed zip of ``nir/NNNNNN.png`` and
 ``label/NNNNNN.png`` (lossless PNG, zlib RLE strategy: ~200 KB per 640x480 frame, mostly the noisy NIR

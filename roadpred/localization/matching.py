@@ -53,11 +53,11 @@ The GPS term uses an inflated sigma and gates outliers (:class:`MatchingConfig`)
   every ``trajectory_every_m`` with the weight ``trajectory_every_m / trajectory_window_m`` (each
   metre of path counts about once, not once per update).
 
-Limits (measured with bench/localization_report.py): the fit fixes ``d`` and ``psi`` tightly, but ``s``
+Limits (measured with analysis/localization_report.py): the fit fixes ``d`` and ``psi`` tightly, but ``s``
 only where the road's curvature changes; on straights and constant-radius arcs ``s`` follows the GPS
 and odometry, and the map's shape-point noise can make spurious longitudinal locks.
 
-How much the map's shape can tell about ``s`` at all is bounded in bench/longitudinal_bound.py: with
+How much the map's shape can tell about ``s`` at all is bounded in analysis/longitudinal_bound.py: with
 the commercial-grade map (2 m independent shape-point noise, 3 m offset) an efficient estimator's
 median longitudinal error relative to the map is 0.95-1.00 of GPS's on scenes A-E (the map's shape
 in a 250-500 m window pins ``s`` no better than GPS does), so the matched longitudinal error is at GPS

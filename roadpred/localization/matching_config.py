@@ -80,7 +80,7 @@ class MatchingConfig:
         (:func:`remove_longitudinal_trend`, knots every ``grid_s_trend_m``): the grid then weighs the
         particles' lateral offset and heading only, not their arc length. Why it exists: on the shipped
         scenes (2 m shape-point noise) the grid term's preferred ``s`` lies within 1 m of the map-relative
-        truth in only 5 % of the frames (bench/diag_longitudinal.py) and beats the truth by about
+        truth in only 5 % of the frames (analysis/diag_longitudinal.py) and beats the truth by about
         0.7 nats per frame -- at 10 frames/s that drags ``s`` with map noise. Why it is off:
         measured with ``gps_correlation_s = 60`` and the shape feature (250 m) over 10 worlds x 2 PF
         seeds, the longitudinal median/GPS ratio went 1.00 -> 0.87 and 1.01 -> 0.98 (mean per PF seed),

@@ -86,7 +86,7 @@ Method
      1.0 m) of the track's, and the width within ``max_width_jump_m`` (0.3 m) of it.
    No image brightness, scene name or weather parameter enters. The values were chosen on the
    generated sequences A-E themselves (there is no separate lane-tuning set); their numbers are in
-   ``bench/perf_lanes.py``.
+   ``benchmarks/perf_lanes.py``.
 8. **Optical map** (:func:`lane_optical_map`): on the grid ``x = 0..100 m`` the ego-lane centre is
    ``p``, the lane borders (marking centres, rightmost first) are the tracks of ``p`` at normal
    offsets ``(i - ego - 1/2) W`` (:meth:`LaneModel.track`, as the fit models them), the road borders

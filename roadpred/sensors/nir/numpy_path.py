@@ -1,6 +1,6 @@
 """The old NIR path (``NirRenderer(shading="numpy")``): pyrender's label and attribute passes, shading in numpy.
 
-Kept for the side-by-side benchmark (``bench/perf_nir.py``) and the equivalence tests against the GL
+Kept for the side-by-side benchmark (``benchmarks/perf_nir.py``) and the equivalence tests against the GL
 shading (:mod:`roadpred.sensors.nir.passes`, ``tests/sensors/test_nir_gl.py``): same labels and depth,
 the same formulas (:func:`roadpred.sensors.nir.photometry.shade`, :mod:`roadpred.sensors.nir.weather`).
 """

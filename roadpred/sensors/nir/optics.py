@@ -29,7 +29,7 @@ Implementation: the tails are fitted once (non-negative least squares on the rad
 sum of Gaussians half an octave apart; each is blurred on a pyramid level where its sigma is at
 least :data:`MIN_LEVEL_SIGMA` pixels (area downsampling, separable Gaussian, bilinear upsampling; the
 variance the resampling adds is subtracted), so the cost stays a few ms per 640x480 frame
-(``bench/perf_optics.py``).
+(``benchmarks/perf_optics.py``).
 """
 
 from __future__ import annotations

@@ -139,7 +139,7 @@ class GlPasses:
         Which weather features the shading program compiles in (:func:`glsl.shade_source`).
     attribute_samples : {4, 1}
         Samples per pixel of the attribute pass: 4 as pyrender (anti-aliased edges), 1 faster
-        (aliased edges: a look change, measured by ``bench/perf_nir.py --attribute-samples 1``).
+        (aliased edges: a look change, measured by ``benchmarks/perf_nir.py --attribute-samples 1``).
     particles : dict name -> (M, 3) float, optional
         Start offsets in [0, 1) of each kind of falling particle (:func:`~roadpred.sensors.nir.weather.particle_positions`),
         uploaded once; :meth:`particle_pass` draws the first ``n`` of a kind.

@@ -1,6 +1,6 @@
 """The NIR night camera: three GL passes in one OpenGL context, the per-pixel shading on the GL side.
 
-Per frame the renderer runs (``bench/perf_nir.py`` times each stage; :mod:`roadpred.sensors.nir.passes`
+Per frame the renderer runs (``benchmarks/perf_nir.py`` times each stage; :mod:`roadpred.sensors.nir.passes`
 and :mod:`roadpred.sensors.nir.glsl` hold the GL side)
 
 1. a **label pass** (no multisampling, so every pixel is its pixel centre's surface; the vertex
