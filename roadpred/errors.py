@@ -13,7 +13,7 @@ class RoadpredError(Exception):
 
 
 class ConfigError(RoadpredError, ValueError):
-    """A scene, mix or suite file that cannot be used as written."""
+    """A scene, mix or suite file, or a configuration (:mod:`roadpred.checked`), not usable as written."""
 
 
 def positive_int(label: str, value: object, why: str = "") -> int:

@@ -61,11 +61,13 @@ from __future__ import annotations
 import time
 import warnings
 from collections.abc import Callable, Iterable, Iterator
-from dataclasses import dataclass, field, replace
-from typing import Protocol
+from dataclasses import field, replace
+from typing import Annotated, Literal, Protocol
 
 import numpy as np
+from pydantic import BeforeValidator, Field, PlainValidator
 
+from roadpred.checked import Flag, NonNegative, NonNegativeInt, Positive, PositiveInt, Real, checked_config
 from roadpred.fusion.lane_fusion import (
     SCHEMES,
     digital_lateral_variance,
@@ -74,9 +76,10 @@ from roadpred.fusion.lane_fusion import (
 )
 from roadpred.fusion.shaping import OpticalMapper
 from roadpred.fusion.tracking import BorderTracker
+from roadpred.localization.localizer import CONFIG_SECTIONS as LOCALIZATION_SECTIONS
 from roadpred.localization.localizer import LocalizationFrame, LocalizerConfig
 from roadpred.localization.streaming import StreamingLocalizer
-from roadpred.perception.device import check_device_spec
+from roadpred.perception.device import DEVICE_RULE, DeviceError, check_device_spec
 from roadpred.perception.optical_map import OpticalMap, ShapingConfig
 from roadpred.perception.segmentation import borders_to_ground, segment_road
 from roadpred.records.camera import CameraModel
@@ -111,126 +114,107 @@ def parse_variant(name: str) -> tuple[str, str | None]:
     return base, (arg or None)
 
 
-@dataclass(frozen=True)
+def _variant_alias(value: object) -> object:
+    """An alias of :data:`ALIASES` as the variant it names (anything else unchanged)."""
+    return ALIASES.get(value, value) if isinstance(value, str) else value
+
+
+def _device_spelling(value: object) -> str:
+    """``value`` if it is spelt like a device (:func:`~roadpred.perception.device.check_device_spec`)."""
+    try:
+        return check_device_spec(value)
+    except DeviceError:
+        raise ValueError(f"Input should be {DEVICE_RULE}") from None
+
+
+@checked_config
 class PipelineConfig:
     """Parameters of the pipeline (module docstring).
 
-    Attributes
-    ----------
-    variant : str
-        One of :data:`VARIANTS` (or an alias of :data:`ALIASES`).
-    seed : int
-        Seed of the particle filter's generator (>= 0).
-    localization : LocalizerConfig
-        Its ``lookahead_m`` are the distances of every course [m].
-    pose_source : ``"matched"`` or ``"reference"``
-        Whose pose tracks the borders and reads the digital map.
-    tracking_frame : ``"odometry"`` (default) or ``"map"``
-        Frame the border points are stored in with ``pose_source="matched"`` (module docstring, step
-        4); a ``"reference"`` run always tracks with the reference pose.
-    tracker_max_age_s : float [s], tracker_max_frames : int
-        Retention of tracked border points.
-    shaping : ShapingConfig
-    width_history : int
-        Frames of measured road width the shaping remembers.
-    fusion_scheme : str
-        One of :data:`roadpred.fusion.lane_fusion.SCHEMES`; ``ramp_end_m`` [m] for ``"ramp"``.
-    fusion_anchor : bool
-        Where the optical map does not reach, carry the road course on with the digital map anchored
-        to the optical map (:func:`~roadpred.fusion.lane_fusion.anchor_digital`); False: the digital
-        map as it is.
-    map_sigma_m : float [m]
-        Standard deviation of the digital map's own lateral error (shape points after matching). 2.0 m:
-        the stated accuracy class of a commercial navigation map (~5 m relative at 95 %) -- what the
-        fusion believes about any map of that class, not a scene's setting.
-    default_gps_sigma_m : float [m]
-        Receiver accuracy assumed until a fix states one.
-    max_range_m : float [m]
-        Border points farther ahead are not used.
-    central_fraction, obstacle_margin_px
-        Segmentation parameters (:func:`~roadpred.perception.segmentation.segment_road`).
-    side_margin_px : int >= 0, optional
-        Border pixels this near the class map's left or right side are dropped
-        (:func:`~roadpred.perception.segmentation.segment_road`). None (default): half the CNN's
-        finest-level patch for ``cnn`` (its class map there comes from padded patches: measured on A
-        and on a reseeded E, its left-border points within 3 % of the image side lay 1.8-1.9 m
-        inside the road, where the road runs out of the image; exact labels have no such edge), 0
-        for the other class maps.
-    detect_every : int
-        Run road detection on every n-th frame only (class-map variants; the tracker carries the
-        borders in between). ``lane_based`` runs on every frame.
-    cnn_inference : ``"dense"``, ``"dense-nearest"`` or ``"strided"``
-        ``"dense"``: full-resolution dense inference with the lower pyramid levels upscaled linearly;
-        ``"dense-nearest"``: the same with nearest upscaling (exactly the patch-wise network, as
-        trained); ``"strided"``: the fast approximate mode (:mod:`roadpred.perception.dense`,
-        :mod:`roadpred.perception.strided`).
-    device : str
-        Where the CNN of the ``cnn`` variant runs: ``"cpu"`` (default), ``"auto"`` (a CUDA GPU when
-        torch sees one, else the CPU), ``"cuda"`` or ``"cuda:N"``
-        (:func:`roadpred.perception.device.resolve_device`). Checked for spelling here, for presence
-        when the pipeline is built, which places its own copy of the model there (the caller's model
-        is not moved). A GPU gives the same class maps up to float rounding (logits ~1e-4 apart), so
-        results on ``cuda`` are not byte-identical to ``cpu`` ones; the other stages always run on
-        the CPU.
-    lane_config : object, optional
-        Passed to the lane-marking detector as its ``config``.
+    Checked when built (:mod:`roadpred.checked`): a bad value raises a one-line
+    :class:`~roadpred.errors.ConfigError` (a ``ValueError``) naming the field.
+
+    Notes
+    -----
+    ``map_sigma_m``: 2.0 m is the stated accuracy class of a commercial navigation map (~5 m relative
+    at 95 %) -- what the fusion believes about any map of that class, not a scene's setting.
+
+    ``side_margin_px`` None (default): half the CNN's finest-level patch for ``cnn`` (its class map
+    there comes from padded patches: measured on A and on a reseeded E, its left-border points within
+    3 % of the image side lay 1.8-1.9 m inside the road, where the road runs out of the image; exact
+    labels have no such edge), 0 for the other class maps.
+
+    ``device``: checked for spelling here, for presence when the pipeline is built, which places its
+    own copy of the model there (the caller's model is not moved). A GPU gives the same class maps up
+    to float rounding (logits ~1e-4 apart), so results on ``cuda`` are not byte-identical to ``cpu``
+    ones; the other stages always run on the CPU.
     """
 
-    variant: str = "none"
-    seed: int = 0
+    #: one of VARIANTS ("none", "labels", "cnn", "lane_based"); an alias of ALIASES ("no_optical_map")
+    #: is stored as the variant it names
+    variant: Annotated[Literal[VARIANTS], BeforeValidator(_variant_alias)] = "none"
+    #: seed of the particle filter's generator
+    seed: NonNegativeInt = 0
+    #: the localization chain; its lookahead_m are the distances of every course [m]
     localization: LocalizerConfig = field(default_factory=LocalizerConfig)
-    pose_source: str = "matched"
-    tracking_frame: str = "odometry"
-    tracker_max_age_s: float = 1.0
-    tracker_max_frames: int = 10
+    #: whose pose tracks the borders and reads the digital map: "matched" or "reference"
+    pose_source: Literal["matched", "reference"] = "matched"
+    #: frame the border points are stored in with pose_source "matched" (module docstring, step 4):
+    #: "odometry" or "map"; a "reference" run always tracks with the reference pose
+    tracking_frame: Literal["map", "odometry"] = "odometry"
+    #: tracked border points older than this are dropped [s]
+    tracker_max_age_s: Positive = 1.0
+    #: tracked border points are kept for at most this many frames
+    tracker_max_frames: PositiveInt = 10
+    #: the road border shaping (:class:`~roadpred.perception.optical_map.ShapingConfig`)
     shaping: ShapingConfig = field(default_factory=ShapingConfig)
-    width_history: int = 20
-    fusion_scheme: str = "inverse_variance"
-    ramp_end_m: float = 50.0
-    fusion_anchor: bool = True
-    map_sigma_m: float = 2.0
-    default_gps_sigma_m: float = 3.0
-    max_range_m: float = 150.0
-    central_fraction: float = 0.5
-    obstacle_margin_px: int = 1
-    side_margin_px: int | None = None
-    detect_every: int = 1
-    cnn_inference: str = "dense"
-    device: str = "cpu"
+    #: frames of measured road width the shaping remembers
+    width_history: PositiveInt = 20
+    #: fusion of optical and digital map: one of roadpred.fusion.lane_fusion.SCHEMES
+    fusion_scheme: Literal[SCHEMES] = "inverse_variance"
+    #: end of the optical map's ramp for fusion_scheme "ramp" [m]
+    ramp_end_m: Positive = 50.0
+    #: where the optical map does not reach, carry the road course on with the digital map anchored to
+    #: the optical map (roadpred.fusion.lane_fusion.anchor_digital); false: the digital map as it is
+    fusion_anchor: Flag = True
+    #: standard deviation of the digital map's own lateral error (shape points after matching) [m]
+    #: (class notes)
+    map_sigma_m: NonNegative = 2.0
+    #: receiver accuracy assumed until a fix states one [m]
+    default_gps_sigma_m: Positive = 3.0
+    #: border points farther ahead are not used [m]
+    max_range_m: Positive = 150.0
+    #: segmentation: a column within central_fraction x W / 2 of the image centre is central; in (0, 1]
+    #: (roadpred.perception.segmentation.segment_road)
+    central_fraction: Annotated[Real, Field(gt=0.0, le=1.0)] = 0.5
+    #: segmentation: a contour pixel with a vehicle or VRU pixel within this many pixels is dropped [px]
+    obstacle_margin_px: PositiveInt = 1
+    #: border pixels this near the class map's left or right side are dropped [px]; None: half the CNN's
+    #: finest patch for cnn, else 0 (class notes)
+    side_margin_px: NonNegativeInt | None = None
+    #: run road detection on every n-th frame only (class-map variants; the tracker carries the borders
+    #: in between); lane_based runs on every frame
+    detect_every: PositiveInt = 1
+    #: CNN inference: "dense" (full-resolution dense, lower pyramid levels upscaled linearly),
+    #: "dense-nearest" (nearest upscaling: exactly the patch-wise network, as trained) or "strided" (the
+    #: fast approximate mode; roadpred.perception.dense, roadpred.perception.strided)
+    cnn_inference: Literal[CNN_INFERENCE] = "dense"
+    #: where the CNN of the cnn variant runs: "cpu", "auto" (a CUDA GPU when torch sees one, else the
+    #: CPU), "cuda" or "cuda:N" (roadpred.perception.device.resolve_device; class notes)
+    device: Annotated[str, PlainValidator(_device_spelling)] = "cpu"
+    #: passed to the lane-marking detector as its config (None: its default LaneConfig)
     lane_config: object | None = None
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "variant", ALIASES.get(self.variant, self.variant))
-        choices = {"variant": VARIANTS, "pose_source": ("matched", "reference"), "tracking_frame": ("map", "odometry"),
-                   "fusion_scheme": SCHEMES, "cnn_inference": CNN_INFERENCE}
-        for name, allowed in choices.items():
-            if getattr(self, name) not in allowed:
-                raise ValueError(f"PipelineConfig.{name} must be one of {allowed}, got {getattr(self, name)!r}")
-        try:
-            check_device_spec(self.device)
-        except ValueError as exc:
-            raise ValueError(f"PipelineConfig.device: {exc}") from None
-        if not isinstance(self.fusion_anchor, bool | np.bool_):
-            raise ValueError(f"PipelineConfig.fusion_anchor must be true or false, got {self.fusion_anchor!r}")
-        for name in ("seed", "tracker_max_frames", "width_history", "obstacle_margin_px", "detect_every"):
-            value = getattr(self, name)
-            low = 0 if name == "seed" else 1
-            if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low:
-                raise ValueError(f"PipelineConfig.{name} must be an integer >= {low}, got {value!r}")
-        m = self.side_margin_px
-        if m is not None and (isinstance(m, bool) or not isinstance(m, int | np.integer) or m < 0):
-            raise ValueError(f"PipelineConfig.side_margin_px must be None or an integer >= 0, got {m!r}")
-        for name in ("tracker_max_age_s", "ramp_end_m", "default_gps_sigma_m", "max_range_m"):
-            value = getattr(self, name)
-            if not np.isfinite(value) or value <= 0.0:
-                raise ValueError(f"PipelineConfig.{name} must be finite and > 0, got {value!r}")
-        if not np.isfinite(self.map_sigma_m) or self.map_sigma_m < 0.0:
-            raise ValueError(f"PipelineConfig.map_sigma_m must be finite and >= 0 m, got {self.map_sigma_m!r}")
 
     @property
     def lookahead_m(self) -> np.ndarray:
         """Look-ahead distances (M,) [m] of every course."""
         return np.asarray(self.localization.lookahead_m, dtype=float)
+
+
+#: the checked configs of the pipeline and the parts it holds, (section name, class), for a reference table
+CONFIG_SECTIONS = (("pipeline", PipelineConfig),
+                   *((f"pipeline.{name}", cls) for name, cls in LOCALIZATION_SECTIONS),
+                   ("pipeline.shaping", ShapingConfig))
 
 
 # ------------------------------------------------------------------------------------ the protocols

@@ -55,9 +55,10 @@ random-walk gyro bias when present (:func:`ctrv_process_noise`).
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass
 
 import numpy as np
+
+from roadpred.checked import NonNegative, Positive, checked_config
 
 STATE_SIZE = 5
 H_SPEED = np.array([[0.0, 0.0, 0.0, 1.0, 0.0]])
@@ -408,46 +409,29 @@ def relative_pose(pose_from, pose_to) -> tuple[float, float, float]:
     return float(c * ddx + s * ddy), float(-s * ddx + c * ddy), float(wrap_angle(b[2] - a[2]))
 
 
-@dataclass(frozen=True)
+@checked_config
 class EgoMotionNoise:
-    """Noise parameters of :class:`EgoMotionEKF` (validated when built).
+    """Noise parameters of :class:`EgoMotionEKF`.
 
-    Attributes
-    ----------
-    accel_psd_m2ps3 : float
-        Longitudinal-acceleration white-noise spectral density [m^2/s^3].
-    yaw_accel_psd_rad2ps3 : float
-        Yaw-acceleration white-noise spectral density [rad^2/s^3].
-    speed_std_mps : float
-        Default standard deviation of a rear-axle speed measurement [m/s].
-    yaw_rate_std_rps : float
-        Default standard deviation of a yaw-rate-sensor reading [rad/s]. Without the bias state it
-        should include an allowance for the gyro bias.
-    wheel_speed_std_mps : float
-        Standard deviation of one wheel-speed reading [m/s].
-    gyro_bias_psd_rad2ps3 : float
-        Random-walk spectral density of the gyro bias [rad^2/s^3] (bias state only).
-    gyro_bias_std_rps : float
-        Initial standard deviation of the gyro bias [rad/s] (bias state only).
+    Checked when built (:mod:`roadpred.checked`): a bad value raises a one-line
+    :class:`~roadpred.errors.ConfigError` (a ``ValueError``) naming the field.
     """
 
-    accel_psd_m2ps3: float = 1.0
-    yaw_accel_psd_rad2ps3: float = 0.01
-    speed_std_mps: float = 0.05
-    yaw_rate_std_rps: float = 0.01
-    wheel_speed_std_mps: float = 0.03
-    gyro_bias_psd_rad2ps3: float = 1e-8
-    gyro_bias_std_rps: float = 0.01
-
-    def __post_init__(self) -> None:
-        for name in ("accel_psd_m2ps3", "yaw_accel_psd_rad2ps3", "gyro_bias_psd_rad2ps3"):
-            value = getattr(self, name)
-            if not np.isfinite(value) or value < 0.0:
-                raise ValueError(f"EgoMotionNoise.{name} must be finite and >= 0, got {value!r}")
-        for name in ("speed_std_mps", "yaw_rate_std_rps", "wheel_speed_std_mps", "gyro_bias_std_rps"):
-            value = getattr(self, name)
-            if not np.isfinite(value) or value <= 0.0:
-                raise ValueError(f"EgoMotionNoise.{name} must be finite and > 0, got {value!r}")
+    #: longitudinal-acceleration white-noise spectral density [m^2/s^3]
+    accel_psd_m2ps3: NonNegative = 1.0
+    #: yaw-acceleration white-noise spectral density [rad^2/s^3]
+    yaw_accel_psd_rad2ps3: NonNegative = 0.01
+    #: default standard deviation of a rear-axle speed measurement [m/s]
+    speed_std_mps: Positive = 0.05
+    #: default standard deviation of a yaw-rate-sensor reading [rad/s]; without the bias state it should
+    #: include an allowance for the gyro bias
+    yaw_rate_std_rps: Positive = 0.01
+    #: standard deviation of one wheel-speed reading [m/s]
+    wheel_speed_std_mps: Positive = 0.03
+    #: random-walk spectral density of the gyro bias [rad^2/s^3] (bias state only)
+    gyro_bias_psd_rad2ps3: NonNegative = 1e-8
+    #: initial standard deviation of the gyro bias [rad/s] (bias state only)
+    gyro_bias_std_rps: Positive = 0.01
 
 
 DEFAULT_P0 = np.diag([1e-6, 1e-6, 1e-8, 4.0, 0.01])

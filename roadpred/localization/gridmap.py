@@ -42,67 +42,54 @@ along the odometry x axis, j along y.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import Annotated
 
 import numpy as np
+from pydantic import Field, model_validator
 
+from roadpred.checked import Integer, NonNegative, Positive, Real, checked_config
 from roadpred.records.streams import RadarMount, RadarScan
 
 
-@dataclass(frozen=True)
+@checked_config
 class GridConfig:
-    """Grid map parameters (validated when built).
+    """Grid map parameters.
 
-    Attributes
-    ----------
-    cell_m : float
-        Cell edge length [m], 0.1..1.0 (default 0.5; the radar's 0.5 deg azimuth noise is 0.4 m at
-        50 m).
-    size_cells : int
-        Cells per side of the square window (default 320: 160 m x 160 m, 400 KiB as float32).
-    recentre_m : float
-        Distance of the ego from the window centre that triggers a scroll [m].
-    hit_logodds : float
-        Log-odds added per static detection.
-    max_logodds : float
-        Saturation of a cell's log-odds.
-    decay_tau_s : float
-        Time constant of the exponential forgetting [s].
-    static_tol_mps, static_tol_rel : float
-        Doppler tolerance of a static target: ``static_tol_mps + static_tol_rel * |speed|`` [m/s].
-    min_range_m, max_range_m : float
-        Detections outside this range [m] are not integrated (far ones are the least accurate).
+    Checked when built (:mod:`roadpred.checked`): a bad value raises a one-line
+    :class:`~roadpred.errors.ConfigError` (a ``ValueError``) naming the field.
     """
 
-    cell_m: float = 0.5
-    size_cells: int = 320
-    recentre_m: float = 20.0
-    hit_logodds: float = 0.7
-    max_logodds: float = 3.5
-    decay_tau_s: float = 10.0
-    static_tol_mps: float = 0.5
-    static_tol_rel: float = 0.01
-    min_range_m: float = 1.0
-    max_range_m: float = 100.0
+    #: cell edge length [m] (the radar's 0.5 deg azimuth noise is 0.4 m at 50 m)
+    cell_m: Annotated[Real, Field(ge=0.1, le=1.0)] = 0.5
+    #: cells per side of the square window (320: 160 m x 160 m, 400 KiB as float32)
+    size_cells: Annotated[Integer, Field(ge=16)] = 320
+    #: distance of the ego from the window centre that triggers a scroll [m]; below half the window's side
+    recentre_m: Positive = 20.0
+    #: log-odds added to a cell per static detection
+    hit_logodds: Positive = 0.7
+    #: saturation of a cell's log-odds
+    max_logodds: Positive = 3.5
+    #: time constant of the exponential forgetting [s]
+    decay_tau_s: Positive = 10.0
+    #: Doppler tolerance of a static target: static_tol_mps + static_tol_rel x |speed| [m/s]
+    static_tol_mps: NonNegative = 0.5
+    #: growth of the Doppler tolerance with the ego speed [(m/s) per (m/s)]
+    static_tol_rel: NonNegative = 0.01
+    #: detections nearer than this are not integrated [m]; below max_range_m
+    min_range_m: NonNegative = 1.0
+    #: detections farther than this are not integrated [m] (far ones are the least accurate)
+    max_range_m: Positive = 100.0
 
-    def __post_init__(self) -> None:
-        if not 0.1 <= self.cell_m <= 1.0:
-            raise ValueError(f"GridConfig.cell_m must be in [0.1, 1.0] m, got {self.cell_m!r}")
-        if int(self.size_cells) != self.size_cells or self.size_cells < 16:
-            raise ValueError(f"GridConfig.size_cells must be an integer >= 16, got {self.size_cells!r}")
+    @model_validator(mode="after")
+    def _check_across_fields(self) -> GridConfig:
         half = 0.5 * self.size_cells * self.cell_m
-        if not 0.0 < self.recentre_m < half:
-            raise ValueError(f"GridConfig.recentre_m must be in (0, {half}) m, got {self.recentre_m!r}")
-        for name in ("hit_logodds", "max_logodds", "decay_tau_s", "max_range_m"):
-            value = getattr(self, name)
-            if not np.isfinite(value) or value <= 0.0:
-                raise ValueError(f"GridConfig.{name} must be finite and > 0, got {value!r}")
-        for name in ("static_tol_mps", "static_tol_rel", "min_range_m"):
-            value = getattr(self, name)
-            if not np.isfinite(value) or value < 0.0:
-                raise ValueError(f"GridConfig.{name} must be finite and >= 0, got {value!r}")
+        if not self.recentre_m < half:
+            raise ValueError(f"recentre_m = {self.recentre_m!r}: must be below half the window's side, "
+                             f"size_cells x cell_m / 2 = {half} m")
         if self.min_range_m >= self.max_range_m:
-            raise ValueError(f"GridConfig.min_range_m must be < max_range_m, got {self.min_range_m!r}")
+            raise ValueError(f"needs min_range_m < max_range_m, got {self.min_range_m!r}, "
+                             f"{self.max_range_m!r}")
+        return self
 
     @property
     def extent_m(self) -> float:

@@ -32,9 +32,12 @@ from __future__ import annotations
 import warnings
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
+from typing import Annotated
 
 import numpy as np
+from pydantic import Field
 
+from roadpred.checked import NonNegative, Positive, Reals, checked_config
 from roadpred.geo import utm_to_local
 from roadpred.localization.digital_map import DigitalMap, MapSideRoad, select_window
 from roadpred.localization.ekf import EgoMotionEKF, EgoMotionNoise, relative_pose, wheel_speed_measurement
@@ -47,32 +50,36 @@ DEFAULT_LOOKAHEAD_M = np.arange(0.0, 101.0, 1.0)
 FAULTS = ("no_radar", "no_gps", "rejected_reading", "not_initialized")
 
 
-@dataclass(frozen=True)
+@checked_config
 class LocalizerConfig:
     """Parameters of the chain (each part has its own config).
 
-    Attributes
-    ----------
-    ekf_noise : EgoMotionNoise
-        Default: the gyro std with an allowance for a 0.002 rad/s bias.
-    map_radius_m, map_refresh_margin_m : float
-        Digital-map window radius around the position, and the distance to the window end that
-        triggers a rebuild [m].
-    radar_timeout_s, gps_timeout_s : float
-        A frame is degraded after this long without a radar scan with static detections / without a
-        valid GPS fix [s].
-    lookahead_m : tuple of float
-        Look-ahead distances of the road course [m] (default 0..100 m every 1 m).
+    Checked when built (:mod:`roadpred.checked`): a bad value raises a one-line
+    :class:`~roadpred.errors.ConfigError` (a ``ValueError``) naming the field.
     """
 
+    #: the radar grid map (:class:`~roadpred.localization.gridmap.GridConfig`)
     grid: GridConfig = field(default_factory=GridConfig)
+    #: the particle filter (:class:`~roadpred.localization.matching_config.MatchingConfig`)
     matching: MatchingConfig = field(default_factory=MatchingConfig)
+    #: the ego-motion filter's noise (:class:`~roadpred.localization.ekf.EgoMotionNoise`); default: the
+    #: gyro std with an allowance for a 0.002 rad/s bias
     ekf_noise: EgoMotionNoise = field(default_factory=lambda: EgoMotionNoise(yaw_rate_std_rps=0.004))
-    map_radius_m: float = 400.0
-    map_refresh_margin_m: float = 150.0
-    radar_timeout_s: float = 1.0
-    gps_timeout_s: float = 2.0
-    lookahead_m: tuple[float, ...] = tuple(DEFAULT_LOOKAHEAD_M.tolist())
+    #: radius of the digital-map window around the position [m]
+    map_radius_m: Positive = 400.0
+    #: the window is rebuilt when the position comes this near its end [m]
+    map_refresh_margin_m: NonNegative = 150.0
+    #: a frame is degraded after this long without a radar scan with static detections [s]
+    radar_timeout_s: NonNegative = 1.0
+    #: a frame is degraded after this long without a valid GPS fix [s]
+    gps_timeout_s: NonNegative = 2.0
+    #: look-ahead distances of the road course [m] (default 0..100 m every 1 m)
+    lookahead_m: Annotated[Reals, Field(min_length=1)] = tuple(DEFAULT_LOOKAHEAD_M.tolist())
+
+
+#: the checked configs of the localization chain, (section name, class), for a reference table
+CONFIG_SECTIONS = (("localization", LocalizerConfig), ("localization.grid", GridConfig),
+                   ("localization.matching", MatchingConfig), ("localization.ekf_noise", EgoMotionNoise))
 
 
 @dataclass(frozen=True, eq=False)

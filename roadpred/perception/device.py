@@ -25,7 +25,8 @@ if TYPE_CHECKING:
 DEVICE_CHOICES = ("auto", "cpu", "cuda")
 """Device names the command line offers (``cuda:N`` is accepted too)."""
 _CUDA_INDEX = re.compile(r"cuda:(\d{1,3})")
-_ALLOWED = "'auto', 'cpu', 'cuda' or 'cuda:N' (N a GPU index)"
+#: what a device spec may be (:func:`check_device_spec`)
+DEVICE_RULE = "'auto', 'cpu', 'cuda' or 'cuda:N' (N a GPU index)"
 
 
 class DeviceError(RoadpredError, ValueError):
@@ -39,7 +40,7 @@ def check_device_spec(spec: object) -> str:
     """
     if isinstance(spec, str) and (spec in DEVICE_CHOICES or _CUDA_INDEX.fullmatch(spec)):
         return spec
-    raise DeviceError(f"device {spec!r}: expected {_ALLOWED}")
+    raise DeviceError(f"device {spec!r}: expected {DEVICE_RULE}")
 
 
 def resolve_device(spec: str) -> torch.device:

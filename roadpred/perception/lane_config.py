@@ -2,104 +2,147 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import Annotated
 
-import numpy as np
+from pydantic import Field, model_validator
+
+from roadpred.checked import (
+    Integer,
+    NonNegative,
+    NonNegativeInt,
+    Positive,
+    PositiveInt,
+    Real,
+    Reals,
+    checked_config,
+)
 
 
-@dataclass(frozen=True)
+@checked_config
 class LaneConfig:
-    """Parameters of the lane-marking detector (module docstring). Lengths [m], angles [rad]."""
+    """Parameters of the lane-marking detector (module docstring). Lengths [m], angles [rad].
+
+    Checked when built (:mod:`roadpred.checked`): a bad value raises a one-line
+    :class:`~roadpred.errors.ConfigError` (a ``ValueError``) naming the field.
+    """
 
     # Bird's-eye view and ridge filter
-    x_min_m: float = 5.5
-    x_max_m: float = 60.0
-    half_width_m: float = 7.0
-    cell_m: float = 0.03
-    row_min_m: float = 0.1
-    centre_cells: int = 5
-    side_cells: int = 4
-    gap_cells: int = 1
-    peak_radius_cells: int = 2
-    min_response: float = 8.0
-    k_noise: float = 5.0
-    min_ratio: float = 1.25
+    #: nearest row of the bird's-eye view ahead of the ego [m] (just above the bottom image row)
+    x_min_m: Positive = 5.5
+    #: farthest row of the bird's-eye view [m]
+    x_max_m: Positive = 60.0
+    #: the view spans +-half_width_m across [m] (both markings of the ego lane and the next line)
+    half_width_m: Positive = 7.0
+    #: column spacing of the bird's-eye view [m] (a quarter of a marking's width)
+    cell_m: Positive = 0.03
+    #: smallest row spacing [m]; farther rows are one image row's ground footprint apart
+    row_min_m: Positive = 0.1
+    #: width of the ridge filter's centre box [cells] (a marking's width plus a margin)
+    centre_cells: PositiveInt = 5
+    #: width of each of the ridge filter's side boxes [cells]
+    side_cells: PositiveInt = 4
+    #: gap between the ridge filter's centre and side boxes [cells]
+    gap_cells: NonNegativeInt = 1
+    #: a candidate is a row-wise local maximum within +-peak_radius_cells [cells]
+    peak_radius_cells: NonNegativeInt = 2
+    #: smallest ridge response of a candidate [grey levels]
+    min_response: NonNegative = 8.0
+    #: a candidate's response also exceeds k_noise x the frame's robust response sigma
+    k_noise: NonNegative = 5.0
+    #: the centre mean must be at least min_ratio x the brighter side's mean (a relative contrast)
+    min_ratio: Annotated[Real, Field(ge=1.0)] = 1.25
     # Fitting
-    sigma_floor_m: float = 0.03
-    robust_iterations: int = 4
-    tilt_iterations: int = 3
-    max_tilt_rad: float = 0.03
-    prior_scale_m: float = 0.05  # residual scale [m] the priors assume before the robust scale is known
-    width_prior_sigma_m: float = 0.3
-    width_track_sigma_m: float = 0.05
-    tilt_prior_sigma_rad: float = 0.01
-    tilt_track_sigma_rad: float = 0.002
-    curvature_rate_sigma: float = 2e-4  # [1/m^2] prior sigma of the curvature rate (clothoid A = 70 m)
-    inlier_tol_m: float = 0.1  # inliers for the evidence: |normal residual| <= 0.1 m + 0.3 % of x
-    inlier_tol_growth: float = 0.003
+    #: floor of the robust residual scale of the lane fit [m]; also the optical map's variance floor
+    sigma_floor_m: Positive = 0.03
+    #: Tukey-biweight iterations of the lane fit
+    robust_iterations: NonNegativeInt = 4
+    #: fits repeated after re-intersecting the points with the estimated tilted ground plane
+    tilt_iterations: NonNegativeInt = 3
+    #: largest ground tilt (pitch) the fit accepts [rad]
+    max_tilt_rad: Positive = 0.03
+    #: residual scale the priors assume before the robust scale is known [m]
+    prior_scale_m: Positive = 0.05
+    #: prior sigma of the lane width about the map's on acquisition [m]
+    width_prior_sigma_m: Positive = 0.3
+    #: prior sigma of the lane width about the track's while tracking [m]
+    width_track_sigma_m: Positive = 0.05
+    #: prior sigma of the ground tilt about 0 on acquisition [rad]
+    tilt_prior_sigma_rad: Positive = 0.01
+    #: prior sigma of the ground tilt about the track's while tracking [rad]
+    tilt_track_sigma_rad: Positive = 0.002
+    #: prior sigma of the curvature rate about 0 [1/m^2] (2e-4: a clothoid parameter A = 70 m)
+    curvature_rate_sigma: Positive = 2e-4
+    #: inliers for the evidence: |normal residual| <= inlier_tol_m + inlier_tol_growth x [m]
+    inlier_tol_m: Positive = 0.1
+    #: growth of the inlier tolerance with the distance x [m per m]
+    inlier_tol_growth: NonNegative = 0.003
     # Acquisition (RANSAC)
-    ransac_hypotheses: int = 300
-    ransac_tol_m: float = 0.12
-    ransac_tol_growth: float = 0.004
-    ransac_cone: float = 0.25
-    max_lines: int = 5
-    min_line_cover_m: float = 3.0
+    #: RANSAC hypotheses per line (3 points each)
+    ransac_hypotheses: PositiveInt = 300
+    #: RANSAC inlier tolerance ransac_tol_m + ransac_tol_growth x [m]
+    ransac_tol_m: Positive = 0.12
+    #: growth of the RANSAC inlier tolerance with the distance x [m per m]
+    ransac_tol_growth: NonNegative = 0.004
+    #: each later RANSAC point lies within +-(ransac_cone x the x step + 0.2 m) of the previous [m per m]
+    ransac_cone: Positive = 0.25
+    #: most lines the sequential RANSAC extracts
+    max_lines: Annotated[Integer, Field(ge=2)] = 5
+    #: road length a RANSAC line's inliers must cover [m]
+    min_line_cover_m: NonNegative = 3.0
     # Tracking
-    max_track_gap: int = 5
-    track_corridor_m: float = 0.3
-    track_corridor_growth: float = 0.005
-    max_marking_gap_m: float = 15.0
+    #: frames the last successful lane model is tracked without a new one [frames]
+    max_track_gap: NonNegativeInt = 5
+    #: tracking corridor about the track's markings: track_corridor_m + track_corridor_growth x [m]
+    track_corridor_m: Positive = 0.3
+    #: growth of the tracking corridor with the distance x [m per m]
+    track_corridor_growth: NonNegative = 0.005
+    #: a marking's inliers beyond its first gap longer than this are dropped [m] (dashes: 12 m gaps)
+    max_marking_gap_m: Positive = 15.0
     # Failure
-    min_cover_m: float = 3.0
-    min_span_m: float = 5.0
-    min_total_cover_m: float = 15.0
-    acquire_min_span_m: float = 8.0
-    acquire_min_total_cover_m: float = 20.0
-    max_rms_m: float = 0.035
-    lane_width_tolerance: float = 0.25
-    consistency_x_m: tuple[float, ...] = (10.0, 25.0)
-    max_jump_m: tuple[float, ...] = (0.5, 1.0)
-    max_width_jump_m: float = 0.3
+    #: road length each marking must cover [m] (half a 6 m dash)
+    min_cover_m: NonNegative = 3.0
+    #: span each marking's inliers must reach [m] (most of one dash)
+    min_span_m: NonNegative = 5.0
+    #: road length both markings must cover together [m]
+    min_total_cover_m: NonNegative = 15.0
+    #: span each marking must reach on acquisition (no track to confirm the lane) [m]
+    acquire_min_span_m: NonNegative = 8.0
+    #: road length both markings must cover together on acquisition [m]
+    acquire_min_total_cover_m: NonNegative = 20.0
+    #: largest inlier residual RMS of a good fit [m]
+    max_rms_m: Positive = 0.035
+    #: the fitted lane width must lie within this fraction of the map's lane width
+    lane_width_tolerance: Positive = 0.25
+    #: distances ahead where the markings are compared with the track's [m] (as many as max_jump_m)
+    consistency_x_m: Reals = (10.0, 25.0)
+    #: largest change of the markings from the track's at each of consistency_x_m [m]
+    max_jump_m: Reals = (0.5, 1.0)
+    #: largest change of the lane width from the track's [m]
+    max_width_jump_m: Positive = 0.3
     # Optical map
-    ego_lane_from_right: int = 0
-    shoulder_m: float = 0.25
-    near_extrapolation_m: float = 8.0
-    sigma_angle_rad: float = 0.005
+    #: the ego lane, counted from the right (0: the rightmost lane)
+    ego_lane_from_right: NonNegativeInt = 0
+    #: paved shoulder added outside the outermost markings to give the road borders [m]
+    shoulder_m: NonNegative = 0.25
+    #: the optical map is valid from this far before the nearest inlier [m]
+    near_extrapolation_m: NonNegative = 8.0
+    #: angular error of the optical map's borders [rad] (variance term (sigma_angle_rad x)^2)
+    sigma_angle_rad: NonNegative = 0.005
 
-    def __post_init__(self) -> None:
-        for name in ("x_min_m", "x_max_m", "half_width_m", "cell_m", "row_min_m", "sigma_floor_m",
-                     "max_tilt_rad", "prior_scale_m", "width_prior_sigma_m", "width_track_sigma_m",
-                     "tilt_prior_sigma_rad", "tilt_track_sigma_rad", "curvature_rate_sigma", "inlier_tol_m",
-                     "ransac_tol_m",
-                     "ransac_cone", "track_corridor_m",
-                     "max_rms_m", "max_marking_gap_m", "lane_width_tolerance", "max_width_jump_m"):
-            value = getattr(self, name)
-            if not np.isfinite(value) or value <= 0.0:
-                raise ValueError(f"LaneConfig.{name} must be finite and > 0, got {value!r}")
-        for name in ("min_response", "k_noise", "inlier_tol_growth", "ransac_tol_growth",
-                     "track_corridor_growth", "min_line_cover_m", "min_cover_m", "min_span_m",
-                     "min_total_cover_m", "acquire_min_span_m", "acquire_min_total_cover_m",
-                     "shoulder_m", "near_extrapolation_m", "sigma_angle_rad"):
-            value = getattr(self, name)
-            if not np.isfinite(value) or value < 0.0:
-                raise ValueError(f"LaneConfig.{name} must be finite and >= 0, got {value!r}")
-        if not (np.isfinite(self.min_ratio) and self.min_ratio >= 1.0):
-            raise ValueError(f"LaneConfig.min_ratio must be finite and >= 1, got {self.min_ratio!r}")
+    @model_validator(mode="after")
+    def _check_across_fields(self) -> LaneConfig:
         if not self.x_min_m < self.x_max_m:
-            raise ValueError(f"LaneConfig needs x_min_m < x_max_m, got {self.x_min_m}, {self.x_max_m}")
-        for name in ("centre_cells", "side_cells", "gap_cells", "peak_radius_cells", "robust_iterations",
-                     "tilt_iterations", "ransac_hypotheses", "max_lines", "max_track_gap",
-                     "ego_lane_from_right"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-                raise ValueError(f"LaneConfig.{name} must be an integer >= 0, got {value!r}")
-        if self.centre_cells < 1 or self.side_cells < 1 or self.ransac_hypotheses < 1 or self.max_lines < 2:
-            raise ValueError("LaneConfig needs centre_cells >= 1, side_cells >= 1, ransac_hypotheses >= 1, "
-                             "max_lines >= 2")
+            raise ValueError(f"needs x_min_m < x_max_m, got {self.x_min_m!r}, {self.x_max_m!r}")
         if len(self.consistency_x_m) != len(self.max_jump_m):
-            raise ValueError("LaneConfig.consistency_x_m and max_jump_m must have the same length")
+            raise ValueError(f"consistency_x_m and max_jump_m must have the same length, got "
+                             f"{len(self.consistency_x_m)} and {len(self.max_jump_m)}")
+        return self
 
     @property
     def filter_half_cells(self) -> int:
         """Half extent of the ridge filter [cells]: centre half + gap + side."""
         return self.centre_cells // 2 + self.gap_cells + self.side_cells
+
+
+#: the checked configs of this module, (section name, class), for a reference table
+CONFIG_SECTIONS = (("lanes", LaneConfig),)

@@ -23,8 +23,12 @@ The shaping's other parameters (``ShapingConfig``) are described in :mod:`roadpr
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Annotated, Literal
 
 import numpy as np
+from pydantic import PlainValidator
+
+from roadpred.checked import Flag, NonNegative, NonNegativeInt, Positive, PositiveInt, checked_config
 
 X_GRID_M = np.arange(0.0, 101.0, 1.0)
 X_GRID_M.setflags(write=False)
@@ -41,61 +45,80 @@ def default_bin_edges(x_max_m: float = 100.0, base_m: float = 2.0, growth: float
     return np.asarray(edges)
 
 
-@dataclass(frozen=True)
+def _bin_edges(value: object) -> np.ndarray:
+    """``value`` as a float array if it is a finite, strictly increasing 1-D array of >= 2 edges."""
+    try:
+        edges = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        edges = np.zeros(0)
+    if edges.ndim != 1 or len(edges) < 2 or not np.isfinite(edges).all() or np.any(np.diff(edges) <= 0):
+        raise ValueError("Input should be a finite, strictly increasing 1-D array of >= 2 edges [m]")
+    return edges
+
+
+#: bin edges (B + 1,) [m]: a finite, strictly increasing 1-D array of >= 2 edges, stored as float
+BinEdges = Annotated[np.ndarray, PlainValidator(_bin_edges)]
+
+
+@checked_config
 class ShapingConfig:
-    """Parameters of the border shaping (module docstring). Lengths in [m]."""
+    """Parameters of the border shaping (module docstring; :mod:`roadpred.fusion.shaping`). Lengths [m].
 
-    bin_edges_m: np.ndarray = field(default_factory=default_bin_edges)
-    min_count: int = 3
-    max_iqr_m: float = 0.3
-    iqr_growth: float = 0.01
-    sigma_floor_m: float = 0.02
-    max_gap_m: float = 12.0
-    near_extrapolation_m: float = 10.0
-    min_overlap_m: float = 10.0
-    sigma_angle_rad: float = 0.005
-    sigma_extrapolation: float = 0.03
-    width_sigma_m: float = 0.3
-    meta_width_sigma_m: float = 0.5
-    ego_lane_from_right: int = 0
-    screen_sigma_m: float = 0.1
-    screen_k: float = 3.0
-    screen_knot_spacing_m: float = 15.0
-    screen_iterations: int = 3
-    track_model: str = "shoulder"
-    near_carry: bool = True
-    near_window_m: float = 15.0
-    near_heading_sigma_rad: float = 0.035
-    near_curvature_sigma_1pm: float = 0.005
+    Checked when built (:mod:`roadpred.checked`): a bad value raises a one-line
+    :class:`~roadpred.errors.ConfigError` (a ``ValueError``) naming the field.
+    """
 
-    def __post_init__(self) -> None:
-        edges = np.asarray(self.bin_edges_m, dtype=float)
-        if edges.ndim != 1 or len(edges) < 2 or not np.isfinite(edges).all() or np.any(np.diff(edges) <= 0):
-            raise ValueError("bin_edges_m must be a finite, strictly increasing 1-D array of >= 2 edges [m]")
-        object.__setattr__(self, "bin_edges_m", edges)
-        if isinstance(self.min_count, bool) or not isinstance(self.min_count, int) or self.min_count < 1:
-            raise ValueError(f"min_count must be an integer >= 1, got {self.min_count!r}")
-        for name in ("max_iqr_m", "iqr_growth", "max_gap_m", "near_extrapolation_m", "min_overlap_m",
-                     "sigma_angle_rad", "sigma_extrapolation", "width_sigma_m", "meta_width_sigma_m",
-                     "screen_sigma_m", "screen_k"):
-            value = getattr(self, name)
-            if not np.isfinite(value) or value < 0.0:
-                raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
-        for name in ("near_window_m", "near_heading_sigma_rad", "near_curvature_sigma_1pm"):
-            value = getattr(self, name)
-            if not np.isfinite(value) or value <= 0.0:
-                raise ValueError(f"{name} must be finite and > 0, got {value!r}")
-        if not isinstance(self.near_carry, bool | np.bool_):
-            raise ValueError(f"near_carry must be true or false, got {self.near_carry!r}")
-        if self.track_model not in ("shoulder", "proportional"):
-            raise ValueError(f"track_model must be 'shoulder' or 'proportional', got {self.track_model!r}")
-        if not np.isfinite(self.screen_knot_spacing_m) or self.screen_knot_spacing_m <= 0.0:
-            raise ValueError(f"screen_knot_spacing_m must be finite and > 0, got {self.screen_knot_spacing_m!r}")
-        if isinstance(self.screen_iterations, bool) or not isinstance(self.screen_iterations, int) \
-                or self.screen_iterations < 0:
-            raise ValueError(f"screen_iterations must be an integer >= 0, got {self.screen_iterations!r}")
-        if not np.isfinite(self.sigma_floor_m) or self.sigma_floor_m <= 0.0:
-            raise ValueError(f"sigma_floor_m must be finite and > 0, got {self.sigma_floor_m!r}")
+    #: edges (B + 1,) of the longitudinal bins of the border points [m] (default: :func:`default_bin_edges`)
+    bin_edges_m: BinEdges = field(default_factory=default_bin_edges)
+    #: a reliable bin holds at least this many points
+    min_count: PositiveInt = 3
+    #: a reliable bin's residual IQR is at most max_iqr_m + iqr_growth x [m]
+    max_iqr_m: NonNegative = 0.3
+    #: growth of the reliable bin's largest IQR with the distance x [m per m]
+    iqr_growth: NonNegative = 0.01
+    #: floor of a shape point's spread [m] (spline weights and variances)
+    sigma_floor_m: Positive = 0.02
+    #: the measured range ends at a gap wider than this between two reliable shape points [m]
+    max_gap_m: NonNegative = 12.0
+    #: the near-range model extends a border towards the ego by up to this beyond its measured range [m]
+    near_extrapolation_m: NonNegative = 10.0
+    #: the road width is measured where both borders are, over at least this length [m]
+    min_overlap_m: NonNegative = 10.0
+    #: angular error of a camera ray [rad]: variance term (sigma_angle_rad x)^2
+    sigma_angle_rad: NonNegative = 0.005
+    #: without near_carry: the Taylor extension's variance grows by (sigma_extrapolation d)^2, d its length
+    sigma_extrapolation: NonNegative = 0.03
+    #: standard deviation of a measured road width [m]
+    width_sigma_m: NonNegative = 0.3
+    #: standard deviation of the road width from the map's meta-information [m]
+    meta_width_sigma_m: NonNegative = 0.5
+    #: the ego lane, counted from the right (0: the rightmost lane)
+    ego_lane_from_right: NonNegativeInt = 0
+    #: screening: a shape point farther than screen_k x max(screen_sigma_m, its sigma) from the stiff
+    #: spline is dropped [m]
+    screen_sigma_m: NonNegative = 0.1
+    #: screening: the tolerance in multiples of max(screen_sigma_m, sigma)
+    screen_k: NonNegative = 3.0
+    #: screening: knot spacing of the stiff cubic spline [m]
+    screen_knot_spacing_m: Positive = 15.0
+    #: screening: most fits repeated on the kept points
+    screen_iterations: NonNegativeInt = 3
+    #: how the lane tracks sit in the measured road: "shoulder" (map lane width, equal shoulders) or
+    #: "proportional" (the measured width shared in the map's proportions)
+    track_model: Literal["shoulder", "proportional"] = "shoulder"
+    #: the near range from a fitted parabola with priors (near_border_model); false: the spline's Taylor
+    #: polynomial (the former shaping)
+    near_carry: Flag = True
+    #: the near-range parabola is fitted to the shape points within this of the nearest one [m]
+    near_window_m: Positive = 15.0
+    #: prior sigma of a border's heading relative to the ego in the near range [rad]
+    near_heading_sigma_rad: Positive = 0.035
+    #: prior sigma of a border's curvature about the ego path's in the near range [1/m]
+    near_curvature_sigma_1pm: Positive = 0.005
+
+
+#: the checked configs of this module, (section name, class), for a reference table
+CONFIG_SECTIONS = (("shaping", ShapingConfig),)
 
 
 @dataclass(frozen=True)

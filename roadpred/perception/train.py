@@ -48,10 +48,13 @@ from collections.abc import Callable
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Annotated, Literal
 
 import numpy as np
 import torch
+from pydantic import Field, model_validator
 
+from roadpred.checked import Integer, NonNegative, NonNegativeInt, Positive, PositiveInt, Real, checked_config
 from roadpred.io import write_bytes_atomic
 from roadpred.perception.crops import BALANCE_MODES, CropBatch, CropBatches, batch_loss
 from roadpred.perception.data import (
@@ -73,53 +76,68 @@ CHECKPOINT_FORMAT = "roadpred.checkpoint"
 _INIT, _BATCH, _PROBE, _BIAS = 0, 1, 2, 3  # spawn keys of the random streams
 
 
-@dataclass(frozen=True)
+@checked_config
 class TrainConfig:
-    """Settings of one training run (validated when built); see the module docstring."""
+    """Settings of one training run (see the module docstring).
 
+    Checked when built (:mod:`roadpred.checked`): a bad value raises a one-line
+    :class:`~roadpred.errors.ConfigError` (a ``ValueError``) naming the field.
+    """
+
+    #: the network, "topo-{nl}-{nc}-{nf}" (roadpred.perception.network.parse_topology)
     topology: str = "topo-1-1-16"
-    n_pool: int = 2
-    steps: int = 1000
-    lr: float | None = None
-    lr_grid: tuple[float, ...] = (0.003, 0.01, 0.03)
-    mini_steps: int = 100
-    momentum: float = 0.9
-    weight_decay: float = 5e-4
-    final_lr_fraction: float = 0.0
-    crop_px: int = 32
-    crops_per_step: int = 8
-    samples_per_class: int = 256
-    balance: str = "sample"
-    seed: int = 0
-    checkpoint_every: int = 100
-    val_max_frames: int = 16
-    bias_max_pixels: int = 500_000
+    #: 2x2 max-pooling layers of each branch (np of the paper), 0..4
+    n_pool: Annotated[Integer, Field(ge=0, le=4)] = 2
+    #: SGD steps of the full training
+    steps: PositiveInt = 1000
+    #: learn rate; None: chosen from lr_grid by mini-trainings
+    lr: Positive | None = None
+    #: learn rates the mini-trainings try (each > 0)
+    lr_grid: Annotated[tuple[Positive, ...], Field(min_length=1)] = (0.003, 0.01, 0.03)
+    #: steps of each mini-training
+    mini_steps: PositiveInt = 100
+    #: SGD momentum, in [0, 1)
+    momentum: Annotated[Real, Field(ge=0.0, lt=1.0)] = 0.9
+    #: SGD weight decay
+    weight_decay: NonNegative = 5e-4
+    #: the learn rate is annealed linearly from lr to final_lr_fraction x lr, in [0, 1]
+    final_lr_fraction: Annotated[Real, Field(ge=0.0, le=1.0)] = 0.0
+    #: side of a training crop [output pixels]: a positive multiple of 2**(nl - 1)
+    crop_px: PositiveInt = 32
+    #: crops per SGD step
+    crops_per_step: PositiveInt = 8
+    #: pixels of every class present drawn per batch (their counts are the loss weights)
+    samples_per_class: PositiveInt = 256
+    #: loss weights: "sample" (counts of a class-balanced pixel draw) or "inverse" (inverse class frequency)
+    balance: Literal[BALANCE_MODES] = "sample"
+    #: seed of the initial weights and of every batch
+    seed: NonNegativeInt = 0
+    #: steps between two checkpoint writes
+    checkpoint_every: PositiveInt = 100
+    #: validation frames scored per mini-training and after training
+    val_max_frames: PositiveInt = 16
+    #: most validation pixels the output-bias adjustment uses
+    bias_max_pixels: PositiveInt = 500_000
+    #: how the network is trained (not settable: dense on class-balanced crops)
     mode: str = field(default="dense-crops", init=False)
 
-    def __post_init__(self) -> None:
+    @model_validator(mode="after")
+    def _check_across_fields(self) -> TrainConfig:
         topo = parse_topology(self.topology, n_pool=self.n_pool)
         align = 2 ** (topo.n_levels - 1)
-        if self.crop_px < align or self.crop_px % align:
+        if self.crop_px % align:
             raise ValueError(f"crop_px must be a positive multiple of 2**(nl-1) = {align}, got {self.crop_px}")
-        for name in ("steps", "mini_steps", "crops_per_step", "samples_per_class", "checkpoint_every",
-                     "val_max_frames", "bias_max_pixels"):
-            if int(getattr(self, name)) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if self.lr is not None and not self.lr > 0:
-            raise ValueError(f"lr must be positive, got {self.lr}")
-        if not self.lr_grid or any(not v > 0 for v in self.lr_grid):
-            raise ValueError(f"lr_grid must hold positive learn rates, got {self.lr_grid}")
-        if not 0 <= self.final_lr_fraction <= 1 or not 0 <= self.momentum < 1 or self.weight_decay < 0:
-            raise ValueError("need 0 <= final_lr_fraction <= 1, 0 <= momentum < 1, weight_decay >= 0")
-        if self.balance not in BALANCE_MODES:
-            raise ValueError(f"balance must be one of {BALANCE_MODES}, got {self.balance!r}")
-        if self.seed < 0:
-            raise ValueError(f"seed must be non-negative, got {self.seed}")
+        return self
 
     def to_dict(self) -> dict:
+        """The fields as a JSON-ready dict (``lr_grid`` a list)."""
         d = asdict(self)
         d["lr_grid"] = list(self.lr_grid)
         return d
+
+
+#: the checked configs of this module, (section name, class), for a reference table
+CONFIG_SECTIONS = (("training", TrainConfig),)
 
 
 def _stream(seed: int, *key: int) -> np.random.Generator:

@@ -238,7 +238,7 @@ def test_class_noise_free_circle_relative_motion():
         (lambda: ekf.wheel_speed_measurement([1.0, 1.0], 0.0, 0.02), "track_width_m must be finite and > 0"),
         (
             lambda: ekf.EgoMotionNoise(speed_std_mps=0.0),
-            r"EgoMotionNoise.speed_std_mps must be finite and > 0",
+            r"EgoMotionNoise.speed_std_mps = 0.0: Input should be greater than 0",
         ),
         (lambda: ekf.EgoMotionEKF(x0=np.zeros(5), estimate_gyro_bias=True), r"x0 must have shape \(6,\)"),
         (lambda: ekf.EgoMotionEKF().predict(-1.0), "dt_s must be finite and >= 0"),

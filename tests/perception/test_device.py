@@ -69,7 +69,7 @@ def test_a_gpu_index_that_does_not_exist_is_refused(monkeypatch):
 def test_pipeline_config_checks_the_device_spelling():
     assert PipelineConfig().device == "cpu"
     assert PipelineConfig(device="cuda:1").device == "cuda:1"  # presence is checked when the pipeline is built
-    with pytest.raises(ValueError, match=r"PipelineConfig.device: device 'gpu': expected 'auto', 'cpu'"):
+    with pytest.raises(ValueError, match=r"PipelineConfig.device = 'gpu': Input should be 'auto', 'cpu'"):
         PipelineConfig(device="gpu")
 
 
