@@ -7,7 +7,7 @@ import pytest
 
 import roadpred.world.world as world_mod
 from roadpred.rng import component_rngs
-from roadpred.world import traffic
+from roadpred.world import he_network, traffic
 from roadpred.world.ego import build_ego_path
 from roadpred.world.geometry import build_centreline, sample_layout
 from roadpred.world.road import Road
@@ -63,7 +63,7 @@ def test_tables_read_per_tick_are_contiguous_and_writable():
     # np.interp copies a strided or read-only table on every call: a reversed view, or the frozen
     # path and centreline arrays, made each lookup O(road length)
     road = _curvy_road()
-    _, lanes = traffic._build_lanes(road)
+    _, lanes = he_network.build_lanes(road)
     for info in lanes.values():
         for arr in (info.lane_s, info.vmax, info.station):
             assert arr.flags.c_contiguous and arr.flags.writeable
@@ -82,7 +82,7 @@ def test_tables_read_per_tick_are_contiguous_and_writable():
 
 def test_fast_lane_projection_and_heading_match_brute_force():
     road = _curvy_road()
-    _, lanes = traffic._build_lanes(road)
+    _, lanes = he_network.build_lanes(road)
     lane = lanes["onc"].lane
     p = np.array([q.position for q in lane.curve.poses])
     rng = np.random.default_rng(0)
