@@ -26,9 +26,10 @@ from pathlib import Path
 
 import numpy as np
 
+from roadpred.bench.variant import Variant
 from roadpred.errors import RoadpredError, one_line
 from roadpred.io import write_bytes_atomic, write_json_atomic
-from roadpred.pipeline import PipelineConfig, RoadCoursePipeline, parse_variant
+from roadpred.pipeline import PipelineConfig, RoadCoursePipeline
 from roadpred.records.recording import (
     RecordingError,
     dataset_sequences,
@@ -97,41 +98,48 @@ def _truth_arrays(course: dict | None, x_m: np.ndarray, where: str) -> dict | No
                              f"{', '.join(TRUTH_KEYS)} as equal-length lists (null: no truth there)") from None
 
 
-def build_runner(variant: str, *, model: Path | None = None, seed: int = 0, detect_every: int = 1,
+def parse_run_variant(text: Variant | str) -> Variant:
+    """The ``--variant`` of ``roadpred run`` parsed (:meth:`~roadpred.bench.variant.Variant.parse`; a bare
+    ``cnn`` is the shipped default model); a bad one is a one-line RoadpredError."""
+    if isinstance(text, Variant):
+        return text
+    try:
+        return Variant.parse(text)
+    except ValueError as exc:
+        reason = str(exc) if str(text).startswith("python:") else f"unknown variant; allowed: {VARIANTS_HELP}"
+        raise RoadpredError(f"--variant {text}: {reason}") from None
+
+
+def build_runner(variant: Variant, *, model: Path | None = None, seed: int = 0, detect_every: int = 1,
                  cnn_inference: str = "dense", device: str = "cpu"):
     """``(pipeline, method)`` for a variant: the pipeline (for a ``python:`` method: the camera-free
     ``no_optical_map`` pipeline its invalid points fall back on) and the method (None for built-ins).
 
     ``cnn`` runs the shipped default model; ``cnn:PATH`` (or ``model``) another model file.
     """
-    method = None
-    if variant.startswith("python:"):
+    method, kind = None, variant.kind
+    if kind == "python":
         from roadpred.bench.plugins import load_method
 
-        method, base, arg = load_method(variant, "--variant"), "none", None
-    else:
-        try:
-            base, arg = parse_variant(variant)
-        except ValueError:
-            raise RoadpredError(f"--variant {variant}: unknown variant; allowed: {VARIANTS_HELP}") from None
+        method, kind = load_method(variant, "--variant"), "none"
     net = None
-    if base == "cnn":
+    if kind == "cnn":
         from roadpred.perception.modelfile import load_model
 
-        net = load_model(model if model is not None else arg)
-    config = PipelineConfig(variant=base, seed=seed, detect_every=detect_every, cnn_inference=cnn_inference,
+        net = load_model(model if model is not None else variant.model)
+    config = PipelineConfig(variant=kind, seed=seed, detect_every=detect_every, cnn_inference=cnn_inference,
                             device=device)
     return RoadCoursePipeline(config, model=net), method
 
 
-def _method_record(variant: str, method, frame, x_m: np.ndarray, est) -> tuple[dict, tuple]:
+def _method_record(variant: Variant, method, frame, x_m: np.ndarray, est) -> tuple[dict, tuple]:
     """A ``python:`` method's step on ``frame``: its JSON record and ``(y, ok, failed)``."""
     from roadpred.bench.plugins import as_course, call_method, needs_images
 
     given = replace(frame, image=frame.image if needs_images(method) else None, class_map=None, reference_pose=None)
-    mc = call_method(variant, f"step() on frame {frame.index}", lambda f: as_course(method.step(f), len(x_m)), given)
+    mc = call_method(variant.name, f"step() on frame {frame.index}", lambda f: as_course(method.step(f), len(x_m)), given)
     fb = est.to_dict()
-    rec = {"index": frame.index, "t_s": round(float(frame.t_s), 6), "variant": variant,
+    rec = {"index": frame.index, "t_s": round(float(frame.t_s), 6), "variant": variant.name,
            "lookahead_m": fb["lookahead_m"], "failed": bool(mc.failed),
            "centre": {"lateral_m": [round(float(v), 6) if k and np.isfinite(v) else None
                                     for v, k in zip(mc.lateral_m, mc.valid, strict=True)],
@@ -140,7 +148,7 @@ def _method_record(variant: str, method, frame, x_m: np.ndarray, est) -> tuple[d
     return rec, (np.asarray(mc.lateral_m, float), np.asarray(mc.valid, bool), bool(mc.failed))
 
 
-def run_sequence(root: Path, sequence: int, variant: str, pipeline: RoadCoursePipeline, method,
+def run_sequence(root: Path, sequence: int, variant: Variant, pipeline: RoadCoursePipeline, method,
                  lines: list[bytes]) -> _Scored:
     """Run one sequence, appending its JSON lines to ``lines``; the arrays to score it with."""
     info = sequence_info_from_dataset(root, sequence)
@@ -151,7 +159,7 @@ def run_sequence(root: Path, sequence: int, variant: str, pipeline: RoadCoursePi
     if method is not None:
         from roadpred.bench.plugins import call_method
 
-        call_method(variant, "reset()", method.reset, info, x_m.copy())
+        call_method(variant.name, "reset()", method.reset, info, x_m.copy())
     records = _records(root, sequence)
     frame_numbers = [f for f, _ in records]
     truths = [t for _, t in records]
@@ -192,14 +200,16 @@ def score(scored: _Scored, x_m: np.ndarray, bins_m=None) -> dict:
                           bins_m=DEFAULT_BINS_M if bins_m is None else bins_m)
 
 
-def run_dataset(data: Path | str, variant: str, out: Path | str, *, sequence: int | None = None,
+def run_dataset(data: Path | str, variant: Variant | str, out: Path | str, *, sequence: int | None = None,
                 model: Path | None = None, seed: int = 0, detect_every: int = 1, cnn_inference: str = "dense",
                 device: str = "cpu") -> dict:
     """Run ``variant`` over a data set; write ``out/courses.jsonl`` and (with truth) ``out/metrics.json``.
 
+    ``variant``: a :class:`~roadpred.bench.variant.Variant`, or its text (:func:`parse_run_variant`).
     Returns the metrics document (``{"variant", "data", "sequences": {"<n>": summary | None}}``; None
     for a sequence without truth). Same data, variant and seed: byte-identical files.
     """
+    variant = parse_run_variant(variant)
     root, out = Path(data), Path(out)
     if not (root / "frames.jsonl").is_file():
         raise RoadpredError(f"--data {root}: no frames.jsonl (not a data set folder; layout: docs/dataset.md)")
@@ -211,7 +221,7 @@ def run_dataset(data: Path | str, variant: str, out: Path | str, *, sequence: in
     pipeline, method = build_runner(variant, model=model, seed=seed, detect_every=detect_every,
                                     cnn_inference=cnn_inference, device=device)
     lines: list[bytes] = []
-    doc = {"variant": variant, "data": str(root), "seed": seed, "sequences": {}}
+    doc = {"variant": variant.name, "data": str(root), "seed": seed, "sequences": {}}
     for s in seqs:
         scored = run_sequence(root, s, variant, pipeline, method, lines)
         doc["sequences"][str(s)] = (score(scored, pipeline.config.lookahead_m)

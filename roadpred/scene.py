@@ -22,8 +22,9 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from roadpred.config import Section, validate
 from roadpred.errors import PATH_NAME_PATTERN, PATH_NAME_RULE, ConfigError
 
 #: Smallest curve radius a rural two-lane road is built with (German RAL design class EKL 4 allows
@@ -38,8 +39,8 @@ PathName = Annotated[str, Field(min_length=1, max_length=100, pattern=rf"^{PATH_
 MAX_DRIVE_TICKS = 250_000
 
 
-class _Section(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
+class _Section(Section):
+    """A table of a scene or mix file (:class:`roadpred.config.Section`)."""
 
 
 PositiveLength = Annotated[float, Field(gt=0.0)]
@@ -776,58 +777,19 @@ class SceneConfig(_Section):
         return self.model_dump(mode="python", exclude_none=True)
 
 
+#: the scene file's tables, in the order of docs/scenes.md (:mod:`roadpred.config_doc`)
+SCENE_SECTIONS = (("scene", SceneMeta), ("road", RoadConfig), ("road.pieces", PieceConfig), ("markings", MarkingsConfig),
+                  ("roadside", RoadsideConfig), ("surface", SurfaceConfig), ("traffic", TrafficConfig),
+                  ("ego", EgoConfig), ("camera", CameraConfig), ("weather", WeatherConfig), ("gnss", GnssConfig),
+                  ("odometry", OdometryConfig), ("radar", RadarConfig), ("map", MapConfig), ("driver", DriverConfig),
+                  ("body", BodyConfig), ("calibration", CalibrationConfig), ("timing", TimingConfig),
+                  ("junctions", JunctionsConfig), ("junctions.placed", JunctionPlaceConfig))
+
+
 # --------------------------------------------------------------------------------------------- loading
-def _format_errors(err: ValidationError, source: str, model: type[BaseModel]) -> str:
-    parts = []
-    for e in err.errors():
-        loc = ".".join(str(p) for p in e["loc"])
-        if e["type"] == "extra_forbidden":
-            parent = _sub_model(model, e["loc"][:-1])
-            allowed = ", ".join(parent.model_fields) if parent is not None else "?"
-            parts.append(f"unknown key '{loc}' (allowed here: {allowed})")
-        elif e["type"] == "missing":
-            parts.append(f"missing key '{loc}'")
-        elif e["type"] == "string_pattern_mismatch":
-            parts.append(f"{loc} = {e.get('input')!r}: not usable as a file name; allowed: {PATH_NAME_RULE}")
-        elif isinstance(e.get("input"), dict):  # a check across keys: the message names them
-            parts.append(f"{loc or 'scene'}: {e['msg'].removeprefix('Value error, ')}")
-        else:
-            msg = e["msg"].removeprefix("Value error, ")
-            parts.append(f"{loc or 'value'} = {e.get('input')!r}: {msg}")
-    return f"{source}: " + "; ".join(parts)
-
-
-def _sub_model(model: type[BaseModel], loc: tuple) -> type[BaseModel] | None:
-    cur: Any = model
-    for part in loc:
-        if isinstance(part, int):
-            continue
-        field = getattr(cur, "model_fields", {}).get(part)
-        if field is None:
-            return None
-        ann = field.annotation
-        cur = _first_model(ann)
-        if cur is None:
-            return None
-    return cur if isinstance(cur, type) and issubclass(cur, BaseModel) else None
-
-
-def _first_model(ann: Any) -> type[BaseModel] | None:
-    if isinstance(ann, type) and issubclass(ann, BaseModel):
-        return ann
-    for arg in getattr(ann, "__args__", ()) or ():
-        found = _first_model(arg)
-        if found is not None:
-            return found
-    return None
-
-
 def scene_from_dict(data: dict[str, Any], source: str = "<scene>") -> SceneConfig:
     """Validate plain data as a scene; errors name ``source``."""
-    try:
-        return SceneConfig.model_validate(data)
-    except ValidationError as err:
-        raise ConfigError(_format_errors(err, source, SceneConfig)) from None
+    return validate(SceneConfig, data, source)
 
 
 def read_toml(path: Path, kind: str = "file") -> dict[str, Any]:
@@ -930,10 +892,7 @@ def load_mix(path: str | Path) -> MixConfig:
     """Load a training-mix file; every variant is validated as a full scene."""
     path = Path(path)
     data = read_toml(path)
-    try:
-        mix = _MixFile.model_validate(data)
-    except ValidationError as err:
-        raise ConfigError(_format_errors(err, str(path), _MixFile)) from None
+    mix = validate(_MixFile, data, str(path))
     variants = []
     for v in mix.variant:
         base_path = (path.parent / v.base).resolve()

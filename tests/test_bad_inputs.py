@@ -66,7 +66,7 @@ CASES = [
      ["'..'"]),
     (["bench", "--suite", "{binary.toml}", "--out", "{out}"], ["binary.toml", "not a text"]),
     (["bench", "--suite", "{latin1.toml}", "--out", "{out}"], ["latin1.toml", "UTF-8"]),
-    (["bench", "--suite", "{dotdot_suite.toml}"], ["suite.name = '..'", "not usable as a folder name"]),
+    (["bench", "--suite", "{dotdot_suite.toml}"], ["suite.name = '..'", "not usable as a file name"]),
     (["bench", "--suite", "{dotdot_seq.toml}", "--out", "{out}"], ["sequence = '../up'"]),
     (["bench", "--suite", "{dotdot_seq.toml}", "--out", "{a_file}"], ["sequence = '../up'"]),
     (["bench", "--suite", str(ROOT / "bench" / "tiny.toml"), "--out", "{out}", "--check", "{nan_tol.json}"],

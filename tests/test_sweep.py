@@ -137,7 +137,7 @@ def _free_port() -> int:
 
 
 @pytest.mark.parametrize(("edit", "extra", "message"), [
-    (('"weather.rain"', '"weather.rains"'), (), "unknown parameter 'weather.rains' (allowed in [weather]: wetness, rain"),
+    (('"weather.rain"', '"weather.rains"'), (), "'weather.rains' is not a scene key (allowed in [weather]: wetness, rain"),
     (('"weather.rain"', '"climate.rain"'), (), "no section [climate] (allowed sections: road, markings"),
     (("values = [0.0, 1.0, 2.0]", "values = []"), (), "empty; give at least one value"),
     (("values = [0.0, 1.0, 2.0]", "range = [0.5, 0.5]\nsamples = 3"), (), "empty range; expected lo < hi"),

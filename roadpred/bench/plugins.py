@@ -22,7 +22,6 @@ never shadows an installed package). A method that raises (at import, when built
 from __future__ import annotations
 
 import importlib
-import re
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,10 +29,9 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from roadpred.bench.variant import Variant
 from roadpred.errors import ConfigError, RoadpredError, one_line
 from roadpred.records.recording import FrameInput, SequenceInfo
-
-SPEC = re.compile(r"^python:([A-Za-z_][\w]*(?:\.[A-Za-z_][\w]*)*):([A-Za-z_]\w*)$")
 
 
 @dataclass(frozen=True, eq=False)
@@ -61,21 +59,27 @@ class RoadCourseMethod(Protocol):
     def step(self, frame: FrameInput) -> MethodCourse: ...
 
 
-def is_plugin(variant: str) -> bool:
-    return str(variant).startswith("python:")
-
-
-def check_spec(spec: str, source: Path | str = "<suite>") -> tuple[str, str]:
+def check_spec(spec: Variant | str, source: Path | str = "<suite>") -> tuple[str, str]:
     """``"python:pkg.mod:Name"`` -> ``("pkg.mod", "Name")``; anything else raises ConfigError."""
-    m = SPEC.match(str(spec))
-    if m is None:
-        raise ConfigError(f"{source}: variant {spec!r}: expected python:<package.module>:<Name>")
-    return m.group(1), m.group(2)
+    return _plugin(spec, source).plugin
 
 
-def load_method(spec: str, source: Path | str = "<suite>") -> RoadCourseMethod:
-    """Import and build the method of ``spec``; one-line ConfigError when it cannot be used."""
-    module_name, attr = check_spec(spec, source)
+def _plugin(spec: Variant | str, source: Path | str) -> Variant:
+    """A ``python`` variant: ``spec`` itself, or (a string, at the public edge) parsed."""
+    try:
+        variant = spec if isinstance(spec, Variant) else Variant.parse(spec)
+    except ValueError:
+        variant = None
+    if variant is None or variant.kind != "python":
+        raise ConfigError(f"{source}: variant {str(spec)!r}: expected python:<package.module>:<Name>")
+    return variant
+
+
+def load_method(spec: Variant | str, source: Path | str = "<suite>") -> RoadCourseMethod:
+    """Import and build the method of a ``python`` variant (``spec``: the :class:`~roadpred.bench.variant.Variant`,
+    or its text at the public edge); one-line ConfigError when it cannot be used."""
+    variant = _plugin(spec, source)
+    (module_name, attr), spec = variant.plugin, variant.name
     cwd = str(Path.cwd())
     if cwd not in sys.path and "" not in sys.path:
         sys.path.append(cwd)  # last: installed packages always win over files in the working folder

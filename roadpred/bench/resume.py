@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from roadpred.bench.suite import Suite
+from roadpred.bench.variant import model_path
 from roadpred.io import write_bytes_atomic, write_json_atomic
 from roadpred.provenance import checksum_ok, code_fingerprint, with_checksum
 
@@ -67,11 +68,10 @@ def curve_list(c: np.ndarray) -> list:
 
 
 def model_ids(models: dict, suite: Suite, model_override: Path | None, from_files: bool) -> dict:
-    """``{variant: id}`` of the cnn models: the model file's sha256, or (models handed in) their card's."""
-    from roadpred.bench.suite import model_path
-
+    """``{variant name: id}`` of the cnn models: the model file's sha256, or (models handed in) their card's."""
     if from_files:
-        return {v: hashlib.sha256(model_path(v, model_override).read_bytes()).hexdigest() for v in models}
+        variants = {v.name: v for v in suite.variants}
+        return {v: hashlib.sha256(model_path(variants[v], model_override).read_bytes()).hexdigest() for v in models}
     return {v: hashlib.sha256(json.dumps(getattr(m, "card", repr(m)), sort_keys=True, default=str).encode())
             .hexdigest() for v, m in models.items()}
 

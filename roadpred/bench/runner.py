@@ -50,7 +50,8 @@ from roadpred.bench.resume import (
     source_sha,
 )
 from roadpred.bench.sequence import CameraTransform, run_sequence
-from roadpred.bench.suite import Suite, load_methods, preflight, variant_base
+from roadpred.bench.suite import Suite, load_methods, preflight
+from roadpred.bench.variant import Variant
 from roadpred.errors import RoadpredError, positive_int
 from roadpred.io import write_bytes_atomic, write_json_atomic
 from roadpred.parallel import TaskProgress
@@ -84,8 +85,8 @@ def segmentation_results(runs: list[SequenceRun]) -> dict:
 
 
 def results_document(suite: Suite, runs: list[SequenceRun], topologies: dict | None = None) -> dict:
-    """The deterministic ``results.json`` content (no timings); ``topologies``: ``{cnn variant: topology
-    name}`` of the models (the report compares each with the paper's figures of that topology)."""
+    """The deterministic ``results.json`` content (no timings); ``topologies``: ``{cnn variant's name:
+    topology name}`` of the models (the report compares each with the paper's figures of that topology)."""
     return {"suite": suite.name, "roadpred_version": __version__, "seed": suite.seed,
             "topologies": dict(sorted((topologies or {}).items())),
             "distance_bins_m": [list(b) for b in suite.distance_bins_m],
@@ -140,7 +141,7 @@ def run_suite(suite: Suite, out: Path, *, models: dict | None = None, model_over
               device: str = "cpu") -> dict:
     """Run ``suite`` into ``out`` (module docstring); returns the results document.
 
-    ``models`` (``{variant: RoadModel}``) skips :func:`~roadpred.bench.suite.preflight`'s loading;
+    ``models`` (``{variant name: RoadModel}``) skips :func:`~roadpred.bench.suite.preflight`'s loading;
     ``show_progress``: None, a bar on a terminal and a log line every ~30 s elsewhere, nothing when this
     module's logger is not enabled for INFO (:class:`~roadpred.progress.Progress`); True a bar; False
     nothing. Progress counts frames, across the workers too; it never changes the results. Each finished sequence is saved under
@@ -208,14 +209,14 @@ def run_suite(suite: Suite, out: Path, *, models: dict | None = None, model_over
     return results
 
 
-def device_for(variants, device: str) -> str:
+def device_for(variants: tuple[Variant, ...], device: str) -> str:
     """The device the cnn ``variants`` run on, resolved (``"cpu"``, ``"cuda:0"``); ``"cpu"`` when there is no
     cnn variant. A bad or absent ``device`` raises a one-line error naming ``--device``, before any work."""
     from roadpred.perception.device import check_device_spec
 
     try:
         check_device_spec(device)
-        if not any(variant_base(v) == "cnn" for v in variants):
+        if not any(v.kind == "cnn" for v in variants):
             return "cpu"
         from roadpred.perception.device import resolve_device
 

@@ -31,14 +31,15 @@ from roadpred.bench.metrics import frame_errors, method_summary
 from roadpred.bench.plugins import as_course, call_method, needs_images
 from roadpred.bench.resume import SequenceRun
 from roadpred.bench.sources import frames_from_suite, sequence_info_from_suite
-from roadpred.bench.suite import Suite, variant_base
+from roadpred.bench.suite import Suite
+from roadpred.bench.variant import Variant
 from roadpred.perception.metrics import N_CLASSES
-from roadpred.pipeline import STAGES, PipelineConfig, RoadCoursePipeline, parse_variant
+from roadpred.pipeline import STAGES, PipelineConfig, RoadCoursePipeline
 from roadpred.records.camera import CameraModel
 
 CameraTransform = Callable[[CameraModel], CameraModel]
 #: the hidden no-camera pipeline that gives python: methods their fallback when no_optical_map is not run
-FALLBACK = "__fallback__"
+FALLBACK = Variant("__fallback__", "none")
 #: cnn variants: the class map is scored against the label image (Table I) on every n-th frame
 SEGMENTATION_EVERY = 10
 #: what a variant's row holds per frame (estimate, valid, fallback, fallback valid)
@@ -47,10 +48,9 @@ ROW_KEYS = ("est", "est_ok", "fb", "fb_ok")
 log = logging.getLogger(__name__)
 
 
-def pipeline_config(variant: str, suite: Suite, device: str = "cpu") -> PipelineConfig:
+def pipeline_config(variant: Variant, suite: Suite, device: str = "cpu") -> PipelineConfig:
     """The :class:`PipelineConfig` of a built-in ``variant`` under ``suite``'s settings."""
-    base, _ = parse_variant(variant)
-    return PipelineConfig(variant=base, seed=suite.seed, detect_every=suite.detect_every,
+    return PipelineConfig(variant=variant.kind, seed=suite.seed, detect_every=suite.detect_every,
                           cnn_inference=suite.cnn_inference, device=device)
 
 
@@ -79,7 +79,7 @@ class Estimate:
 class Stepper(Protocol):
     """What the sequence loop steps: a built-in pipeline or a plugin, one :class:`Estimate` per frame."""
 
-    variant: str
+    variant: Variant
     stage_ms: dict[str, float]
 
     def step(self, frame, context: FrameContext) -> Estimate: ...
@@ -87,7 +87,8 @@ class Stepper(Protocol):
 
 @dataclass
 class FrameContext:
-    """What the steppers of one frame share: the localization computed first, the estimates so far."""
+    """What the steppers of one frame share: the localization computed first, the estimates so far (by
+    variant name)."""
 
     shared_localization: object | None = None
     estimates: dict[str, Estimate] = field(default_factory=dict)
@@ -97,7 +98,7 @@ class PipelineStepper:
     """A :class:`RoadCoursePipeline` as a :class:`Stepper`; ``shares``: it reuses the frame's shared
     localization (or computes it, when first)."""
 
-    def __init__(self, variant: str, pipeline: RoadCoursePipeline, shares: bool) -> None:
+    def __init__(self, variant: Variant, pipeline: RoadCoursePipeline, shares: bool) -> None:
         self.variant, self.pipeline, self.shares = variant, pipeline, shares
         self.stage_ms = dict.fromkeys(STAGES, 0.0)
 
@@ -117,7 +118,7 @@ class PluginStepper:
     """A ``python:`` plugin method as a :class:`Stepper`: it sees no truth, no class map, no reference
     pose; its fallback is the ``fallback`` variant's digital-map course of the same frame."""
 
-    def __init__(self, variant: str, method, fallback: str, n_lookahead: int, key: str) -> None:
+    def __init__(self, variant: Variant, method, fallback: Variant, n_lookahead: int, key: str) -> None:
         self.variant, self.method, self.fallback, self.n, self.key = variant, method, fallback, n_lookahead, key
         self.stage_ms = {"method": 0.0}
 
@@ -125,10 +126,10 @@ class PluginStepper:
         t0 = time.perf_counter()
         given = replace(frame, image=frame.image if needs_images(self.method) else None, class_map=None,
                         reference_pose=None)
-        mc = call_method(self.variant, f"step() on frame {frame.index} of {self.key}",
+        mc = call_method(self.variant.name, f"step() on frame {frame.index} of {self.key}",
                          lambda f: as_course(self.method.step(f), self.n), given)
         self.stage_ms["method"] += 1e3 * (time.perf_counter() - t0)
-        fb = context.estimates[self.fallback]
+        fb = context.estimates[self.fallback.name]
         return Estimate(mc.lateral_m, mc.valid, fb.fallback_m, fb.fallback_valid, mc.failed)
 
 
@@ -137,9 +138,9 @@ def build_steppers(suite: Suite, models: dict, methods: dict, device: str, info,
     """The steppers of every variant of ``suite`` (plus the hidden fallback pipeline when plugins need one
     and no ``none`` variant runs), pipelines first, each reset for the sequence ``info``; and the look-ahead
     distances (M,) [m] they answer at (the first pipeline's)."""
-    pipelines = {v: RoadCoursePipeline(pipeline_config(v, suite, device), model=models.get(v))
-                 for v in suite.variants if v not in methods}
-    fallback = next((v for v in pipelines if variant_base(v) == "none"), None)
+    pipelines = {v: RoadCoursePipeline(pipeline_config(v, suite, device), model=models.get(v.name))
+                 for v in suite.variants if v.kind != "python"}
+    fallback = next((v for v in pipelines if v.kind == "none"), None)
     if methods and fallback is None:
         fallback = FALLBACK
         pipelines[FALLBACK] = RoadCoursePipeline(PipelineConfig(variant="none", seed=suite.seed))
@@ -152,9 +153,11 @@ def build_steppers(suite: Suite, models: dict, methods: dict, device: str, info,
     steppers: list[Stepper] = [
         PipelineStepper(v, p, p.config.pose_source == "matched" and p.config.seed == first.seed
                         and p.config.localization == first.localization) for v, p in pipelines.items()]
-    for v, m in methods.items():
-        call_method(v, f"reset() of {key}", m.reset, info, lookahead_m.copy())
-        steppers.append(PluginStepper(v, m, fallback, len(lookahead_m), key))
+    for v in suite.variants:
+        if v.kind == "python":
+            m = methods[v.name]
+            call_method(v.name, f"reset() of {key}", m.reset, info, lookahead_m.copy())
+            steppers.append(PluginStepper(v, m, fallback, len(lookahead_m), key))
     return steppers, lookahead_m
 
 
@@ -206,9 +209,9 @@ class Simulation:
 class Scorer:
     """Accumulates every variant's estimates and the truth per frame; :meth:`results` scores them."""
 
-    def __init__(self, variants, lookahead_m: np.ndarray) -> None:
+    def __init__(self, variants: tuple[Variant, ...], lookahead_m: np.ndarray) -> None:
         self.x = lookahead_m
-        self.rows = {v: {k: [] for k in ROW_KEYS} | {"failed": []} for v in variants}
+        self.rows = {v.name: {k: [] for k in ROW_KEYS} | {"failed": []} for v in variants}
         self.truth = {"trajectory": ([], []), "ego_lane_centre": ([], [])}
 
     def add_truth(self, course) -> None:
@@ -218,13 +221,15 @@ class Scorer:
             oks.append(course.valid[name])
 
     def add(self, variant: str, e: Estimate) -> None:
+        """One frame's estimate of the variant named ``variant``."""
         r = self.rows[variant]
         for k, a in zip(ROW_KEYS, (e.lateral_m, e.valid, e.fallback_m, e.fallback_valid), strict=True):
             r[k].append(a)
         r["failed"].append(e.failed)
 
     def results(self, bins_m) -> tuple[dict, dict]:
-        """``({variant: method_summary}, {variant: (M,) mean error per look-ahead [m] vs the trajectory})``."""
+        """``({variant name: method_summary}, {variant name: (M,) mean error per look-ahead [m] vs the
+        trajectory})``."""
         n_x = len(self.x)
         truth = {k: (np.array(ys, float).reshape(-1, n_x), np.array(oks, bool).reshape(-1, n_x))
                  for k, (ys, oks) in self.truth.items()}
@@ -243,13 +248,14 @@ class Scorer:
 class Extras:
     """The overlay frame (the middle one), the cnn variants' Table I confusions and the image statistics."""
 
-    def __init__(self, steppers: list[Stepper], variants, mid: int, camera: CameraModel, lookahead_m: np.ndarray):
-        self.mid, self.variants = mid, list(variants)
+    def __init__(self, steppers: list[Stepper], variants: tuple[Variant, ...], mid: int, camera: CameraModel,
+                 lookahead_m: np.ndarray):
+        self.mid, self.variants = mid, [v.name for v in variants]
         self.overlay = {"frame": mid, "camera": camera_dict(camera), "lookahead_m": lookahead_m.tolist(),
                         "variants": {}}
         self.overlay_image = None
-        self.cnn = {s.variant: s.pipeline for s in steppers
-                    if isinstance(s, PipelineStepper) and s.variant in self.variants and variant_base(s.variant) == "cnn"}
+        self.cnn = {s.variant.name: s.pipeline for s in steppers
+                    if isinstance(s, PipelineStepper) and s.variant in variants and s.variant.kind == "cnn"}
         self.confusion = {v: np.zeros((N_CLASSES, N_CLASSES), np.int64) for v in self.cnn}
         self.image = ImageStats()
 
@@ -299,7 +305,7 @@ def run_sequence(scene, suite: Suite, models: dict, *, key: str, seed: int | Non
     """Run every variant of ``suite`` over the :class:`~roadpred.scene.SceneConfig` ``scene`` (world seed
     ``seed``, or the scene's), recorded under ``key`` (module docstring).
 
-    ``models``: ``{cnn variant: RoadModel}``; ``methods``: ``{python: variant: RoadCourseMethod}``
+    ``models``: ``{cnn variant's name: RoadModel}``; ``methods``: ``{python variant's name: RoadCourseMethod}``
     (:mod:`roadpred.bench.plugins`), scored with the ``no_optical_map`` course as their fallback.
     ``progress``: counts the frames (``add_total(n)`` once the sequence's length is known, ``update(1)`` per
     frame; a :class:`~roadpred.progress.Progress`, or :class:`~roadpred.parallel.TaskProgress` in a worker).
@@ -324,7 +330,7 @@ def run_sequence(scene, suite: Suite, models: dict, *, key: str, seed: int | Non
     timings = {"setup_s": round(setup_s, 3), "render_ms_per_frame": round(1e3 * render_s / max(sim.n, 1), 3),
                "frames_cache": "none" if sim.source is None else sim.source.status,
                "wall_s": round(time.perf_counter() - t_start, 3),
-               "stage_ms_per_frame": {s.variant: {k: round(t / max(sim.n, 1), 3) for k, t in s.stage_ms.items()}
+               "stage_ms_per_frame": {s.variant.name: {k: round(t / max(sim.n, 1), 3) for k, t in s.stage_ms.items()}
                                       for s in sorted(shown, key=lambda s: suite.variants.index(s.variant))}}
     return SequenceRun(key=key, scene=scene.name, frames=sim.n, world_seed=int(sim.world.seed), summaries=summaries,
                        curves_m=curves, lookahead_m=x, overlay=extras.overlay, overlay_image=extras.overlay_image,
@@ -347,7 +353,7 @@ def _step_frames(sim: Simulation, steppers: list[Stepper], scorer: Scorer, extra
         extras.before(frame, sim.last_label)
         context = FrameContext()
         for s in steppers:
-            context.estimates[s.variant] = s.step(frame, context)
+            context.estimates[s.variant.name] = s.step(frame, context)
         for v in scorer.rows:
             scorer.add(v, context.estimates[v])
         extras.after(frame, context.estimates, sim.last_label)

@@ -49,6 +49,7 @@ from roadpred import __version__
 from roadpred.bench.cache import RecordingCache
 from roadpred.bench.metrics import bin_key
 from roadpred.bench.sweepfile import Sweep
+from roadpred.bench.variant import Variant
 from roadpred.errors import RoadpredError
 from roadpred.io import write_bytes_atomic, write_json_atomic
 from roadpred.parallel import TaskError, check_address, check_backend, run_tasks
@@ -83,7 +84,7 @@ class SweepTask:
     varied: str
     overrides: tuple[tuple[str, Any], ...]
     seed: int
-    pipelines: tuple[str, ...]
+    pipelines: tuple[Variant, ...]
     scene: dict
     frames: int | None
     distance_bins_m: tuple[tuple[float, float], ...]
@@ -94,10 +95,10 @@ class SweepTask:
     device: str = "cpu"
 
 
-def task_key(overrides: tuple, seed: int, pipelines: tuple[str, ...]) -> str:
+def task_key(overrides: tuple, seed: int, pipelines: tuple[Variant, ...]) -> str:
     """Stable id of a task (12 hex digits) from what it computes, not from its position."""
-    doc = json.dumps({"overrides": [list(o) for o in overrides], "seed": seed, "pipelines": list(pipelines)},
-                     sort_keys=True)
+    doc = json.dumps({"overrides": [list(o) for o in overrides], "seed": seed,
+                      "pipelines": [v.name for v in pipelines]}, sort_keys=True)
     return hashlib.sha256(doc.encode()).hexdigest()[:12]
 
 
@@ -114,7 +115,8 @@ def plan_tasks(sweep: Sweep, gl: str = "egl", cache: RecordingCache | None = Non
                     key=task_key(pt.overrides, seed, pipes), point=pt.index, varied=pt.varied,
                     overrides=pt.overrides, seed=seed, pipelines=pipes, scene=sweep.scene_data(pt.overrides, seed),
                     frames=sweep.frames, distance_bins_m=sweep.distance_bins_m, detect_every=sweep.detect_every,
-                    model_paths=tuple((v, p) for v, p in models if v in pipes), gl=gl, cache=cache, device=device))
+                    model_paths=tuple((v, p) for v, p in models if v in {q.name for q in pipes}), gl=gl,
+                    cache=cache, device=device))
     return tasks
 
 
@@ -154,7 +156,7 @@ def run_task(task: SweepTask) -> list[dict]:
     """Simulate the task's scene once, run its pipelines over it, score them: one dict per pipeline with
     ``pipeline``, ``frames``, ``failure_rate``, ``error_m`` and ``error_with_fallback_m`` ({bin: m}) and
     the timings. A scene the validation refuses raises :class:`~roadpred.errors.ConfigError`."""
-    from roadpred.bench.plugins import is_plugin, load_method
+    from roadpred.bench.plugins import load_method
     from roadpred.bench.sequence import run_sequence
     from roadpred.bench.suite import Suite
     from roadpred.scene import scene_from_dict
@@ -169,15 +171,15 @@ def run_task(task: SweepTask) -> list[dict]:
         from roadpred.perception.modelfile import load_model
 
         models = {v: load_model(p) for v, p in task.model_paths}
-    methods = {v: load_method(v, source) for v in task.pipelines if is_plugin(v)}
+    methods = {v.name: load_method(v, source) for v in task.pipelines if v.kind == "python"}
     run = run_sequence(scene, suite, models, key=task.key, seed=task.seed, methods=methods, backend=task.gl,
                        cache=task.cache, device=task.device)
     worker = f"{socket.gethostname()}:{os.getpid()}"
     out = []
     for v in task.pipelines:
-        s = run.summaries[v]
-        stage = run.timings["stage_ms_per_frame"].get(v, {})
-        out.append({"pipeline": v, "frames": s["frames"], "failure_rate": s["failure_rate"],
+        s = run.summaries[v.name]
+        stage = run.timings["stage_ms_per_frame"].get(v.name, {})
+        out.append({"pipeline": v.name, "frames": s["frames"], "failure_rate": s["failure_rate"],
                     "error_m": s["error_m"], "error_with_fallback_m": s["error_with_fallback_m"],
                     "wall_s": round(time.perf_counter() - t0, 3), "setup_s": run.timings["setup_s"],
                     "render_ms_per_frame": run.timings["render_ms_per_frame"],
@@ -210,7 +212,7 @@ def task_rows(sweep: Sweep, task: SweepTask, result: list[dict] | TaskError, bas
     rows = []
     if isinstance(result, TaskError):
         for v in task.pipelines:
-            rows.append(head | {"pipeline": v, "seed": task.seed, "status": "error", "error_kind": result.kind,
+            rows.append(head | {"pipeline": v.name, "seed": task.seed, "status": "error", "error_kind": result.kind,
                                 "error_message": result.message})
     else:
         for r in result:
@@ -263,7 +265,7 @@ class RowStore:
         self.path = out / ROWS
         self.sums_path = out / ROW_SUMS
         self.header = columns(sweep)
-        self.order = {(t.key, p): (i, j) for i, t in enumerate(tasks) for j, p in enumerate(t.pipelines)}
+        self.order = {(t.key, p.name): (i, j) for i, t in enumerate(tasks) for j, p in enumerate(t.pipelines)}
         self.rows = {(r["task"], r["pipeline"]): r for r in rows if (r["task"], r["pipeline"]) in self.order}
 
     def add(self, rows: list[dict[str, str]]) -> None:
@@ -273,7 +275,7 @@ class RowStore:
         write_json_atomic(self.sums_path, {f"{t}\t{p}": row_sha(r) for (t, p), r in self.rows.items()})
 
     def finished(self, task: SweepTask) -> bool:
-        return all((task.key, p) in self.rows for p in task.pipelines)
+        return all((task.key, p.name) in self.rows for p in task.pipelines)
 
 
 def open_store(out: Path, sweep: Sweep, tasks: list[SweepTask], resume: bool, retry_errors: bool,
@@ -319,7 +321,7 @@ def open_store(out: Path, sweep: Sweep, tasks: list[SweepTask], resume: bool, re
 
 def preflight(sweep: Sweep, backend: str, address: str | None) -> None:
     """The cheap checks before any task: backend, address, model files, plugins (one line each)."""
-    from roadpred.bench.plugins import is_plugin, load_method
+    from roadpred.bench.plugins import load_method
     from roadpred.perception.modelfile import load_model
 
     check_backend(backend)
@@ -333,7 +335,7 @@ def preflight(sweep: Sweep, backend: str, address: str | None) -> None:
         except RoadpredError as exc:
             raise RoadpredError(f"{sweep.source}: pipeline {v!r}: {exc}") from None
     for v in sweep.pipelines:
-        if is_plugin(v):
+        if v.kind == "python":
             load_method(v, sweep.source)
 
 

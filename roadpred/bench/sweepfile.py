@@ -26,12 +26,14 @@ A sweep file is TOML::
     samples = 5                            #     seeded uniform random samples (sorted), or
     # steps = 5                            #     evenly spaced values lo..hi (steps >= 2)
 
-Parameters are the scene keys ``section.key`` of :class:`roadpred.scene.SceneConfig` (every section
-but ``[scene]``, whose seed comes from ``seeds``, and ``road.pieces``); an unknown one is a one-line
-:class:`~roadpred.errors.ConfigError` naming the allowed keys. A value the scene refuses (out of range)
-is *not* refused here: that task's rows carry the validation error and the rest run. Integer keys get
-integer samples. Values, ranges and [set] values must be finite (no nan or inf); a sweep of more than
-:data:`MAX_TASKS` tasks is refused, counted from the file before any value is drawn.
+The file is validated by the pydantic models :class:`SweepFile` (:class:`SweepTable`,
+:class:`VaryTable`; every key in ``docs/suites.md``, generated from them). Parameters are the dotted
+scene keys ``section.key`` of :class:`roadpred.scene.SceneConfig` (:data:`roadpred.bench.settings.SceneKey`:
+every section but ``[scene]``, whose seed comes from ``seeds``, and ``road.pieces``); an unknown one is
+a one-line :class:`~roadpred.errors.ConfigError` naming the allowed keys. A value the scene refuses (out
+of range) is *not* refused here: that task's rows carry the validation error and the rest run. Integer
+keys get integer samples. Values, ranges and [set] values must be finite (no nan or inf); a sweep of
+more than :data:`MAX_TASKS` tasks is refused, counted from the file before any value is drawn.
 """
 
 from __future__ import annotations
@@ -44,21 +46,26 @@ import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
 
 import numpy as np
+from pydantic import Field, PlainValidator, field_validator, model_validator
 
-from roadpred.bench.suite import _KEY, _bins, _int, _unknown, check_variant, model_path, variant_base
+from roadpred.bench.settings import (
+    DEFAULT_BINS_M,
+    BenchVariants,
+    DistanceBins,
+    Frames,
+    SceneKey,
+    each_once,
+    is_int_key,
+)
+from roadpred.bench.variant import Variant, as_variant, model_path
+from roadpred.config import Section, validate
 from roadpred.errors import ConfigError
-from roadpred.scene import SceneConfig, read_toml, scene_from_dict
+from roadpred.scene import PathName, read_toml, scene_from_dict
 
-SWEEP_KEYS = ("name", "base", "pipelines", "seeds", "frames", "distance_bins_m", "detect_every", "combine",
-              "sample_seed", "share_simulation", "description")
-VARY_KEYS = ("values", "range", "samples", "steps")
-TOP_KEYS = ("sweep", "set", "vary")
 COMBINE = ("each", "product")
-#: sections of a scene that can be swept (``[scene]`` is not: seeds come from ``seeds``)
-SECTIONS = tuple(k for k in SceneConfig.model_fields if k != "scene")
 #: ``varied`` of a product point: every parameter moves
 ALL = "*"
 #: most tasks one sweep may plan (points x seeds, x pipelines without share_simulation); counted
@@ -66,58 +73,129 @@ ALL = "*"
 MAX_TASKS = 10_000
 
 
-def allowed_keys(section: str) -> tuple[str, ...]:
-    """The sweepable keys of one scene section (``road.pieces`` excluded)."""
-    model = SceneConfig.model_fields[section].annotation
-    return tuple(k for k in model.model_fields if not (section == "road" and k == "pieces"))
+def _scalar(value: object) -> bool | int | float | str:
+    if isinstance(value, bool | int | str) or (isinstance(value, float) and math.isfinite(value)):
+        return value
+    raise ValueError("expected a finite number, string or boolean")
 
 
-def check_key(key: object, source: Path | str) -> str:
-    """A dotted scene key ``section.key`` unchanged, else a one-line ConfigError naming what is allowed."""
-    if not isinstance(key, str) or key.count(".") != 1:
-        raise ConfigError(f"{source}: parameter {key!r}: expected a dotted scene key such as 'weather.rain' "
-                          f"(sections: {', '.join(SECTIONS)})")
-    section, name = key.split(".")
-    if section not in SECTIONS:
-        raise ConfigError(f"{source}: unknown parameter {key!r}: no section [{section}] (allowed sections: "
-                          f"{', '.join(SECTIONS)})")
-    if name not in allowed_keys(section):
-        raise ConfigError(f"{source}: unknown parameter {key!r} (allowed in [{section}]: "
-                          f"{', '.join(allowed_keys(section))})")
-    return key
+#: a value a scene key is set to: a finite number, a string or a boolean
+Scalar = Annotated[bool | int | float | str, PlainValidator(_scalar, json_schema_input_type=bool | int | float | str)]
 
 
-def _is_int_key(key: str) -> bool:
-    section, name = key.split(".")
-    return SceneConfig.model_fields[section].annotation.model_fields[name].annotation is int
+# ------------------------------------------------------------------------------------------ the file
+class SweepTable(Section):
+    """The sweep: its base scene, the pipelines run at every point, the seeds and the run settings."""
+
+    #: names the sweep (sweep.json, the report)
+    name: PathName
+    #: the base scene file, relative to the sweep file
+    base: Annotated[str, Field(min_length=1)]
+    #: the bench variants run at every point, each once (as a suite's variants: no_optical_map,
+    #: labels, lane_based, cnn:<model file or topology>, python:<package.module>:<Name>)
+    pipelines: BenchVariants
+    #: world and pipeline seed of each task, each once (default: the base scene's seed)
+    seeds: list[Annotated[int, Field(ge=0)]] | None = Field(None, min_length=1)
+    #: camera frames per task: an integer >= 1, or "all"
+    frames: Frames = "all"
+    #: look-ahead bins [[lo, hi], ...] the errors are averaged over [m], 0 <= lo < hi <= 100
+    distance_bins_m: DistanceBins = DEFAULT_BINS_M
+    #: road detection on every n-th frame (class-map pipelines)
+    detect_every: Annotated[int, Field(ge=1)] = 1
+    #: each: one parameter at a time, the others at the base scene's value; product: every combination
+    combine: Literal[COMBINE] = "each"
+    #: seed of the random samples (range with samples)
+    sample_seed: Annotated[int, Field(ge=0)] = 0
+    #: true: one task runs all pipelines over one rendered drive; false: one task per pipeline (the
+    #: rows are the same)
+    share_simulation: bool = True
+    #: free text for the report
+    description: str = ""
+
+    @field_validator("seeds")
+    @classmethod
+    def _seeds_once(cls, seeds: list[int] | None) -> list[int] | None:
+        return None if seeds is None else list(each_once(seeds))
 
 
-def _scalar(v: object) -> bool:
-    return isinstance(v, bool | int | float | str)
+class VaryTable(Section):
+    """One varied parameter, by its dotted scene key: grid values, or a range with samples or steps.
+
+    Exactly one of ``values`` or ``range``; a range with exactly one of ``samples`` (seeded uniform
+    random values, sorted) or ``steps`` (evenly spaced)."""
+
+    #: grid values: finite numbers, strings or booleans, each once
+    values: list[Scalar] | None = None
+    #: [lo, hi], finite, lo < hi: where samples or steps lie
+    range: list[float] | None = None
+    #: that many seeded uniform random values in the range, sorted (integers for integer keys)
+    samples: int | None = Field(None, ge=1)
+    #: that many evenly spaced values lo..hi
+    steps: int | None = Field(None, ge=2)
+
+    @field_validator("values")
+    @classmethod
+    def _check_values(cls, values: list | None) -> list | None:
+        if values is not None and not values:
+            raise ValueError("empty; give at least one value")
+        if values is not None and len(set(map(repr, values))) != len(values):
+            raise ValueError("a value is listed twice")
+        return values
+
+    @field_validator("range")
+    @classmethod
+    def _check_range(cls, pair: list | None) -> list | None:
+        if pair is None:
+            return None
+        if len(pair) != 2:
+            raise ValueError("expected [lo, hi], two numbers")
+        if not all(math.isfinite(v) for v in pair):
+            raise ValueError("expected finite numbers (no nan or inf)")
+        if not pair[0] < pair[1]:
+            raise ValueError("empty range; expected lo < hi")
+        return pair
+
+    @model_validator(mode="after")
+    def _one_kind(self) -> VaryTable:
+        if self.values is not None and (self.range, self.samples, self.steps) != (None, None, None):
+            raise ValueError("give either values or range (with samples or steps), not both")
+        if self.values is None and self.range is None:
+            raise ValueError("expected values = [...] or range = [lo, hi] with samples = N or steps = N")
+        if self.range is not None and (self.samples is None) == (self.steps is None):
+            raise ValueError("a range needs exactly one of samples = N (seeded random) or steps = N (even)")
+        return self
+
+    @property
+    def count(self) -> int:
+        """How many values the table asks for, known without drawing them."""
+        return len(self.values) if self.values is not None else self.samples or self.steps
 
 
-def _number(v: object) -> bool:
-    return isinstance(v, int | float) and not isinstance(v, bool)
+class SweepFile(Section):
+    """A sweep file has one ``[sweep]`` table, an optional ``[set]`` and one ``[vary."key"]`` per parameter."""
+
+    #: the base scene, the pipelines, the seeds and the run settings
+    sweep: SweepTable
+    #: fixed overrides of the base scene for every task: dotted scene keys, finite values (not also varied)
+    set: dict[SceneKey, Scalar] = Field(default_factory=dict)
+    #: the varied parameters by dotted scene key, in order (at least one)
+    vary: Annotated[dict[SceneKey, VaryTable], Field(min_length=1)]
+
+    @model_validator(mode="after")
+    def _set_or_vary(self) -> SweepFile:
+        both = sorted(self.set.keys() & self.vary.keys())
+        if both:
+            raise ValueError(f"{both[0]!r} is both in [set] and in [vary]")
+        return self
 
 
-def _not_finite(v: object) -> bool:
-    return isinstance(v, float) and not math.isfinite(v)
+#: the sweep file's tables (docs/suites.md)
+SWEEP_SECTIONS = (("sweep file", SweepFile), ("sweep", SweepTable), ("vary", VaryTable))
 
 
-def _declared_count(spec: object) -> int:
-    """How many values a [vary] table asks for, read without drawing them (1 where the table is
-    malformed: :func:`_parameter` then refuses it with its own message)."""
-    if not isinstance(spec, dict):
-        return 1
-    if isinstance(spec.get("values"), list):
-        return max(1, len(spec["values"]))
-    n = spec.get("samples", spec.get("steps"))
-    return n if isinstance(n, int) and not isinstance(n, bool) and n >= 1 else 1
-
-
-def check_task_count(vary: dict, combine: str, n_seeds: int, n_pipelines: int, share: bool, source: Path) -> int:
-    """The sweep's task count from its declared value counts; a one-line ConfigError past MAX_TASKS."""
-    counts = [_declared_count(spec) for spec in vary.values()]
+def check_task_count(counts: list[int], combine: str, n_seeds: int, n_pipelines: int, share: bool,
+                     source: Path) -> int:
+    """The sweep's task count from the value count of each parameter; a one-line ConfigError past MAX_TASKS."""
     points = sum(counts) if combine == "each" else math.prod(counts)
     tasks = points * n_seeds * (1 if share else n_pipelines)
     if tasks > MAX_TASKS:
@@ -128,6 +206,7 @@ def check_task_count(vary: dict, combine: str, n_seeds: int, n_pipelines: int, s
     return tasks
 
 
+# ------------------------------------------------------------------------------------- the value
 @dataclass(frozen=True)
 class Parameter:
     """One varied scene key and its resolved values (grid, evenly spaced, or sorted random samples)."""
@@ -155,16 +234,19 @@ class Sweep:
     base_path: Path
     base_data: dict  # the base scene file as read (plain TOML data)
     parameters: tuple[Parameter, ...]
-    pipelines: tuple[str, ...]
+    pipelines: tuple[Variant, ...]
     seeds: tuple[int, ...]
     frames: int | None = None
-    distance_bins_m: tuple[tuple[float, float], ...] = ((0.0, 30.0), (30.0, 60.0), (60.0, 100.0))
+    distance_bins_m: tuple[tuple[float, float], ...] = DEFAULT_BINS_M
     detect_every: int = 1
     combine: str = "each"
     sample_seed: int = 0
     share_simulation: bool = True
     fixed: tuple[tuple[str, Any], ...] = ()
     description: str = ""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "pipelines", tuple(as_variant(v) for v in self.pipelines))
 
     @property
     def keys(self) -> tuple[str, ...]:
@@ -196,8 +278,8 @@ class Sweep:
         return {k: getattr(getattr(scene, k.split(".")[0]), k.split(".")[1]) for k in self.keys}
 
     def model_paths(self) -> dict[str, str]:
-        """``{cnn pipeline: absolute model file}`` (resolved against the current folder, like ``bench``)."""
-        return {v: str(model_path(v).resolve()) for v in self.pipelines if variant_base(v) == "cnn"}
+        """``{cnn pipeline's name: absolute model file}`` (resolved against the current folder, like ``bench``)."""
+        return {v.name: str(model_path(v).resolve()) for v in self.pipelines if v.kind == "cnn"}
 
     def fingerprint(self) -> str:
         """sha256 over what decides the rows: the plan, the base scene as resolved (its defaults included,
@@ -213,7 +295,7 @@ class Sweep:
         """JSON-ready plan (what ``DIR/sweep.json`` records)."""
         return {"name": self.name, "source": str(self.source),
                 "base": os.path.relpath(self.base_path, self.source.resolve().parent),
-                "pipelines": list(self.pipelines), "seeds": list(self.seeds),
+                "pipelines": [v.name for v in self.pipelines], "seeds": list(self.seeds),
                 "frames": "all" if self.frames is None else self.frames,
                 "distance_bins_m": [list(b) for b in self.distance_bins_m], "detect_every": self.detect_every,
                 "combine": self.combine, "sample_seed": self.sample_seed,
@@ -221,124 +303,56 @@ class Sweep:
                 "vary": {p.key: list(p.values) for p in self.parameters}, "description": self.description}
 
 
-def _parameter(key: str, spec: object, source: Path, rng: np.random.Generator) -> Parameter:
-    where = f"{source}: vary.{key!r}"
-    if not isinstance(spec, dict):
-        raise ConfigError(f"{where}: expected a table with values = [...] or range = [lo, hi] and samples/steps")
-    _unknown(spec, VARY_KEYS, f"vary.{key}.", source)
-    if "values" in spec:
-        if len(spec) != 1:
-            raise ConfigError(f"{where}: give either values or range (with samples or steps), not both")
-        values = spec["values"]
-        if not isinstance(values, list) or not all(_scalar(v) for v in values):
-            raise ConfigError(f"{where}: values = {values!r}: expected a list of numbers, strings or booleans")
-        if not values:
-            raise ConfigError(f"{where}: values = []: empty; give at least one value")
-        if any(_not_finite(v) for v in values):
-            raise ConfigError(f"{where}: values = {values!r}: nan and inf are not values; give finite numbers")
-        if len(set(map(repr, values))) != len(values):
-            raise ConfigError(f"{where}: values = {values!r}: a value is listed twice")
-        return Parameter(key, tuple(values))
-    rng_ = spec.get("range")
-    if rng_ is None:
-        raise ConfigError(f"{where}: expected values = [...] or range = [lo, hi] with samples = N or steps = N")
-    if not isinstance(rng_, list) or len(rng_) != 2 or not all(_number(v) for v in rng_):
-        raise ConfigError(f"{where}: range = {rng_!r}: expected [lo, hi], two numbers")
-    lo, hi = float(rng_[0]), float(rng_[1])
-    if not (math.isfinite(lo) and math.isfinite(hi)):
-        raise ConfigError(f"{where}: range = {rng_!r}: expected finite numbers (no nan or inf)")
-    if not lo < hi:
-        raise ConfigError(f"{where}: range = {rng_!r}: empty range; expected lo < hi")
-    if ("samples" in spec) == ("steps" in spec):
-        raise ConfigError(f"{where}: a range needs exactly one of samples = N (seeded random) or steps = N (even)")
-    as_int = _is_int_key(key)
-    if "samples" in spec:
-        n = _int(spec["samples"], f"vary.{key}.samples", source, 1)
+def _parameter(key: str, spec: VaryTable, rng: np.random.Generator, source: Path) -> Parameter:
+    """The values of one validated [vary] table: as listed, or drawn / spaced in its range."""
+    if spec.values is not None:
+        return Parameter(key, tuple(spec.values))
+    lo, hi = spec.range
+    as_int = is_int_key(key)
+    if spec.samples is not None:
+        if as_int and math.ceil(lo) > math.floor(hi):
+            raise ConfigError(f"{source}: vary.\"{key}\".range = {spec.range!r}: holds no integer to sample "
+                              f"({key} takes integers)")
+        n = spec.samples
         raw = np.sort(rng.integers(int(np.ceil(lo)), int(np.floor(hi)) + 1, n) if as_int else rng.uniform(lo, hi, n))
     else:
-        n = _int(spec["steps"], f"vary.{key}.steps", source, 2)
-        raw = np.linspace(lo, hi, n)
+        raw = np.linspace(lo, hi, spec.steps)
     values = tuple(int(round(v)) for v in raw) if as_int else tuple(round(float(v), 6) for v in raw)
-    if as_int and not values:
-        raise ConfigError(f"{where}: range = {rng_!r}: holds no integer")
     return Parameter(key, tuple(dict.fromkeys(values)))  # duplicates (integer rounding) once
+
+
+def _base(file: SweepFile, source: Path) -> tuple[Path, dict, int]:
+    """The base scene file (relative to the sweep file), its data as read and its seed; a missing file,
+    a training mix or an invalid scene stops here, before any task."""
+    base_path = (source.parent / file.sweep.base).resolve()
+    where = f"{source}: sweep.base = {file.sweep.base!r}"
+    if not base_path.is_file():
+        raise ConfigError(f"{where}: no such file ({base_path})")
+    base_data = read_toml(base_path, kind="scene file")
+    if "mix" in base_data:
+        raise ConfigError(f"{where}: a training mix; a scene file is needed")
+    return base_path, base_data, scene_from_dict(base_data, source=str(base_path)).seed
 
 
 def sweep_from_dict(data: dict, source: Path) -> Sweep:
     """Validate plain data read from ``source`` (module docstring); the base resolves against its folder."""
     source = Path(source)
-    _unknown(data, TOP_KEYS, "", source)
-    head = data.get("sweep")
-    if not isinstance(head, dict):
-        raise ConfigError(f"{source}: missing table [sweep] (keys: {', '.join(SWEEP_KEYS)})")
-    _unknown(head, SWEEP_KEYS, "sweep.", source)
-    name = head.get("name")
-    if not isinstance(name, str) or not _KEY.match(name):
-        raise ConfigError(f"{source}: sweep.name = {name!r}: expected a name of letters, digits, '_', '-', '.'")
-    if not isinstance(head.get("base"), str):
-        raise ConfigError(f"{source}: sweep.base: missing (the base scene file, relative to the sweep file)")
-    base_path = (source.parent / head["base"]).resolve()
-    if not base_path.is_file():
-        raise ConfigError(f"{source}: sweep.base = {head['base']!r}: no such file ({base_path})")
-    base_data = read_toml(base_path, kind="scene file")
-    if "mix" in base_data:
-        raise ConfigError(f"{source}: sweep.base = {head['base']!r}: a training mix; a scene file is needed")
-    base_scene = scene_from_dict(base_data, source=str(base_path))  # a bad base stops here, before any task
-    pipelines = head.get("pipelines")
-    if not isinstance(pipelines, list) or not pipelines:
-        raise ConfigError(f"{source}: sweep.pipelines: expected a non-empty list of bench variants "
-                          "(no_optical_map, labels, lane_based, cnn:<model file>, python:<module>:<Name>)")
-    pipelines = tuple(check_variant(v, source) for v in pipelines)
-    if len(set(pipelines)) != len(pipelines):
-        raise ConfigError(f"{source}: sweep.pipelines lists a pipeline twice: {list(pipelines)}")
-    seeds = head.get("seeds", [base_scene.seed])
-    if not isinstance(seeds, list) or not seeds:
-        raise ConfigError(f"{source}: sweep.seeds = {seeds!r}: expected a non-empty list of integers >= 0")
-    seeds = tuple(_int(s, "sweep.seeds[]", source, 0) for s in seeds)
-    if len(set(seeds)) != len(seeds):
-        raise ConfigError(f"{source}: sweep.seeds lists a seed twice: {list(seeds)}")
-    frames = head.get("frames", "all")
-    frames = None if frames == "all" else _int(frames, "sweep.frames", source, 1)
-    combine = head.get("combine", "each")
-    if combine not in COMBINE:
-        raise ConfigError(f"{source}: sweep.combine = {combine!r}: allowed: {', '.join(COMBINE)}")
-    share = head.get("share_simulation", True)
-    if not isinstance(share, bool):
-        raise ConfigError(f"{source}: sweep.share_simulation = {share!r}: expected true or false")
-    description = head.get("description", "")
-    if not isinstance(description, str):
-        raise ConfigError(f"{source}: sweep.description = {description!r}: expected a string")
-    fixed_t = data.get("set", {})
-    if not isinstance(fixed_t, dict):
-        raise ConfigError(f"{source}: [set] must be a table of dotted scene keys, e.g. \"road.length_m\" = 600.0")
-    fixed = tuple((check_key(k, source), v) for k, v in fixed_t.items())
-    for k, v in fixed:
-        if not _scalar(v) or _not_finite(v):
-            raise ConfigError(f"{source}: set.{k!r} = {v!r}: expected a finite number, string or boolean")
-    vary = data.get("vary")
-    if not isinstance(vary, dict) or not vary:
-        raise ConfigError(f"{source}: expected at least one [vary.\"section.key\"] table (e.g. [vary.\"weather.rain\"])")
-    sample_seed = _int(head.get("sample_seed", 0), "sweep.sample_seed", source, 0)
-    check_task_count(vary, combine, len(seeds), len(pipelines), share, source)  # before any value is drawn
-    rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(sample_seed).spawn(len(vary))]
-    params = tuple(_parameter(check_key(k, source), spec, source, r)
-                   for (k, spec), r in zip(vary.items(), rngs, strict=True))
-    dup = sorted({k for k, _ in fixed} & {p.key for p in params})
-    if dup:
-        raise ConfigError(f"{source}: {dup[0]!r} is both in [set] and in [vary]")
-    return Sweep(name=name, source=source, base_path=base_path, base_data=base_data, parameters=params,
-                 pipelines=pipelines, seeds=seeds, frames=frames,
-                 distance_bins_m=_bins(head.get("distance_bins_m", [[0, 30], [30, 60], [60, 100]]), source),
-                 detect_every=_int(head.get("detect_every", 1), "sweep.detect_every", source, 1),
-                 combine=combine, sample_seed=sample_seed, share_simulation=share, fixed=fixed,
-                 description=description)
+    file = validate(SweepFile, data, str(source))
+    head = file.sweep
+    base_path, base_data, base_seed = _base(file, source)
+    seeds = tuple(head.seeds) if head.seeds is not None else (base_seed,)
+    check_task_count([spec.count for spec in file.vary.values()], head.combine, len(seeds), len(head.pipelines),
+                     head.share_simulation, source)  # before any value is drawn
+    rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(head.sample_seed).spawn(len(file.vary))]
+    params = tuple(_parameter(k, spec, r, source) for (k, spec), r in zip(file.vary.items(), rngs, strict=True))
+    return Sweep(name=head.name, source=source, base_path=base_path, base_data=base_data, parameters=params,
+                 pipelines=tuple(head.pipelines), seeds=seeds, frames=None if head.frames == "all" else head.frames,
+                 distance_bins_m=head.distance_bins_m, detect_every=head.detect_every, combine=head.combine,
+                 sample_seed=head.sample_seed, share_simulation=head.share_simulation, fixed=tuple(file.set.items()),
+                 description=head.description)
 
 
 def load_sweep(path: str | Path) -> Sweep:
     """Read and validate a sweep file (module docstring)."""
     path = Path(path)
     return sweep_from_dict(read_toml(path, kind="sweep file"), path)
-
-
-__all__ = ["ALL", "COMBINE", "MAX_TASKS", "Parameter", "Point", "SECTIONS", "Sweep", "allowed_keys", "check_key", "check_task_count", "load_sweep",
-           "sweep_from_dict"]

@@ -8,9 +8,9 @@ from dataclasses import replace
 from pathlib import Path
 
 from roadpred.bench.cache import add_cache_arguments, cache_from_args
-from roadpred.bench.plugins import is_plugin
 from roadpred.bench.runner import check_workers, run_suite, summary_table
-from roadpred.bench.suite import Suite, check_variant, load_suite
+from roadpred.bench.suite import Suite, load_suite
+from roadpred.bench.variant import Variant
 from roadpred.errors import RoadpredError
 from roadpred.logs import add_verbosity_arguments, cli_logging
 from roadpred.parallel import default_workers
@@ -20,15 +20,18 @@ from roadpred.resources import resolve_suite
 # --------------------------------------------------------------------------------------------- CLI
 def with_methods(suite: Suite, methods: list[str]) -> Suite:
     """The suite with the ``--method`` plugin variants added (each validated; no duplicates)."""
-    added = []
+    added: list[Variant] = []
     for m in methods:
-        if not is_plugin(m):
+        try:
+            variant = Variant.parse(m)
+        except ValueError:
+            variant = None
+        if variant is None or variant.kind != "python":
             raise RoadpredError(f"--method {m!r}: expected python:<package.module>:<Name> "
                                 "(a class implementing the plugin protocol, docs/bench.md)")
-        check_variant(m, "--method")
-        if m in suite.variants or m in added:
+        if variant in suite.variants or variant in added:
             raise RoadpredError(f"--method {m!r}: the suite already runs this variant")
-        added.append(m)
+        added.append(variant)
     return replace(suite, variants=suite.variants + tuple(added)) if added else suite
 
 

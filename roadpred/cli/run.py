@@ -8,7 +8,7 @@ from pathlib import Path
 
 from roadpred.logs import add_verbosity_arguments, cli_logging
 from roadpred.pipeline import CNN_INFERENCE
-from roadpred.run import VARIANTS_HELP, run_dataset
+from roadpred.run import VARIANTS_HELP, parse_run_variant, run_dataset
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -38,7 +38,8 @@ def main(argv: list[str] | None = None) -> int:
         from roadpred.errors import positive_int
 
         positive_int("--detect-every", args.detect_every)
-        doc = run_dataset(args.data, args.variant, args.out, sequence=args.sequence, model=args.model, seed=args.seed,
+        variant = parse_run_variant(args.variant)
+        doc = run_dataset(args.data, variant, args.out, sequence=args.sequence, model=args.model, seed=args.seed,
                           detect_every=args.detect_every, cnn_inference=args.cnn_inference, device=args.device)
         for s, summary in doc["sequences"].items():
             if summary is None:

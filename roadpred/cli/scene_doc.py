@@ -1,9 +1,9 @@
 """``python -m roadpred.cli.scene_doc > docs/scenes.md``: write the scene-file reference
-(:mod:`roadpred.scene_doc`) to standard output."""
+(:data:`roadpred.config_doc.SCENES`) to standard output."""
 
 import sys
 
-from roadpred.scene_doc import scene_reference_markdown
+from roadpred.config_doc import SCENES, reference_markdown
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.stdout.write(scene_reference_markdown())
+    sys.stdout.write(reference_markdown(SCENES))

@@ -20,6 +20,7 @@ from roadpred.bench import cache as rc
 from roadpred.bench.cache import RecordingCache, cache_from_args, frames_code_files, frames_fingerprint_of
 from roadpred.bench.runner import device_for, run_suite
 from roadpred.bench.suite import load_suite
+from roadpred.bench.variant import Variant
 from roadpred.cli.bench import build_parser
 from roadpred.cli.bench import main as bench_main
 
@@ -209,9 +210,10 @@ def test_device_reaches_the_cnn_pipelines_only() -> None:
     from roadpred.bench.sequence import pipeline_config as _config
 
     suite = load_suite(ROOT / "bench" / "tiny.toml")
-    assert _config("labels", suite, "cpu").device == "cpu"
-    assert device_for(("labels", "lane_based"), "cuda") == "cpu"  # no cnn variant: the device does not matter
-    assert device_for(("cnn:topo-1-1-16",), "cpu") == "cpu"
+    assert _config(Variant.parse("labels"), suite, "cpu").device == "cpu"
+    no_cnn = (Variant.parse("labels"), Variant.parse("lane_based"))
+    assert device_for(no_cnn, "cuda") == "cpu"  # no cnn variant: the device does not matter
+    assert device_for((Variant.parse("cnn:topo-1-1-16"),), "cpu") == "cpu"
 
 
 # ---------------------------------------------------------------------------------- with the bench

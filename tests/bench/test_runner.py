@@ -17,6 +17,7 @@ import pytest
 from roadpred.bench import gate
 from roadpred.bench.runner import pitch_error, run_suite, summary_table
 from roadpred.bench.suite import check_out_dir, load_suite, preflight
+from roadpred.bench.variant import Variant
 from roadpred.cli.bench import main as bench_main
 from roadpred.errors import ConfigError, RoadpredError
 
@@ -170,15 +171,16 @@ def _suite(tmp_path: Path, head: str, scenes: str | None = None) -> Path:
 
 
 @pytest.mark.parametrize(("head", "scenes", "expected"), [
-    ('variants = ["labels", "nonsense"]', None, "unknown variant 'nonsense'"),
+    ('variants = ["labels", "nonsense"]', None, "suite.variants.1 = 'nonsense': unknown variant"),
     ('variants = ["labels"]\nframez = 3', None, "unknown key 'suite.framez'"),
     ('variants = ["labels"]', '[[scene]]\npath = "missing.toml"\n', "no such file"),
-    ('variants = ["labels"]', '[[scene]]\npath = "x.toml"\ncolour = 1\n', "unknown key 'scene[0].colour'"),
+    ('variants = ["labels"]', '[[scene]]\npath = "x.toml"\ncolour = 1\n', "unknown key 'scene.0.colour'"),
     ('variants = ["labels"]\nframes = 0', None, "suite.frames = 0"),
     ('variants = ["labels"]\ndistance_bins_m = [[30, 0]]', None, "distance_bins_m"),
     ('variants = ["python:my.mod"]', None, "expected python:<package.module>:<Name>"),
     ('variants = ["cnn"]', None, "needs a model"),
-    ('variants = ["labels"]\ncnn_inference = "sparse"', None, "expected one of dense, dense-nearest, strided"),
+    ('variants = ["labels"]\ncnn_inference = "sparse"', None,
+     "suite.cnn_inference = 'sparse': Input should be 'dense', 'dense-nearest' or 'strided'"),
 ])
 def test_bad_suite_gives_one_line(tmp_path, head, scenes, expected) -> None:
     with pytest.raises(ConfigError) as err:
@@ -194,7 +196,7 @@ def test_cnn_inference_reaches_the_pipeline(tmp_path) -> None:
     for mode in ("dense", "dense-nearest", "strided"):
         suite = load_suite(_suite(tmp_path, f'variants = ["labels"]\ncnn_inference = "{mode}"'))
         assert suite.cnn_inference == mode and suite.to_dict()["cnn_inference"] == mode
-        assert _config("cnn:models/default.pt", suite).cnn_inference == mode
+        assert _config(Variant.parse("cnn:models/default.pt"), suite).cnn_inference == mode
     assert load_suite(_suite(tmp_path, 'variants = ["labels"]')).cnn_inference == "dense"
 
 
@@ -277,8 +279,9 @@ def test_shipped_suites_load_and_full_names_all_twenty_topologies(tmp_path, monk
     reference = json.loads((ROOT / "reports" / "quick" / "results.json").read_text(encoding="utf-8"))
     assert reference["suite"] == "quick" and sorted(reference["road_course"]) == keys
     assert all(run["frames"] >= 300 for seq in reference["road_course"].values() for run in seq.values())
-    assert {f"cnn:{n}" for n in all_topology_names()} <= set(full.variants)
-    assert {"no_optical_map", "labels", "lane_based"} <= set(full.variants)
+    names = {v.name for v in full.variants}
+    assert {f"cnn:{n}" for n in all_topology_names()} <= names
+    assert {"no_optical_map", "labels", "lane_based"} <= names
     reseeded = load_suite(ROOT / "bench" / "quick_reseeded.toml")  # quick on other worlds
     assert reseeded.variants == quick.variants and reseeded.frames == quick.frames
     assert [(e.path, e.key) for e in reseeded.scenes] == [(e.path, e.key) for e in quick.scenes]
