@@ -43,7 +43,7 @@ def main(argv: list[str] | None = None) -> int:
     sweep = replace(full, frames=args.frames, seeds=full.seeds[:1], pipelines=tuple(args.pipelines.split(",")))
     n_tasks = len(sweep.points()) * len(sweep.seeds)
     results: dict = {"sweep": str(args.sweep.relative_to(ROOT) if args.sweep.is_relative_to(ROOT) else args.sweep),
-                     "tasks": n_tasks, "frames_per_task": args.frames, "pipelines": list(sweep.pipelines),
+                     "tasks": n_tasks, "frames_per_task": args.frames, "pipelines": [v.name for v in sweep.pipelines],
                      "threads_per_worker": 1, "cpu_count": os.cpu_count(), "load_avg_before": os.getloadavg(),
                      "runs": {}}
     tables = {}

@@ -1,4 +1,4 @@
-"""The config-file references (docs/scenes.md, docs/suites.md), generated from the validated configs.
+"""The config references (docs/scenes.md, docs/suites.md, docs/configs.md), generated from the validated configs.
 
 One renderer (:func:`reference_markdown`) turns a :class:`Reference` -- a title, an introduction and a
 list of ``(section name, pydantic model)`` pairs -- into one table per section: every key with its
@@ -27,6 +27,9 @@ from pydantic import BaseModel
 
 from roadpred.bench.suite import SUITE_SECTIONS
 from roadpred.bench.sweepfile import SWEEP_SECTIONS
+from roadpred.perception.lane_config import CONFIG_SECTIONS as LANE_SECTIONS
+from roadpred.perception.train import CONFIG_SECTIONS as TRAINING_SECTIONS
+from roadpred.pipeline import CONFIG_SECTIONS as PIPELINE_SECTIONS
 from roadpred.scene import SCENE_SECTIONS
 
 #: unit of a key, from its suffix (longest first)
@@ -61,7 +64,7 @@ class Reference:
     headings: dict[str, str] = field(default_factory=dict)
 
 
-def _fields(cls) -> dict:
+def fields_of(cls) -> dict:
     """``{name: FieldInfo}`` of a pydantic model or pydantic dataclass."""
     return getattr(cls, "model_fields", None) or cls.__pydantic_fields__
 
@@ -210,7 +213,7 @@ def reference_markdown(ref: Reference) -> str:
             lines += [doc[0], ""]
         lines += ["| key | type | unit | range | default | meaning |", "| --- | --- | --- | --- | --- | --- |"]
         notes = _comments(cls)
-        for name, info in _fields(cls).items():
+        for name, info in fields_of(cls).items():
             lines.append(f"| `{info.alias or name}` | {_type(info)} | {_unit(name)} | {_range(info)} | "
                          f"{_default(info)} | {notes.get(name, '').replace('|', '/')} |")
         lines.append("")
@@ -242,5 +245,20 @@ SUITES = Reference(
            "written `>` / `<`. A dotted scene key is `section.key` of a scene file ([scenes.md](scenes.md)):",
            "any section but `[scene]`, any key but `road.pieces`.", ""))
 
+CONFIGS = Reference(
+    path="docs/configs.md", command="python -m roadpred.cli.configs_doc",
+    sections=PIPELINE_SECTIONS + LANE_SECTIONS + TRAINING_SECTIONS,
+    headings={"pipeline": "`PipelineConfig` (`roadpred.pipeline`)", "lanes": "`LaneConfig` (the lane baseline)",
+              "training": "`TrainConfig` (`roadpred train`)"},
+    intro=("# Pipeline, lane-detector and training settings: every field", "",
+           "Generated from the config classes (`roadpred/pipeline.py`, `roadpred/localization/`,",
+           "`roadpred/perception/optical_map.py`, `lane_config.py`, `train.py`) by",
+           "`python -m roadpred.cli.configs_doc` (a test keeps it current). Each is a frozen dataclass",
+           "checked by pydantic when it is built (`roadpred/checked.py`): keyword arguments only, unknown names",
+           "and values outside the range are refused with one line naming the class, the field, the value and",
+           "what is allowed (`LaneConfig.cell_m = 0.0: Input should be greater than 0`). A dotted section",
+           "(`pipeline.shaping`) is the field of that name in the class above. The defaults are the settings",
+           "the bench runs with; `dataclasses.replace(config, field=value)` makes a variant.", ""))
+
 #: every generated reference, by the name ``python -m roadpred.cli.config_doc NAME`` takes
-REFERENCES = {"scenes": SCENES, "suites": SUITES}
+REFERENCES = {"scenes": SCENES, "suites": SUITES, "configs": CONFIGS}

@@ -10,7 +10,7 @@ import pytest
 from roadpred.bench.suite import SUITE_SECTIONS, SuiteFile
 from roadpred.bench.sweepfile import SWEEP_SECTIONS, SweepFile
 from roadpred.cli.config_doc import main as config_doc_main
-from roadpred.config_doc import REFERENCES, SCENES, SUITES, reference_markdown
+from roadpred.config_doc import REFERENCES, SCENES, SUITES, fields_of, reference_markdown
 from roadpred.scene import SCENE_SECTIONS, SceneConfig
 from tests.conftest import ROOT
 
@@ -28,7 +28,7 @@ def test_every_section_and_key_is_documented(name) -> None:
     ref = REFERENCES[name]
     text = reference_markdown(ref)
     for _, cls in ref.sections:
-        for key in cls.model_fields:
+        for key in fields_of(cls):
             assert f"| `{key}` |" in text, (ref.path, cls.__name__, key)
 
 

@@ -161,9 +161,9 @@ def _cmd_generate(args: argparse.Namespace) -> int:
 def _cmd_preview(args: argparse.Namespace) -> int:
     from roadpred.bench.preview import contact_sheet, png, render_frames
     from roadpred.bench.suite import check_out_dir
+    from roadpred.bench.world_plot import plot_world
     from roadpred.io import write_atomic, write_bytes_atomic, write_json_atomic
     from roadpred.scene import load_scene
-    from roadpred.bench.world_plot import plot_world
     from roadpred.world.world import build_world
 
     paths = [resolve_named(p, "scene", "scenes", "--scene") for p in args.scene]
