@@ -224,7 +224,7 @@ SCENES = Reference(
     path="docs/scenes.md", command="python -m roadpred.cli.scene_doc", sections=SCENE_SECTIONS,
     headings={"road.pieces": "`[[road.pieces]]` (explicit layout)"},
     intro=("# Scene files: every key", "",
-           "Generated from `roadpred/scene.py` by `python -m roadpred.cli.scene_doc` (a test keeps it current).",
+           "Generated from `roadpred/scene/` by `python -m roadpred.cli.scene_doc` (a test keeps it current).",
            "A scene file is TOML with the sections below; every key but `[scene] name` and `seed` is optional",
            "and takes the default shown. Unknown keys, wrong types and values outside the range are refused",
            "with one line naming the file, the key, the value and what is allowed. Ranges are inclusive",

@@ -10,7 +10,7 @@ seed, the number of frames (the frames ``0 .. n-1``), the camera size, the GL ba
 implementation's own strings (renderer, version, vendor: Mesa/llvmpipe and its SIMD width, or a GPU
 driver; :func:`gl_identity`), the versions of the libraries that shape the pixels, and
 :func:`frames_code_fingerprint`: the source bytes of every ``roadpred`` module that produces the frames
-(``roadpred/world/*``, ``roadpred/sensors/*``, ``roadpred/scene.py``, ``roadpred/rng.py``, this module,
+(``roadpred/world/*``, ``roadpred/sensors/*``, ``roadpred/scene/``, ``roadpred/rng.py``, this module,
 and every ``roadpred`` module they import, found in their source). Estimator code is not part of it.
 
 What is *not* cached: the world and the sensor records. The bench needs the world anyway (it is the
@@ -120,7 +120,7 @@ def frames_code_files(pkg_root: Path | None = None) -> list[Path]:
     for name in CODE_ROOTS:
         folder = root / Path(*name.split(".")[1:])
         if folder.is_dir():
-            todo += [".".join(("roadpred", *p.relative_to(root).with_suffix("").parts)) for p in folder.glob("*.py")]
+            todo += [".".join(("roadpred", *p.relative_to(root).with_suffix("").parts)) for p in sorted(folder.rglob("*.py"))]
         else:
             todo.append(name)
     seen: dict[str, Path] = {}

@@ -52,7 +52,8 @@ from roadpred.config import Section, validate
 from roadpred.errors import PATH_NAME_PATTERN, ConfigError, RoadpredError
 from roadpred.io import unwritable_reason
 from roadpred.pipeline import CNN_INFERENCE
-from roadpred.scene import PathName, load_scene, read_toml, scene_from_dict
+from roadpred.scene import load_scene, read_toml, scene_from_dict
+from roadpred.scene.base import PathName
 
 
 # ------------------------------------------------------------------------------------------ the file

@@ -63,7 +63,8 @@ from roadpred.bench.settings import (
 from roadpred.bench.variant import Variant, as_variant, model_path
 from roadpred.config import Section, validate
 from roadpred.errors import ConfigError
-from roadpred.scene import PathName, read_toml, scene_from_dict
+from roadpred.scene import read_toml, scene_from_dict
+from roadpred.scene.base import PathName
 
 COMBINE = ("each", "product")
 #: ``varied`` of a product point: every parameter moves

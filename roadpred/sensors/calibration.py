@@ -6,7 +6,7 @@ an online self-calibration; what they leave is a small per-car error. The estima
 renderer images the world through the *actual* one (:attr:`SensorSuite.camera_actual`) riding on
 the true body pose (:func:`roadpred.sensors.truth.body_pose_at`).
 
-Model (:class:`~roadpred.scene.CalibrationConfig`, docs/realism.md for the figures): per sequence,
+Model (:class:`~roadpred.scene.sensing.CalibrationConfig`, docs/realism.md for the figures): per sequence,
 independent zero-mean normal errors of pitch, yaw and roll [deg] (camera.py's signs: pitch > 0 looks
 down, yaw > 0 looks left, roll > 0 right side down), of the camera height [m] and of the lateral and
 longitudinal mount position [m], drawn from the ``"calibration"`` stream of the scene seed
@@ -21,7 +21,7 @@ from dataclasses import asdict, dataclass, fields, replace
 import numpy as np
 
 from roadpred.records.camera import CameraModel
-from roadpred.scene import CalibrationConfig
+from roadpred.scene.sensing import CalibrationConfig
 
 
 @dataclass(frozen=True)

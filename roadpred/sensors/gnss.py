@@ -19,7 +19,7 @@ import numpy as np
 
 from roadpred.geo import local_to_utm
 from roadpred.records.streams import GnssTrace
-from roadpred.scene import GnssConfig, MapConfig, TimingConfig
+from roadpred.scene.sensing import GnssConfig, MapConfig, TimingConfig
 from roadpred.sensors.timing import sensor_stamps
 from roadpred.sensors.truth import ego_at, sample_times
 from roadpred.world.world import World

@@ -1,6 +1,6 @@
 """A commercial-style map database made from the true road (and its side roads).
 
-How a vendor's map comes about, and the errors it keeps (parameters: :class:`roadpred.scene.MapConfig`,
+How a vendor's map comes about, and the errors it keeps (parameters: :class:`roadpred.scene.sensing.MapConfig`,
 their sources: docs/realism.md):
 
 1. **The digitized line.** The centreline as the vendor captured it, densely (every
@@ -34,7 +34,7 @@ import numpy as np
 
 from roadpred.geo import UTM_ZONE, local_to_utm
 from roadpred.records.streams import MapDatabase, SideRoadStub
-from roadpred.scene import MapConfig
+from roadpred.scene.sensing import MapConfig
 from roadpred.world.junctions import Junctions
 from roadpred.world.road import Road
 

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from roadpred.records.streams import OdometryTrace
-from roadpred.scene import OdometryConfig, TimingConfig
+from roadpred.scene.sensing import OdometryConfig, TimingConfig
 from roadpred.sensors.timing import sensor_stamps
 from roadpred.sensors.truth import ego_at, sample_times
 from roadpred.world.world import World

@@ -36,7 +36,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from roadpred.records.streams import RadarMount, RadarScan
-from roadpred.scene import RadarConfig, TimingConfig, WeatherConfig
+from roadpred.scene.road import WeatherConfig
+from roadpred.scene.sensing import RadarConfig, TimingConfig
 from roadpred.sensors.timing import sensor_stamps
 from roadpred.sensors.truth import agents_at, ego_at, sample_times
 from roadpred.world.junctions import junction_footprints, junction_geometry

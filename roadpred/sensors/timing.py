@@ -9,7 +9,7 @@ What "true time" means per sensor (the truth the sensor measured):
 
 Each message arrives on the vehicle bus, and is stamped there, later by the sensor's latency:
 ``stamp_k = t_k + L + j_k``, with ``L`` one per-sequence constant drawn uniformly within the cited
-range (:class:`~roadpred.scene.TimingConfig`, docs/realism.md) and ``j_k`` a per-message normal
+range (:class:`~roadpred.scene.sensing.TimingConfig`, docs/realism.md) and ``j_k`` a per-message normal
 jitter; a stamp is never earlier than its true time, and the stamps of one sensor never go back
 (``np.maximum.accumulate``: a bus log is in arrival order). The estimators read only stamps
 (``OdometryTrace.t_s``, ``GnssTrace.t_s``, ``RadarScan.t_s``, ``FrameInput.t_s``). The frame index stays the
@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from roadpred.rng import component_seeds
-from roadpred.scene import TimingConfig
+from roadpred.scene.sensing import TimingConfig
 
 #: the timed sensors, in the order of their sub-streams
 SENSORS: tuple[str, ...] = ("camera", "odometry", "radar", "gnss")

@@ -52,7 +52,7 @@ import numpy as np
 from scipy.signal import cont2discrete, lfilter, lfilter_zi
 from scipy.special import k1
 
-from roadpred.scene import BodyConfig
+from roadpred.scene.drive import BodyConfig
 from roadpred.world.ego import EgoTrace
 from roadpred.world.road import Road
 

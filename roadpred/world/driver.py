@@ -40,7 +40,7 @@ from scipy.linalg import solve_discrete_lyapunov
 from scipy.ndimage import gaussian_filter1d
 from scipy.signal import lfilter
 
-from roadpred.scene import DriverConfig, EgoConfig
+from roadpred.scene.drive import DriverConfig, EgoConfig
 from roadpred.world.ego import EgoPath, EgoTrace, build_ego_path, speed_profile
 from roadpred.world.road import Road
 from roadpred.world.traffic import AGENT_KINDS, TrafficTrace

@@ -20,7 +20,7 @@ from pyclothoids import Clothoid
 from scipy.interpolate import CubicHermiteSpline
 
 from roadpred.errors import ConfigError
-from roadpred.scene import PieceConfig, RoadConfig
+from roadpred.scene.road import PieceConfig, RoadConfig
 
 #: dense sampling step of the centreline [m]
 DEFAULT_DS_M = 0.1

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from roadpred.errors import ConfigError
-from roadpred.scene import JunctionsConfig
+from roadpred.scene.road import JunctionsConfig
 
 #: junction kinds (index = ``Junctions.kind``)
 JUNCTION_KINDS = ("side_road", "driveway")

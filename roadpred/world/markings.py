@@ -52,7 +52,7 @@ import numpy as np
 from scipy.interpolate import PchipInterpolator
 from scipy.special import ndtri
 
-from roadpred.scene import MarkingsConfig
+from roadpred.scene.road import MarkingsConfig
 from roadpred.world.junctions import JunctionFootprints
 
 LINE_NAMES = ("right_edge", "centre", "left_edge")

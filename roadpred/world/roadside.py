@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from roadpred.scene import RoadsideConfig
+from roadpred.scene.road import RoadsideConfig
 from roadpred.world.junctions import JunctionFootprints
 
 KINDS = ("post", "tree", "sign", "building")

@@ -38,7 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from roadpred.scene import RoadsideConfig, SurfaceConfig, WeatherConfig
+from roadpred.scene.road import RoadsideConfig, SurfaceConfig, WeatherConfig
 from roadpred.world.junctions import JunctionFootprints
 
 #: carriageway feature kinds (index = ``SurfaceFeatures.kind``)

@@ -26,7 +26,7 @@ from highway_env import utils
 from highway_env.vehicle.behavior import IDMVehicle
 from highway_env.vehicle.kinematics import Vehicle
 
-from roadpred.scene import EgoConfig, TrafficConfig
+from roadpred.scene.drive import EgoConfig, TrafficConfig
 from roadpred.world.ego import EgoPath, EgoTrace, speed_profile
 from roadpred.world.he_network import IndexedRoad, LaneInfo, build_lanes, to_he
 from roadpred.world.road import Road

@@ -130,7 +130,7 @@ def test_eviction_removes_least_recently_used_first_and_a_read_counts_as_use(tmp
 # ----------------------------------------------------------------------------------------------- key
 def test_frame_code_is_world_sensors_and_what_they_import_not_estimators() -> None:
     files = {p.as_posix() for p in frames_code_files(PKG)}
-    assert {"world/traffic.py", "world/world.py", "sensors/nir/renderer.py", "sensors/nir/backend.py", "scene.py", "rng.py",
+    assert {"world/traffic.py", "world/world.py", "sensors/nir/renderer.py", "sensors/nir/backend.py", "scene/__init__.py", "scene/road.py", "rng.py",
             "bench/cache.py"} <= files
     assert not any(f.startswith(("perception/", "localization/", "fusion/")) for f in files)
     assert "pipeline.py" not in files and "bench/runner.py" not in files

@@ -41,7 +41,7 @@ def test_variants_are_parsed_once_into_values(monkeypatch) -> None:
     assert [v.kind for v in suite.variants] == ["none", "labels", "lane_based", "cnn"]
     assert suite.variants[-1] == Variant("cnn:models/default.pt", "cnn", model="models/default.pt")
     assert suite.needs_images and suite.needs_labels
-    plugin = load_suite("bench/tiny_plugin.toml")
+    plugin = load_suite("examples/tiny_plugin.toml")
     assert plugin.variants[1].plugin == ("examples.yaw_rate_course", "YawRateCourse")
     assert not plugin.needs_images and not plugin.needs_labels
     assert pickle.loads(pickle.dumps(suite)) == suite  # what a worker process receives

@@ -211,7 +211,7 @@ def test_map_matching_beats_raw_gps_on_scene_a(scene_a, base_run):
     med = {k: (np.median(np.abs(err[:, k])), np.median(np.abs(gps[:, k]))) for k in (0, 1)}
     p95 = {k: (np.percentile(np.abs(err[:, k]), 95), np.percentile(np.abs(gps[:, k]), 95)) for k in (0, 1)}
     # Errors relative to the map (the map's own offset, 3 m per axis, no matching can remove). With the
-    # commercial-grade map (2 m shape-point noise; scene.py MapConfig), measured over PF seeds 0-2:
+    # commercial-grade map (2 m shape-point noise; scene/sensing.py MapConfig), measured over PF seeds 0-2:
     # lateral median 0.26-0.30 m vs GPS 2.15 m, p95 2.4-2.5 m vs 6.3 m: well below GPS.
     assert med[1][0] < 0.3 * med[1][1] and p95[1][0] < 0.6 * p95[1][1], (med, p95)
     # longitudinal: NOT below GPS. Median 2.2-4.4 m vs GPS 3.8 m, p95 7.8-9.3 m vs 8.3 m: on straights

@@ -23,7 +23,8 @@ import pytest
 from roadpred.bench.sources import sequence_info_from_suite
 from roadpred.records.calib import camera_to_dict
 from roadpred.records.recording import sequence_info_from_dataset
-from roadpred.scene import CalibrationConfig, scene_from_dict
+from roadpred.scene import scene_from_dict
+from roadpred.scene.sensing import CalibrationConfig
 from roadpred.sensors.calibration import CalibrationErrors, apply_calibration_errors, extrinsics_dict
 from roadpred.sensors.suite import actual_camera_of, calibration_errors_of, camera_of, simulate_sensors
 from roadpred.world.world import build_world

@@ -9,7 +9,8 @@ import pytest
 
 from roadpred.geo import utm_to_local
 from roadpred.records.streams import MapDatabase
-from roadpred.scene import MapConfig, RoadConfig
+from roadpred.scene.road import RoadConfig
+from roadpred.scene.sensing import MapConfig
 from roadpred.sensors.mapdb import build_map_database, douglas_peucker, smooth_error
 from roadpred.world.geometry import build_centreline, sample_layout
 from roadpred.world.junctions import Junctions

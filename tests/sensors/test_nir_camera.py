@@ -19,7 +19,7 @@ import pytest
 from pydantic import ValidationError
 
 from roadpred.records.camera import CameraModel
-from roadpred.scene import CameraConfig
+from roadpred.scene.sensing import CameraConfig
 from roadpred.sensors.nir import exposure as nc
 from tests.sensors.test_nir import CAMERA, SCENE
 

@@ -15,7 +15,7 @@ from roadpred.bench.sources import frames_from_suite
 from roadpred.dataset.frames import frame_record
 from roadpred.geo import local_to_utm
 from roadpred.rng import component_seeds
-from roadpred.scene import TimingConfig
+from roadpred.scene.sensing import TimingConfig
 from roadpred.sensors.odometry import simulate_odometry
 from roadpred.sensors.suite import frame_stamps_of, simulate_sensors
 from roadpred.sensors.timing import SENSORS, bus_stamps, sensor_stamps, timing_rng

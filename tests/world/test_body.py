@@ -10,7 +10,7 @@ import pytest
 from scipy import signal
 
 from roadpred.records.camera import ego_to_world_matrix
-from roadpred.scene import BodyConfig
+from roadpred.scene.drive import BodyConfig
 from roadpred.world import body
 from roadpred.world.world import build_world
 from tests.conftest import make_scene

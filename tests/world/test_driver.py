@@ -10,7 +10,7 @@ import pytest
 
 from roadpred.errors import ConfigError
 from roadpred.rng import component_rngs
-from roadpred.scene import DriverConfig, EgoConfig
+from roadpred.scene.drive import DriverConfig, EgoConfig
 from roadpred.world.driver import (
     EGO_WIDTH_M,
     lane_limit_m,

@@ -8,7 +8,7 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from roadpred.errors import ConfigError
-from roadpred.scene import RoadConfig
+from roadpred.scene.road import RoadConfig
 from roadpred.world.geometry import (
     DEFAULT_DS_M,
     Piece,

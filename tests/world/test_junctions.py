@@ -18,7 +18,8 @@ import numpy as np
 import pytest
 
 from roadpred.errors import ConfigError
-from roadpred.scene import JunctionsConfig, scene_from_dict
+from roadpred.scene import scene_from_dict
+from roadpred.scene.road import JunctionsConfig
 from roadpred.sensors.nir.materials import Materials
 from roadpred.sensors.radar import SOURCES, build_scatterers
 from roadpred.world.geometry import build_centreline, layout_from_pieces
@@ -63,7 +64,7 @@ def plain_world():
 
 
 def _road() -> Road:
-    from roadpred.scene import PieceConfig
+    from roadpred.scene.road import PieceConfig
 
     pieces = layout_from_pieces(tuple(PieceConfig(**p) for p in PIECES))
     return Road(centreline=build_centreline(pieces, start_heading_rad=0.4), lane_width_m=3.25, shoulder_m=0.25)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from roadpred.scene import MarkingsConfig
+from roadpred.scene.road import MarkingsConfig
 from roadpred.world import markings as mk
 
 LENGTH_M, LANE_M = 1500.0, 3.25

@@ -18,7 +18,7 @@ from scipy.ndimage import binary_dilation
 
 from roadpred.errors import ConfigError
 from roadpred.records.camera import CameraModel, EgoPose
-from roadpred.scene import RoadsideConfig, SurfaceConfig, WeatherConfig
+from roadpred.scene.road import RoadsideConfig, SurfaceConfig, WeatherConfig
 from roadpred.sensors.nir import meshes as mm
 from roadpred.world.junctions import JunctionFootprints
 from roadpred.world.surface import (

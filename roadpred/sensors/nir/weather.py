@@ -1,7 +1,7 @@
 """Weather in the NIR image: wet road, lying snow, fog (attenuation and headlight backscatter),
 falling snow and rain. Pure numpy functions called by :class:`roadpred.sensors.nir.renderer.NirRenderer`.
 
-Intensities come only from ``scene.weather`` (:class:`roadpred.scene.WeatherConfig`), never from the
+Intensities come only from ``scene.weather`` (:class:`roadpred.scene.road.WeatherConfig`), never from the
 scene's name. Weather changes what the camera sees, never the labels or the depth: the road under snow
 is still road, a flake in front of a car does not make it sky.
 
@@ -91,7 +91,7 @@ FOG_SKY_RANGE_M = 150.0
 
 @dataclass(frozen=True)
 class Weather:
-    """The weather intensities the renderer uses (see :class:`roadpred.scene.WeatherConfig`)."""
+    """The weather intensities the renderer uses (see :class:`roadpred.scene.road.WeatherConfig`)."""
 
     wetness: float = 0.0
     rain: float = 0.0
