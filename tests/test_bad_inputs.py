@@ -155,7 +155,8 @@ def test_interrupt_is_one_line_and_keeps_finished_records(tmp_path, sig, code, w
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "roadpred.cli", "bench", "--suite", str(ROOT / "bench" / "tiny.toml"),
            "--out", str(out), "--no-report", "--workers", "1"]
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_default_sigint)
     deadline = time.monotonic() + 300
     while time.monotonic() < deadline and proc.poll() is None and not (out / "sequences" / "A.json").exists():
         time.sleep(0.1)
@@ -170,6 +171,12 @@ def test_interrupt_is_one_line_and_keeps_finished_records(tmp_path, sig, code, w
     assert not list(out.rglob(".*.tmp"))
 
 
+def _default_sigint() -> None:
+    """In the child before exec: SIGINT back to its default, so Python installs its Ctrl-C handler even
+    when this test run was started as a background job (which inherits SIGINT ignored)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 @pytest.fixture(scope="module")
 def small_data(tmp_path_factory) -> Path:
     base = tmp_path_factory.mktemp("ctrlc")
@@ -179,7 +186,8 @@ def small_data(tmp_path_factory) -> Path:
 
 
 def _interrupt_after(cmd: list[str], started, seconds: float) -> tuple[int, str]:
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_default_sigint)
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and proc.poll() is None and not started():
         time.sleep(0.1)
