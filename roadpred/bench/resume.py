@@ -67,11 +67,12 @@ def curve_list(c: np.ndarray) -> list:
     return [None if not np.isfinite(e) else round(float(e), 6) for e in c]
 
 
-def model_ids(models: dict, suite: Suite, model_override: Path | None, from_files: bool) -> dict:
+def model_ids(models: dict, suite: Suite, model_override: Path | None, from_files: bool,
+              models_dir: Path = Path("models")) -> dict:
     """``{variant name: id}`` of the cnn models: the model file's sha256, or (models handed in) their card's."""
     if from_files:
         variants = {v.name: v for v in suite.variants}
-        return {v: hashlib.sha256(model_path(variants[v], model_override).read_bytes()).hexdigest() for v in models}
+        return {v: hashlib.sha256(model_path(variants[v], model_override, models_dir).read_bytes()).hexdigest() for v in models}
     return {v: hashlib.sha256(json.dumps(getattr(m, "card", repr(m)), sort_keys=True, default=str).encode())
             .hexdigest() for v, m in models.items()}
 

@@ -136,12 +136,14 @@ def check_workers(workers: object) -> int:
 
 
 def run_suite(suite: Suite, out: Path, *, models: dict | None = None, model_override: Path | None = None,
+              models_dir: Path = Path("models"),
               camera_transform: CameraTransform | None = None, show_progress: bool | None = None,
               backend: str = "egl", resume: bool = False, workers: int = 1, cache: RecordingCache | None = None,
               device: str = "cpu") -> dict:
     """Run ``suite`` into ``out`` (module docstring); returns the results document.
 
-    ``models`` (``{variant name: RoadModel}``) skips :func:`~roadpred.bench.suite.preflight`'s loading;
+    ``models_dir``: where ``cnn:<topology>`` variants find ``<topology>.pt``. ``models`` (``{variant name:
+    RoadModel}``) skips :func:`~roadpred.bench.suite.preflight`'s loading;
     ``show_progress``: None, a bar on a terminal and a log line every ~30 s elsewhere, nothing when this
     module's logger is not enabled for INFO (:class:`~roadpred.progress.Progress`); True a bar; False
     nothing. Progress counts frames, across the workers too; it never changes the results. Each finished sequence is saved under
@@ -162,11 +164,11 @@ def run_suite(suite: Suite, out: Path, *, models: dict | None = None, model_over
     out = Path(out)
     check_workers(workers)
     device = device_for(suite.variants, device)
-    loaded = preflight(suite, out, model_override) if models is None else models
+    loaded = preflight(suite, out, model_override, models_dir) if models is None else models
     methods = load_methods(suite)
     t0 = time.perf_counter()
     keep = camera_transform is None  # saved for --resume
-    ids = model_ids(loaded, suite, model_override, from_files=models is None) if keep else {}
+    ids = model_ids(loaded, suite, model_override, from_files=models is None, models_dir=models_dir) if keep else {}
     ids |= {v: source_sha(m) for v, m in methods.items()}
     fps = {entry.key: sequence_fingerprint(suite, entry, ids, device) if keep else "" for entry in suite.scenes}
     done: dict[str, SequenceRun] = {}

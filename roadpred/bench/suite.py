@@ -226,8 +226,9 @@ def load_suite(path: str | Path) -> Suite:
 
 
 # --------------------------------------------------------------------------------------- preflight
-def load_models(suite: Suite, model_override: Path | None = None) -> dict:
-    """``{variant name: RoadModel}`` for every ``cnn`` variant; a missing or wrong file raises one line."""
+def load_models(suite: Suite, model_override: Path | None = None, models_dir: Path = Path("models")) -> dict:
+    """``{variant name: RoadModel}`` for every ``cnn`` variant (``cnn:<topology>`` from ``models_dir``); a
+    missing or wrong file raises one line."""
     cnn = [v for v in suite.variants if v.kind == "cnn"]
     if not cnn:
         return {}
@@ -237,7 +238,7 @@ def load_models(suite: Suite, model_override: Path | None = None) -> dict:
     for v in cnn:
         topology = v.topology if model_override is None else None
         try:
-            out[v.name] = load_model(model_path(v, model_override), topology=topology)
+            out[v.name] = load_model(model_path(v, model_override, models_dir), topology=topology)
         except RoadpredError as exc:
             raise RoadpredError(f"{suite.source}: variant {v.name!r}: {exc}") from None
     return out
@@ -259,7 +260,7 @@ def check_out_dir(out: Path) -> Path:
     return out
 
 
-def preflight(suite: Suite, out: Path, model_override: Path | None = None) -> dict:
+def preflight(suite: Suite, out: Path, model_override: Path | None = None, models_dir: Path = Path("models")) -> dict:
     """All cheap checks before a run: the output folder, then the models; returns :func:`load_models`."""
     check_out_dir(out)
-    return load_models(suite, model_override)
+    return load_models(suite, model_override, models_dir)

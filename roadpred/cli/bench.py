@@ -44,6 +44,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--suite", default="quick", metavar="NAME|TOML",
                    help="a shipped suite by name (quick, tiny, full, ...) or a suite file (default: quick)")
     p.add_argument("--model", type=Path, default=None, metavar="PATH", help="model file for every cnn: variant")
+    p.add_argument("--models-dir", type=Path, default=Path("models"), metavar="DIR",
+                   help="where cnn:<topology> variants find <topology>.pt (default: models; "
+                   "roadpred train --all --out DIR writes them)")
     p.add_argument("--method", action="append", default=[], metavar="python:PKG.MOD:NAME",
                    help="add your own road-course method (docs/bench.md, plugin protocol) to the suite's "
                    "variants; repeatable")
@@ -76,7 +79,7 @@ def main(argv=None) -> int:
             baseline = gate.load_baseline(args.check) if args.check is not None else None
             workers = check_workers(args.workers) if args.workers is not None else default_workers(len(suite.scenes))
             cache = cache_from_args(args)
-            results = run_suite(suite, out, model_override=args.model, backend=args.backend, resume=args.resume,
+            results = run_suite(suite, out, model_override=args.model, models_dir=args.models_dir, backend=args.backend, resume=args.resume,
                                 workers=workers, cache=cache, device=args.device)
             if not args.no_report:
                 from roadpred.bench.report import write_report

@@ -103,4 +103,22 @@ def segment_batch(model, images: np.ndarray | list[np.ndarray], inference: str =
     if inference not in INFERENCE_MODES:
         raise ValueError(f"inference must be one of {', '.join(INFERENCE_MODES)}, got {inference!r}")
     logits = frame_batch_logits(model.net, prepare_batch(model, images, resize=resize), inference)
-    return logits.argmax(dim=1).to(torch.uint8).cpu().numpy()
+    return class_argmax(logits).cpu().numpy()
+
+
+def class_argmax(logits: torch.Tensor) -> torch.Tensor:
+    """``logits.argmax(dim=1)`` as uint8 (B, H, W): the first of equal maxima, as torch's.
+
+    The classes are few (6) and the pixels many, so a pass per class (compare, select) is an order of
+    magnitude faster on the CPU than torch's reduction over a strided dimension. Logits that are not all
+    finite (NaN ranks differently) go to torch's argmax.
+    """
+    best = logits[:, 0].clone()
+    index = torch.zeros(best.shape, dtype=torch.uint8, device=logits.device)
+    for k in range(1, logits.shape[1]):
+        higher = logits[:, k] > best
+        index.masked_fill_(higher, k)
+        torch.maximum(best, logits[:, k], out=best)
+    if not bool(torch.isfinite(best).all()):
+        return logits.argmax(dim=1).to(torch.uint8)
+    return index

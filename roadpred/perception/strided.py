@@ -61,14 +61,28 @@ def strided_logits(net: MultiScaleCNN, image: torch.Tensor) -> torch.Tensor:
     levels = normalized_pyramid(image, topology.n_levels)
     padded = pad_levels(levels, topology.patch_size)
     weight = net.classifier.weight.view(N_CLASSES, topology.n_levels, topology.block_channels[-1], 1, 1)
-    logits = net.classifier.bias.view(1, N_CLASSES, 1, 1).expand(image.shape[0], -1, height, width)
+    logits = net.classifier.bias.view(1, N_CLASSES, 1, 1).expand(image.shape[0], -1, height, width).clone()
     for level, (blocks, level_input, level_image) in enumerate(zip(net.branches, padded, levels, strict=True)):
         h_l, w_l = level_image.shape[-2:]
         grid = F.conv2d(branch_features(blocks, level_input), weight[:, level])
         n_rows, n_cols = (h_l - 1) // stride + 1, (w_l - 1) // stride + 1
         grid = grid[..., :n_rows, :n_cols]
-        rows = torch.arange(height, device=image.device) // 2**level
-        cols = torch.arange(width, device=image.device) // 2**level
         full = _interpolate_axis(_interpolate_axis(grid, h_l, stride, -2), w_l, stride, -1)
-        logits = logits + full.index_select(-2, rows).index_select(-1, cols)
+        _add_upsampled(logits, full, 2**level)
     return logits
+
+
+def _add_upsampled(logits: torch.Tensor, level_logits: torch.Tensor, factor: int) -> None:
+    """``logits`` (B, C, H, W) += ``level_logits`` (B, C, h, w) at level-0 pixel ``r`` taken from level pixel
+    ``r // factor`` (in place). Where ``h * factor == H`` and ``w * factor == W`` this is a broadcast add over a
+    (B, C, h, factor, w, factor) view, no gathered copy; the sums are the same floats either way."""
+    b, c, height, width = logits.shape
+    h_l, w_l = level_logits.shape[-2:]
+    if factor == 1 and (h_l, w_l) == (height, width):
+        logits += level_logits
+    elif h_l * factor == height and w_l * factor == width:
+        logits.view(b, c, h_l, factor, w_l, factor).add_(level_logits[:, :, :, None, :, None])
+    else:
+        rows = torch.arange(height, device=logits.device) // factor
+        cols = torch.arange(width, device=logits.device) // factor
+        logits += level_logits.index_select(-2, rows).index_select(-1, cols)

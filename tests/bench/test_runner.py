@@ -301,3 +301,17 @@ def test_shipped_suites_load_and_full_names_all_twenty_topologies(tmp_path, monk
     # the first missing topology file is named before any work starts
     with pytest.raises(RoadpredError, match=r"cnn:topo-1-1-16.*models/topo-1-1-16\.pt"):
         preflight(full, tmp_path / "out")
+    # --models-dir: the topologies come from another folder, and the missing one is named there
+    other = tmp_path / "trained"
+    other.mkdir()
+    with pytest.raises(RoadpredError, match=r"cnn:topo-1-1-16.*trained/topo-1-1-16\.pt"):
+        preflight(full, tmp_path / "out", models_dir=other)
+    from dataclasses import replace
+
+    from roadpred.perception.modelfile import save_model
+    from roadpred.perception.network import build_network
+
+    save_model(other / "topo-1-1-16.pt", build_network("topo-1-1-16", generator=0), input_size=(160, 120), card={})
+    one = replace(full, variants=(Variant.parse("cnn:topo-1-1-16"),))
+    loaded = preflight(one, tmp_path / "out", models_dir=other)
+    assert list(loaded) == ["cnn:topo-1-1-16"] and loaded["cnn:topo-1-1-16"].name == "topo-1-1-16"

@@ -44,3 +44,29 @@ def test_max_pool_2x2_equals_torch_max_pool():
         assert torch.equal(max_pool_2x2(x[..., :8, :11]), F.max_pool2d(x[..., :8, :11], 2, stride=2))
     y = x.clone().requires_grad_(True)
     assert torch.equal(max_pool_2x2(y), F.max_pool2d(y, 2, stride=2))  # training keeps torch's kernel
+
+
+def test_class_argmax_equals_torch_argmax_with_ties_and_nan():
+    from roadpred.perception.inference import class_argmax
+
+    gen = torch.Generator().manual_seed(3)
+    logits = torch.randint(0, 3, (2, 6, 17, 23), generator=gen).float()  # many ties
+    assert torch.equal(class_argmax(logits), logits.argmax(dim=1).to(torch.uint8))
+    logits[0, 2, 4, 5] = float("nan")
+    assert torch.equal(class_argmax(logits), logits.argmax(dim=1).to(torch.uint8))
+
+
+@pytest.mark.parametrize("height, width", [(240, 320), (61, 83)])
+def test_add_upsampled_equals_gather(height, width):
+    from roadpred.perception.strided import _add_upsampled
+
+    gen = torch.Generator().manual_seed(4)
+    for factor in (1, 2, 4, 16):
+        h_l, w_l = -(-height // factor), -(-width // factor)
+        level = torch.randn(1, 6, h_l, w_l, generator=gen)
+        base = torch.randn(1, 6, height, width, generator=gen)
+        rows, cols = torch.arange(height) // factor, torch.arange(width) // factor
+        expected = base + level.index_select(-2, rows).index_select(-1, cols)
+        got = base.clone()
+        _add_upsampled(got, level, factor)
+        assert torch.equal(got, expected)
