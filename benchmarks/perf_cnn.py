@@ -21,7 +21,10 @@ default) with random weights (seed 0; timing does not depend on their values):
   in the same run (:func:`benchmarks.common.torch_matmul_gflops`: median of 5 products of 2048 x 2048
   matrices with the same thread count).
 
-Targets (issue 6): measured speed-up >= half the MAC ratio, and dense time <= 2x the floor.
+Targets (issue 6): measured speed-up >= half the MAC ratio, and dense time <= 2x the floor. The FLOP
+floor of the dense time is also each row's ``versus_floor`` in the JSON (``--json``), beside the
+machine block (``host``, :func:`benchmarks.common.machine`: the torch matmul rate before and after,
+CPUs, load at start and end, date).
 
 ``--settings FRAMES_DIR`` instead measures the inference settings of one model file (``--model``,
 default models/default.pt) on the NIR frames of a data set (``FRAMES_DIR/images/*_nir.png``, resized
@@ -45,7 +48,16 @@ from pathlib import Path
 
 import torch
 
-from benchmarks.common import timed, torch_matmul_gflops, write_markdown
+from benchmarks.common import (
+    floor_line,
+    machine,
+    machine_after,
+    timed,
+    torch_matmul_gflops,
+    versus_floor,
+    write_json,
+    write_markdown,
+)
 from roadpred.io import write_json_atomic
 from roadpred.perception.dense import dense_logits
 from roadpred.perception.macs import dense_macs, patch_macs, strided_macs
@@ -53,6 +65,7 @@ from roadpred.perception.network import build_network, extract_patches, normaliz
 from roadpred.perception.strided import strided_logits
 
 DEFAULT_TOPOLOGIES = ("topo-1-1-16", "topo-3-3-32", "topo-4-3-32")
+FLOOR = "FLOP floor: 2 x the dense MACs over the float32 matmul rate measured in the same run"
 CPU = torch.device("cpu")
 
 
@@ -67,6 +80,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--markdown", type=Path, default=None, help="also write the report here (appends "
                         "if --append)")
     parser.add_argument("--append", action="store_true", help="append to --markdown instead of replacing it")
+    parser.add_argument("--json", type=Path, default=None, help="also write the rows, floors and machine block here")
     parser.add_argument("--settings", type=Path, default=None, metavar="FRAMES_DIR",
                         help="instead: measure the inference settings of --model on the frames in "
                         "FRAMES_DIR/images; --markdown gets the table")
@@ -150,7 +164,8 @@ def bench_topology(name: str, height: int, width: int, repeats: int, patch_pixel
             "patch_ms": 1e3 * patch_frame_s, "dense_gmac": macs_dense / 1e9, "patch_gmac": macs_patch / 1e9,
             "strided_gmac": strided_macs(name, height, width) / 1e9, "mac_ratio": mac_ratio, "speedup": speedup,
             "speedup_target_met": speedup >= mac_ratio / 2, "floor_ms": 1e3 * floor_s,
-            "floor_ratio": dense_s / floor_s, "floor_target_met": dense_s <= 2 * floor_s}
+            "floor_ratio": dense_s / floor_s, "floor_target_met": dense_s <= 2 * floor_s,
+            "versus_floor": versus_floor(dense_s, floor_s, FLOOR)}
 
 
 def report(results: list[dict], header: str) -> str:
@@ -311,21 +326,28 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.threads is not None:
         torch.set_num_threads(args.threads)
-    load_before = os.getloadavg()[0]
-    gflops = torch_matmul_gflops()
+    host = machine(torch_matmul_gflops, f"torch {torch.__version__}, 2048 x 2048, {torch.get_num_threads()} threads, "
+                   "median of 5 products")
+    gflops = host["matmul_gflops_float32"]["before"]
     results = [bench_topology(name, args.height, args.width, args.repeats, args.patch_pixels, gflops)
                for name in args.topologies]
-    gflops_after = torch_matmul_gflops()
+    host = machine_after(host, torch_matmul_gflops)
     header = (f"### {args.width}x{args.height}, torch {torch.__version__}, {torch.get_num_threads()} threads, "
-              f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs\n\n"
-              f"matmul throughput (float32, 2048^2) {gflops:.0f} GFLOP/s before, {gflops_after:.0f} after; "
-              f"floor from the first. Load average {load_before:.2f} at start, {os.getloadavg()[0]:.2f} at end "
+              f"{host['processor']}, {host['cpus']} CPUs, {host['date_utc']}\n\n"
+              f"matmul throughput (float32, 2048^2) {gflops:.0f} GFLOP/s before, "
+              f"{host['matmul_gflops_float32']['after']:.0f} after; floor from the first. Load average "
+              f"{host['load_avg_1min_start']} at start, {host['load_avg_1min_end']} at end "
               f"(a shared machine). Patch-wise: {args.patch_pixels} pixels timed, extrapolated to "
               f"{args.width * args.height}.")
     text = report(results, header)
     print(text, end="")
+    for r in results:
+        print(floor_line(f"{r['topology']} dense", r["versus_floor"]))
     if args.markdown is not None:
         write_markdown(args.markdown, text, append=args.append)
+    if args.json is not None:
+        write_json(args.json, {"size_px": [args.width, args.height], "topologies": results,
+                               "versus_floor": {r["topology"]: r["versus_floor"] for r in results}, "host": host})
     return 0
 
 

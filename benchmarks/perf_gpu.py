@@ -13,6 +13,10 @@ default for matmul) measured in the same run, with dense time / floor. Every tim
 the device before and after (CUDA queues work asynchronously). Then the default model's class maps
 of B = 1, 4, 16 random frames per call (``segment_batch``), ms/frame: a GPU is fed best in batches.
 
+The machine block (``host``, :func:`benchmarks.common.machine`, with the GPU's name as ``device``: the GPU's
+matmul rate before and after, the host's CPUs, load at start and end, date) and each row's
+``versus_floor`` (dense time against the FLOP floor) go into the JSON (``--json``).
+
 Note: cuDNN convolutions may use TF32 on Ampere and newer GPUs (torch's default
 ``torch.backends.cudnn.allow_tf32 = True``), so the conv throughput can exceed the float32 matmul
 floor; the header states the setting. Not yet run in this project (no GPU was lent when it was
@@ -31,7 +35,15 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from benchmarks.common import timed, torch_matmul_gflops, write_markdown
+from benchmarks.common import (
+    floor_line,
+    machine,
+    machine_after,
+    timed,
+    torch_matmul_gflops,
+    write_json,
+    write_markdown,
+)
 from benchmarks.perf_cnn import DEFAULT_TOPOLOGIES, bench_topology, report
 from roadpred.errors import RoadpredError
 from roadpred.perception.device import resolve_device
@@ -49,6 +61,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--patch-pixels", type=int, default=4096, help="pixels timed patch-wise")
     parser.add_argument("--batches", type=int, nargs="+", default=[1, 4, 16], help="frames per call, default model")
     parser.add_argument("--markdown", type=Path, default=None, help="also write the report here")
+    parser.add_argument("--json", type=Path, default=None, help="also write the rows, floors and machine block here")
     return parser
 
 
@@ -77,14 +90,23 @@ def main(argv: list[str] | None = None) -> int:
         sys.stderr.write(f"perf_gpu: --device {args.device} resolved to {device}: no CUDA GPU here "
                          "(benchmarks/perf_cnn.py measures the CPU)\n")
         return 2
-    gflops = torch_matmul_gflops(n=8192, repeats=5, device=device)
+
+    def gpu_gflops() -> float:
+        return torch_matmul_gflops(n=8192, repeats=5, device=device)
+
+    props = torch.cuda.get_device_properties(device)
+    host = machine(gpu_gflops, f"torch {torch.__version__} on {props.name}, 8192 x 8192, "
+                   f"cuda.matmul.allow_tf32 = {torch.backends.cuda.matmul.allow_tf32}, median of 5 products")
+    host["device"] = props.name
+    gflops = host["matmul_gflops_float32"]["before"]
     results = [bench_topology(name, args.height, args.width, args.repeats, args.patch_pixels, gflops, device)
                for name in args.topologies]
-    gflops_after = torch_matmul_gflops(n=8192, repeats=5, device=device)
-    props = torch.cuda.get_device_properties(device)
+    host = machine_after(host, gpu_gflops)
+    gflops_after = host["matmul_gflops_float32"]["after"]
     header = (f"### {args.width}x{args.height}, torch {torch.__version__} (CUDA {torch.version.cuda}), "
               f"{props.name} ({props.total_memory / 2**30:.0f} GiB), host {platform.processor() or platform.machine()} "
-              f"with {os.cpu_count()} CPUs\n\n"
+              f"with {os.cpu_count()} CPUs, {host['date_utc']}, load average {host['load_avg_1min_start']} at start, "
+              f"{host['load_avg_1min_end']} at end\n\n"
               f"matmul throughput (float32, 8192^2, on the GPU) {gflops:.0f} GFLOP/s before, {gflops_after:.0f} after; "
               f"floor from the first. cudnn.allow_tf32 = {torch.backends.cudnn.allow_tf32}, "
               f"cuda.matmul.allow_tf32 = {torch.backends.cuda.matmul.allow_tf32}. Patch-wise: {args.patch_pixels} "
@@ -93,8 +115,13 @@ def main(argv: list[str] | None = None) -> int:
     text += ("\n| model | mode | frames per call | ms/frame |\n| --- | --- | --- | --- |\n"
              + "\n".join(batch_timings(device, args.batches, args.repeats)) + "\n")
     print(text, end="")
+    for r in results:
+        print(floor_line(f"{r['topology']} dense", r["versus_floor"]))
     if args.markdown is not None:
         write_markdown(args.markdown, text)
+    if args.json is not None:
+        write_json(args.json, {"size_px": [args.width, args.height], "topologies": results,
+                               "versus_floor": {r["topology"]: r["versus_floor"] for r in results}, "host": host})
     return 0
 
 

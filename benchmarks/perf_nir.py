@@ -18,9 +18,10 @@ frames (interleaved, so machine load hits both alike):
 With both paths it also compares their outputs frame by frame: whether labels and depth are identical,
 and the mean, 99th and 99.9th percentile and largest |difference| of the 8-bit NIR images [DN].
 Reports the median ms of each stage and of the whole frame, fps, the ratios (old / new per frame, new
-GL passes / floor, new frame / floor), the machine's float32 matmul GFLOP/s before and after, and the
-process RSS after the warm-up and at the end (frames cycle through the sequence, so ``--frames 10000``
-is a memory soak).
+GL passes / floor, new frame / floor; ``versus_floor``: the GL frame against the bare pass, with the
+floor in words), the machine block (``host``, :func:`benchmarks.common.machine`: float32 matmul GFLOP/s
+before and after, CPUs, load, date), and the process RSS after the warm-up and at the end (frames
+cycle through the sequence, so ``--frames 10000`` is a memory soak).
 
     .venv/bin/python -m benchmarks.perf_nir [--scene scenes/A_regular.toml] [--frames 60] [--json out.json]
 """
@@ -36,12 +37,14 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.common import matmul_gflops, write_json
+from benchmarks.common import floor_line, machine, machine_after, machine_line, versus_floor, write_json
 from roadpred.records.camera import CameraModel
 from roadpred.scene import load_scene
 from roadpred.sensors.nir import backend
 
 GL_PASSES = ("label_pass", "attribute_pass", "shading")
+FLOOR = ("bare GL pass: the frame's visible geometry once with a constant-colour shader, no multisampling, "
+         "one 8-bit image read back")
 
 
 def _rss_mb() -> float | None:
@@ -92,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
     from roadpred.sensors.nir.renderer import NirRenderer
     from roadpred.world.world import build_world
 
-    gflops_before = matmul_gflops()
+    host = machine()
     scene = load_scene(args.scene)
     t0 = time.perf_counter()
     world = build_world(scene)
@@ -137,11 +140,11 @@ def main(argv: list[str] | None = None) -> int:
     for nr in renderers.values():
         nr.close()
     renderer.delete()
-    gflops_after = matmul_gflops()
+    host = machine_after(host)
     result = {
         "scene": str(args.scene), "size_px": [camera.width_px, camera.height_px], "frames": args.frames,
         "triangles": renderers["gl"].n_triangles, "world_build_s": round(t_world, 3), "renderer_init_s": t_init,
-        "matmul_gflops_float32": {"before": round(gflops_before, 1), "after": round(gflops_after, 1)},
+        "matmul_gflops_float32": host["matmul_gflops_float32"],
         "cull_m": args.cull_m, "attribute_samples": args.attribute_samples, "rss_mb_after_warmup": rss_start, "rss_mb_end": rss_end,
     }
     for path in paths:
@@ -151,6 +154,8 @@ def main(argv: list[str] | None = None) -> int:
     result["floor"] = {"ms_per_frame_median": round(floor, 2)}
     result["ratios"] = {"gl_passes_over_floor": round(gl_ms / floor, 2),
                         "gl_frame_over_floor": round(result["gl"]["ms_per_frame_median"] / floor, 2)}
+    result["versus_floor"] = versus_floor(1e-3 * statistics.median(totals["gl"]), 1e-3 * floor, FLOOR)
+    result["host"] = host
     if "numpy" in result:
         result["ratios"]["numpy_over_gl_frame"] = round(
             result["numpy"]["ms_per_frame_median"] / result["gl"]["ms_per_frame_median"], 2)
@@ -162,6 +167,8 @@ def main(argv: list[str] | None = None) -> int:
             "p99_abs_ddn": float(np.percentile(ddn, 99)), "p99_9_abs_ddn": float(np.percentile(ddn, 99.9)),
             "max_abs_ddn": int(ddn.max())}
     print(json.dumps(result, indent=2))
+    print(floor_line("gl frame", result["versus_floor"]))
+    print(machine_line(host))
     if args.json is not None:
         write_json(args.json, result)
     return 0

@@ -5,8 +5,12 @@ a ``--width`` x ``--height`` luminance image (default 640x480, the shipped camer
 side by side on the same image (interleaved, so machine load hits both alike), the exact reference:
 one FFT convolution (``scipy.signal.fftconvolve``) with the model PSF sampled over twice the image.
 Reports the median ms of each, their ratio, how far the fast result is from the exact one (largest
-|difference| relative to the image's mean, and the 99th percentile), and the machine's float32 matmul
-GFLOP/s before and after.
+|difference| relative to the image's mean, and the 99th percentile), and the machine block (``host``,
+:func:`benchmarks.common.machine`: float32 matmul GFLOP/s before and after, CPUs, load, date).
+
+Floor (``versus_floor``, of both): the memory floor, ``np.multiply(image, 1, out=buffer)`` -- one read
+of the (H, W) float32 image and one write of an image of that size, the least any filter that reads
+the image and returns a new one does -- timed in the same interleaved loop (``ms_median.memory_floor``).
 
     .venv/bin/python -m benchmarks.perf_optics [--repeats 30] [--json out.json]
 """
@@ -23,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.common import matmul_gflops, write_json
+from benchmarks.common import floor_line, machine, machine_after, machine_line, versus_floor, write_json
 from roadpred.sensors.nir import optics as nopt
 
 
@@ -64,20 +68,24 @@ def main(argv: list[str] | None = None) -> int:
     if args.width < 32 or args.height < 32 or args.repeats < 1:
         print("perf_optics: --width and --height must be >= 32 px and --repeats >= 1", file=sys.stderr)
         return 2
-    gflops_before = matmul_gflops()
+    host = machine()
     fx = 0.5 * args.width / math.tan(math.radians(0.5 * args.hfov_deg))
     psf = nopt.OpticsPsf(nopt.Optics(), args.width, args.height, fx)
     img = night_image(args.height, args.width)
-    fast, ref = psf.apply(img), exact(psf, img)  # warm-up
-    times: dict[str, list[float]] = {"pyramid": [], "fft_exact": []}
+    buffer = np.empty_like(img)
+    fast, ref, _ = psf.apply(img), exact(psf, img), np.multiply(img, np.float32(1.0), out=buffer)  # warm-up
+    times: dict[str, list[float]] = {"pyramid": [], "fft_exact": [], "memory_floor": []}
     for _ in range(args.repeats):
-        for name, fn in (("pyramid", psf.apply), ("fft_exact", lambda x: exact(psf, x))):
+        for name, fn in (("pyramid", psf.apply), ("fft_exact", lambda x: exact(psf, x)),
+                         ("memory_floor", lambda x: np.multiply(x, np.float32(1.0), out=buffer))):
             t0 = time.perf_counter()
             fn(img)
             times[name].append(1e3 * (time.perf_counter() - t0))
-    gflops_after = matmul_gflops()
+    host = machine_after(host)
     rel = np.abs(fast - ref) / float(img.mean())
     med = {k: round(statistics.median(v), 2) for k, v in times.items()}
+    floor_ms = statistics.median(times["memory_floor"])
+    what = f"memory floor: np.multiply(image, 1, out=buffer), one read and one write of {args.width}x{args.height} float32"
     result = {
         "image_px": [args.width, args.height], "repeats": args.repeats,
         "optics": {k: getattr(psf.optics, k) for k in psf.optics.__dataclass_fields__},
@@ -85,9 +93,15 @@ def main(argv: list[str] | None = None) -> int:
         "ms_median": med, "ratio_exact_over_pyramid": round(med["fft_exact"] / med["pyramid"], 2),
         "abs_diff_over_image_mean": {"max": round(float(rel.max()), 4), "p99": round(float(np.percentile(rel, 99)), 4)},
         "energy": {"in": float(img.sum()), "pyramid": float(fast.sum()), "exact": float(ref.sum())},
-        "matmul_gflops_float32": {"before": round(gflops_before, 1), "after": round(gflops_after, 1)},
+        "matmul_gflops_float32": host["matmul_gflops_float32"],
+        "versus_floor": {k: versus_floor(1e-3 * statistics.median(times[k]), 1e-3 * floor_ms, what)
+                         for k in ("pyramid", "fft_exact")},
+        "host": host,
     }
     print(json.dumps(result, indent=2))
+    for name, vs in result["versus_floor"].items():
+        print(floor_line(name, vs))
+    print(machine_line(host))
     if args.json is not None:
         write_json(args.json, result)
     return 0

@@ -6,6 +6,13 @@ lights. Passes: flat (unlit colours), lit (spot lights, no shadows), lit with sp
 segmentation (flat colour per node) and depth only. Each is rendered ``--warmup`` times untimed, then
 timed ``--repeats`` times; the median is reported.
 
+Floor (``versus_floor``, of every pass): a bare ``renderer.render`` (flat) of an empty scene of the same
+size -- the same camera and background, no geometry, no lights -- timed the same way with the same
+renderer (after at least one warm-up render): what any pass of this renderer costs at least
+(clearing the frame, one colour and depth read-back of ``--width`` x ``--height``), so the ratio is
+what the scene's geometry, lighting and shadows add on top. The machine block (``host``,
+:func:`benchmarks.common.machine`) is measured before and after.
+
     .venv/bin/python -m benchmarks.perf_render_smoke [--backend egl] [--repeats 30] [--json out.json]
 """
 
@@ -18,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.common import write_json
+from benchmarks.common import floor_line, machine, machine_after, machine_line, versus_floor, write_json
 from roadpred.records.camera import CameraModel
 from roadpred.sensors.nir import backend
 
@@ -86,6 +93,13 @@ def build_scene(pyrender, trimesh, camera: CameraModel):
     return scene, seg
 
 
+def empty_scene(pyrender, camera: CameraModel):
+    """The floor's scene: the benchmark scene's camera and background, nothing else."""
+    scene = pyrender.Scene(ambient_light=[0.02, 0.02, 0.02], bg_color=[0.0, 0.0, 0.0, 1.0])
+    scene.add(pyrender.IntrinsicsCamera(**camera.pyrender_intrinsics(0.1, 500.0)), pose=camera.opengl_pose())
+    return scene
+
+
 def time_pass(render, repeats: int, warmup: int) -> tuple[float, object]:
     """Median wall time [ms] of ``render()`` over ``repeats`` calls, and the last result."""
     for _ in range(warmup):
@@ -100,6 +114,7 @@ def time_pass(render, repeats: int, warmup: int) -> tuple[float, object]:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    host = machine()
     camera = CameraModel.from_hfov(48.0, args.width, args.height)
     backend.use_backend(args.backend)
     renderer = backend.make_offscreen_renderer(camera.width_px, camera.height_px, args.backend)
@@ -107,6 +122,7 @@ def main(argv: list[str] | None = None) -> int:
     import trimesh
 
     scene, seg_map = build_scene(pyrender, trimesh, camera)
+    empty = empty_scene(pyrender, camera)
     flags = pyrender.RenderFlags
     passes = {
         "flat": lambda: renderer.render(scene, flags=flags.FLAT),
@@ -122,10 +138,18 @@ def main(argv: list[str] | None = None) -> int:
         image = out if name == "depth_only" else out[0]
         results[name] = {"median_ms": round(ms, 3), "image_mean": round(float(np.mean(image)), 3)}
         print(f"  {name:18s} {ms:8.2f} ms   (mean pixel {np.mean(image):.2f})")
+    floor_ms, _ = time_pass(lambda: renderer.render(empty, flags=flags.FLAT), args.repeats, max(1, args.warmup))
     renderer.delete()
+    host = machine_after(host)
+    what = f"bare renderer.render (flat) of an empty scene at {camera.width_px}x{camera.height_px}"
+    floors = {name: versus_floor(1e-3 * r["median_ms"], 1e-3 * floor_ms, what) for name, r in results.items()}
+    for name, vs in floors.items():
+        print(floor_line(f"  {name}", vs))
+    print(machine_line(host))
     if args.json is not None:
         write_json(args.json, {"width_px": camera.width_px, "height_px": camera.height_px, "backend": args.backend,
-                               "repeats": args.repeats, "passes": results})
+                               "repeats": args.repeats, "passes": results, "floor_ms": round(floor_ms, 3),
+                               "versus_floor": floors, "host": host})
     return 0
 
 

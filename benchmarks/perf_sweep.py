@@ -13,6 +13,11 @@ also gives the CPU seconds its workers got and so how many cores they had on ave
 
 ``--sweep``, ``--pipelines`` and ``--backends`` (comma-separated) pick another sweep file, pipelines and
 backends (``--backends processes`` where Ray is not installed).
+
+Floor (``versus_floor``, per backend): ideal linear scaling, the one-worker wall time over
+min(2, usable CPUs, tasks) -- two workers cannot beat it on fewer cores -- against the two-worker wall time;
+the ratio is the inverse of the parallel efficiency (1 = perfect). The machine block (``host``,
+:func:`benchmarks.common.machine`) is measured before and after.
 """
 
 from __future__ import annotations
@@ -24,7 +29,7 @@ import tempfile
 from dataclasses import replace
 from pathlib import Path
 
-from benchmarks.common import ROOT, write_json
+from benchmarks.common import ROOT, floor_line, machine, machine_after, machine_line, versus_floor, write_json
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -39,13 +44,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
     os.chdir(ROOT)
+    host = machine()
     full = load_sweep(args.sweep)
     sweep = replace(full, frames=args.frames, seeds=full.seeds[:1], pipelines=tuple(args.pipelines.split(",")))
     n_tasks = len(sweep.points()) * len(sweep.seeds)
+    parallel = max(1, min(2, host["usable_cpus"] or 1, n_tasks))
     results: dict = {"sweep": str(args.sweep.relative_to(ROOT) if args.sweep.is_relative_to(ROOT) else args.sweep),
                      "tasks": n_tasks, "frames_per_task": args.frames, "pipelines": [v.name for v in sweep.pipelines],
                      "threads_per_worker": 1, "cpu_count": os.cpu_count(), "load_avg_before": os.getloadavg(),
-                     "runs": {}}
+                     "runs": {}, "versus_floor": {}}
     tables = {}
     with tempfile.TemporaryDirectory() as tmp:
         for backend in args.backends.split(","):
@@ -67,12 +74,18 @@ def main(argv: list[str] | None = None) -> int:
                       + extra, flush=True)
             w1, w2 = (results["runs"][f"{backend}_{w}"]["wall_s"] for w in (1, 2))
             results["runs"][f"{backend}_speedup"] = round(w1 / w2, 2)
+            results["versus_floor"][backend] = versus_floor(
+                w2, w1 / parallel, f"ideal linear scaling: the 1-worker wall time / min(2, usable CPUs, tasks) = {parallel}")
             print(f"{backend:9s} speed-up 1 -> 2 workers: {w1 / w2:.2f}x", flush=True)
     first = next(iter(tables.values()))
     results["rows_identical"] = all(t == first for t in tables.values())
     results["load_avg_after"] = os.getloadavg()
+    results["host"] = machine_after(host)
     print(f"rows identical across runs: {results['rows_identical']}; load average before/after: "
           f"{results['load_avg_before'][0]:.2f} / {results['load_avg_after'][0]:.2f}")
+    for backend, vs in results["versus_floor"].items():
+        print(floor_line(f"{backend} 2 workers", vs))
+    print(machine_line(results["host"]))
     if args.json:
         write_json(args.json, results)
     return 0 if results["rows_identical"] else 1

@@ -12,11 +12,13 @@ import ast
 import importlib
 import inspect
 import json
+import math
 
 import cv2
 import numpy as np
 import pytest
 
+from benchmarks.common import versus_floor
 from roadpred.dataset.generate import generate
 from tests.conftest import ROOT
 
@@ -81,6 +83,32 @@ def test_every_script_has_a_smoke_test() -> None:
     assert set(SCRIPTS) - _smoke_tests() == set()
 
 
+def test_versus_floor_gives_the_ratio_and_refuses_a_bad_time() -> None:
+    assert versus_floor(0.003, 0.001, "a copy") == {"measured_ms": 3.0, "floor_ms": 1.0, "ratio": 3.0, "floor": "a copy"}
+    for measured, floor in ((0.003, 0.0), (float("nan"), 0.001), (0.003, -1.0), (True, 0.001)):
+        with pytest.raises(ValueError, match="finite time > 0"):
+            versus_floor(measured, floor, "a copy")
+    with pytest.raises(ValueError, match="what"):
+        versus_floor(0.003, 0.001, "")
+
+
+def _check_host_and_floor(result: dict) -> None:
+    """The machine block and the measured floor(s) every benchmark writes (benchmarks/common.py): the keys
+    are there and each ratio is a finite positive number (no timing is checked, nor ratio > 1)."""
+    host = result["host"]
+    assert {"date_utc", "platform", "cpus", "load_avg_1min_start", "load_avg_1min_end", "matmul"} <= set(host)
+    assert all(host["matmul_gflops_float32"][k] > 0 for k in ("before", "after"))
+    floors, todo = [], [result["versus_floor"]]
+    while todo:  # one versus_floor dict, or names -> (names ->) such dicts
+        d = todo.pop()
+        floors += [d] if "ratio" in d else []
+        todo += [] if "ratio" in d else list(d.values())
+    assert floors
+    for vs in floors:
+        assert math.isfinite(vs["ratio"]) and vs["ratio"] > 0 and vs["floor"], vs
+        assert vs["measured_ms"] > 0 and vs["floor_ms"] > 0, vs
+
+
 # --- smoke tests (slow) ---------------------------------------------------------------------------
 
 
@@ -131,15 +159,19 @@ def test_benchmarks_perf_cache(smoke_suite, tmp_path) -> None:
     assert _main("benchmarks.perf_cache")(["--suite", str(smoke_suite), "--json", str(out)]) == 0
     result = _json(out)
     assert result["results_identical"] and result["runs"]["cold"]["frames"] == 3
+    _check_host_and_floor(result)
 
 
 @pytest.mark.slow
 def test_benchmarks_perf_cnn(tmp_path, torch_threads) -> None:
-    md = tmp_path / "perf_cnn.md"
+    md, out = tmp_path / "perf_cnn.md", tmp_path / "perf_cnn.json"
     args = ["--topologies", "topo-1-1-16", "--height", "48", "--width", "64", "--repeats", "1",
-            "--patch-pixels", "16", "--threads", "1", "--markdown", str(md)]
+            "--patch-pixels", "16", "--threads", "1", "--markdown", str(md), "--json", str(out)]
     assert _main("benchmarks.perf_cnn")(args) == 0
     assert "| topo-1-1-16 |" in md.read_text(encoding="utf-8")
+    result = _json(out)
+    _check_host_and_floor(result)
+    assert list(result["versus_floor"]) == ["topo-1-1-16"]
     # --strided-cost: a dense and a strided evaluation of one set, side by side
     metrics = {"mcc": 0.9, "acc": 0.95, "iu_global": 0.8, "iu_road": 0.85, "iu_vehicle": None}
     for name, mode in (("eval_A", "dense"), ("strided_eval_A", "strided")):
@@ -150,25 +182,30 @@ def test_benchmarks_perf_cnn(tmp_path, torch_threads) -> None:
 
 
 @pytest.mark.slow
-def test_benchmarks_perf_fusion(capsys) -> None:
-    assert _main("benchmarks.perf_fusion")(["--frames", "6", "--width", "160", "--height", "120"]) == 0
+def test_benchmarks_perf_fusion(capsys, tmp_path) -> None:
+    out = tmp_path / "fusion.json"
+    assert _main("benchmarks.perf_fusion")(["--frames", "6", "--width", "160", "--height", "120",
+                                            "--json", str(out)]) == 0
     assert "ego-lane centre error 0-30 m" in capsys.readouterr().out
+    _check_host_and_floor(_json(out))
 
 
 @pytest.mark.slow
 def test_benchmarks_perf_generate(smoke_scene, tmp_path) -> None:
     out = tmp_path / "generate.json"
     assert _main("benchmarks.perf_generate")(["--scene", str(smoke_scene), "--frames", "2", "--json", str(out)]) == 0
-    assert set(_json(out)) == {"workers_1", "workers_2"}
+    result = _json(out)
+    assert {"workers_1", "workers_2"} <= set(result)
+    _check_host_and_floor(result)
 
 
 @pytest.mark.slow
 def test_benchmarks_perf_gpu(tmp_path, capsys, torch_threads) -> None:
     import torch
 
-    md = tmp_path / "perf_gpu.md"
+    md, out = tmp_path / "perf_gpu.md", tmp_path / "perf_gpu.json"
     args = ["--topologies", "topo-1-1-16", "--height", "48", "--width", "64", "--repeats", "1",
-            "--patch-pixels", "16", "--batches", "1", "--markdown", str(md)]
+            "--patch-pixels", "16", "--batches", "1", "--markdown", str(md), "--json", str(out)]
     if not torch.cuda.is_available():  # the CPU build: one line, status 2
         assert _main("benchmarks.perf_gpu")(args) == 2
         err = capsys.readouterr().err
@@ -176,18 +213,25 @@ def test_benchmarks_perf_gpu(tmp_path, capsys, torch_threads) -> None:
         return
     assert _main("benchmarks.perf_gpu")(args) == 0
     assert "| topo-1-1-16 |" in md.read_text(encoding="utf-8")
+    _check_host_and_floor(_json(out))
 
 
 @pytest.mark.slow
-def test_benchmarks_perf_lanes(smoke_dataset, capsys) -> None:
-    assert _main("benchmarks.perf_lanes")([str(smoke_dataset)]) == 0
+def test_benchmarks_perf_lanes(smoke_dataset, capsys, tmp_path) -> None:
+    out = tmp_path / "lanes.json"
+    assert _main("benchmarks.perf_lanes")([str(smoke_dataset), "--json", str(out)]) == 0
     assert str(smoke_dataset) in capsys.readouterr().out
+    result = _json(out)
+    _check_host_and_floor(result)
+    assert list(result["versus_floor"]) == [str(smoke_dataset)]
 
 
 @pytest.mark.slow
-def test_benchmarks_perf_matching(capsys) -> None:
-    assert _main("benchmarks.perf_matching")(["--particles", "50", "--repeat", "2"]) == 0
+def test_benchmarks_perf_matching(capsys, tmp_path) -> None:
+    out = tmp_path / "matching.json"
+    assert _main("benchmarks.perf_matching")(["--particles", "50", "--repeat", "2", "--json", str(out)]) == 0
     assert "50 particles" in capsys.readouterr().out
+    _check_host_and_floor(_json(out))
 
 
 @pytest.mark.slow
@@ -197,6 +241,7 @@ def test_benchmarks_perf_nir(smoke_scene, tmp_path) -> None:
     assert _main("benchmarks.perf_nir")(args) == 0
     result = _json(out)
     assert result["size_px"] == [160, 120] and result["equivalence_gl_vs_numpy"]["frames"] == 1
+    _check_host_and_floor(result)
 
 
 @pytest.mark.slow
@@ -204,7 +249,9 @@ def test_benchmarks_perf_optics(tmp_path) -> None:
     out = tmp_path / "optics.json"
     assert _main("benchmarks.perf_optics")(["--width", "64", "--height", "48", "--repeats", "1",
                                             "--json", str(out)]) == 0
-    assert _json(out)["image_px"] == [64, 48]
+    result = _json(out)
+    assert result["image_px"] == [64, 48]
+    _check_host_and_floor(result)
 
 
 @pytest.mark.slow
@@ -213,6 +260,7 @@ def test_benchmarks_perf_pipeline(smoke_dataset, tmp_path) -> None:
     assert _main("benchmarks.perf_pipeline")(["--dataset", str(smoke_dataset), "--json", str(out)]) == 0
     result = _json(out)
     assert {"none", "labels", "lane_based"} <= set(result) and result["none"]["frames"] == 8
+    _check_host_and_floor(result)
 
 
 @pytest.mark.slow
@@ -220,13 +268,18 @@ def test_benchmarks_perf_render_smoke(tmp_path) -> None:
     out = tmp_path / "render.json"
     assert _main("benchmarks.perf_render_smoke")(["--width", "64", "--height", "48", "--repeats", "1",
                                                   "--warmup", "0", "--json", str(out)]) == 0
-    assert set(_json(out)["passes"]) == {"flat", "lit", "lit_spot_shadows", "segmentation", "depth_only"}
+    result = _json(out)
+    assert set(result["passes"]) == {"flat", "lit", "lit_spot_shadows", "segmentation", "depth_only"}
+    _check_host_and_floor(result)
+    assert set(result["versus_floor"]) == set(result["passes"])
 
 
 @pytest.mark.slow
-def test_benchmarks_perf_resampling(capsys) -> None:
-    assert _main("benchmarks.perf_resampling")(["--particles", "100", "--repeats", "20"]) == 0
+def test_benchmarks_perf_resampling(capsys, tmp_path) -> None:
+    out = tmp_path / "resampling.json"
+    assert _main("benchmarks.perf_resampling")(["--particles", "100", "--repeats", "20", "--json", str(out)]) == 0
     assert "N=100" in capsys.readouterr().out
+    _check_host_and_floor(_json(out))
 
 
 @pytest.mark.slow
@@ -241,29 +294,40 @@ def test_benchmarks_perf_sweep(smoke_scene, tmp_path, monkeypatch) -> None:
     assert _main("benchmarks.perf_sweep")(args) == 0
     result = _json(out)
     assert result["tasks"] == 2 and result["rows_identical"]
+    _check_host_and_floor(result)
+    assert list(result["versus_floor"]) == ["processes"]
 
 
 @pytest.mark.slow
 def test_benchmarks_perf_upscale(tmp_path, torch_threads) -> None:
-    md = tmp_path / "upscale.md"
+    md, out = tmp_path / "upscale.md", tmp_path / "upscale.json"
     assert _main("benchmarks.perf_upscale")(["--topologies", "topo-1-1-16", "--height", "48", "--width", "64",
-                                             "--pairs", "1", "--markdown", str(md)]) == 0
+                                             "--pairs", "1", "--markdown", str(md), "--json", str(out)]) == 0
     assert "| topo-1-1-16 |" in md.read_text(encoding="utf-8")
+    result = _json(out)
+    _check_host_and_floor(result)
+    assert set(result["versus_floor"]["topo-1-1-16"]) == {"nearest", "linear"}
 
 
 @pytest.mark.slow
 def test_benchmarks_perf_workers(smoke_suite, tmp_path, torch_threads) -> None:
-    md = tmp_path / "workers.md"
-    args = ["--suite", str(smoke_suite), "--sequences", "S", "--frames", "2", "--workers", "1", "--markdown", str(md)]
+    md, out = tmp_path / "workers.md", tmp_path / "workers.json"
+    args = ["--suite", str(smoke_suite), "--sequences", "S", "--frames", "2", "--workers", "1", "--markdown", str(md),
+            "--json", str(out)]
     assert _main("benchmarks.perf_workers")(args) == 0
     assert "byte-identical in all runs: yes" in md.read_text(encoding="utf-8")
+    result = _json(out)
+    _check_host_and_floor(result)
+    assert list(result["versus_floor"]) == ["workers_1"]
 
 
 @pytest.mark.slow
 def test_benchmarks_perf_world(smoke_scene, tmp_path) -> None:
     out = tmp_path / "world.json"
     assert _main("benchmarks.perf_world")(["--scene", str(smoke_scene), "--lengths-km", "0.3", "--json", str(out)]) == 0
-    assert [w["length_km"] for w in _json(out)["worlds"]] == [0.3]
+    result = _json(out)
+    assert [w["length_km"] for w in result["worlds"]] == [0.3]
+    _check_host_and_floor(result)
 
 
 @pytest.mark.slow
