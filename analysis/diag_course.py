@@ -28,8 +28,9 @@ import numpy as np
 
 def run(scene_path: str, source: str, frames: int, model_path: str | None) -> tuple[np.ndarray, dict]:
     from roadpred.bench.sources import frames_from_suite, sequence_info_from_suite
+    from roadpred.perception.inference import cnn_class_map
     from roadpred.perception.modelfile import load_model
-    from roadpred.pipeline import PipelineConfig, RoadCoursePipeline, cnn_class_map, scaled_camera
+    from roadpred.pipeline import PipelineConfig, RoadCoursePipeline, scaled_camera
     from roadpred.scene import load_scene
     from roadpred.sensors.nir.backend import make_offscreen_renderer
     from roadpred.sensors.nir.renderer import NirRenderer

@@ -271,20 +271,6 @@ def scaled_camera(camera: CameraModel, width_px: int, height_px: int) -> CameraM
                    cx=(camera.cx + 0.5) * sx - 0.5, cy=(camera.cy + 0.5) * sy - 0.5)
 
 
-def cnn_class_map(model: ClassMapModel, image: np.ndarray, inference: str = "dense") -> np.ndarray:
-    """Class map (h, w) uint8 at the model's input size ``(w, h)`` from an NIR image (H, W) uint8.
-
-    ``inference``: one of :data:`CNN_INFERENCE` (:class:`PipelineConfig`, ``cnn_inference``). Runs on
-    the device the model's network lives on; one frame of
-    :func:`roadpred.perception.inference.segment_batch` (the same code path as batches).
-    """
-    from roadpred.perception.inference import segment_batch
-
-    if inference not in CNN_INFERENCE:
-        raise ValueError(f"inference must be one of {', '.join(CNN_INFERENCE)}, got {inference!r}")
-    return segment_batch(model, image[None], inference, resize=True)[0]
-
-
 def digital_variance(lookahead_m: np.ndarray, pose: np.ndarray, std: np.ndarray, map_sigma_m: float) -> np.ndarray:
     """Lateral variance (M,) [m^2] of the digital course from the matching spread ``std`` (s, d, psi).
 
@@ -387,14 +373,22 @@ class RoadCoursePipeline:
             warnings.warn(f"{message} (later frames with this fault are only flagged)", RuntimeWarning, stacklevel=3)
 
     # ------------------------------------------------------------------------------------ a frame
-    def step(self, frame: FrameInput, localization: LocalizationFrame | None = None) -> FrameEstimate:
+    def step(self, frame: FrameInput, localization: LocalizationFrame | None = None,
+             class_map: np.ndarray | None = None) -> FrameEstimate:
         """Process one frame (module docstring); call :meth:`reset` first.
 
         ``localization``: this frame's result of another pipeline's localizer on the same sequence with
         the same ``seed`` and ``localization`` config (the bench runs several variants side by side;
         their localizations are identical, so it computes one). Then this pipeline's own localizer does
         not run -- pass it on every frame or on none.
+
+        ``class_map``: the ``cnn`` variant only -- this frame's class map of this pipeline's model, mode and
+        image, when the caller already has it (the bench's class-map cache,
+        :mod:`roadpred.bench.classmap_cache`); used where the network would run on this frame, instead of
+        running it. Ignored on frames without detection.
         """
+        if class_map is not None and self.config.variant != "cnn":
+            raise ValueError(f"class_map is for the 'cnn' variant, not {self.config.variant!r}")
         if self.info is None:
             raise RuntimeError("call RoadCoursePipeline.reset(info) (or run) before step")
         cfg = self.config
@@ -426,7 +420,8 @@ class RoadCoursePipeline:
         if cfg.variant == "lane_based":
             optical, detected, detector_diag = self._lanes(frame, faults, times)
         elif cfg.variant in ("labels", "cnn"):
-            optical, detected, n_new, n_tracked = self._class_map_chain(frame, loc, pose, faults, times)
+            optical, detected, n_new, n_tracked = self._class_map_chain(frame, loc, pose, faults, times,
+                                                                          class_map)
         failed = cfg.variant != "none" and optical is None
         if failed and cfg.variant != "lane_based":
             faults.append("no_optical_map")
@@ -454,7 +449,8 @@ class RoadCoursePipeline:
                              optical=optical, digital=digital, localization=loc, diagnostics=diag)
 
     # --------------------------------------------------------------------------- optical sources
-    def _class_map(self, frame: FrameInput, faults: list[str], times: dict) -> np.ndarray | None:
+    def _class_map(self, frame: FrameInput, faults: list[str], times: dict,
+                   given: np.ndarray | None = None) -> np.ndarray | None:
         cfg, cam = self.config, self.detection_camera
         t0 = time.perf_counter()
         try:
@@ -476,7 +472,12 @@ class RoadCoursePipeline:
                 self._warn_once("bad_image", f"frame {frame.index}: image is not a ({self.info.camera.height_px}, "
                                 f"{self.info.camera.width_px}) uint8 image")
                 return None
-            class_map = cnn_class_map(self.model, frame.image, cfg.cnn_inference)
+            if given is None:
+                from roadpred.perception.inference import cnn_class_map
+
+                class_map = cnn_class_map(self.model, frame.image, cfg.cnn_inference)
+            else:
+                class_map = given
             self.last_class_map = (int(frame.index), class_map)
             return class_map
         finally:
@@ -491,7 +492,7 @@ class RoadCoursePipeline:
             return 0
         return int(topology.patch_size) // 2
 
-    def _class_map_chain(self, frame, loc, pose, faults, times):
+    def _class_map_chain(self, frame, loc, pose, faults, times, given=None):
         """Detection -> segmentation/ground -> tracking -> shaping; returns (optical, detected, new, tracked)."""
         cfg, clock = self.config, time.perf_counter
         detected = frame.index % cfg.detect_every == 0
@@ -500,7 +501,7 @@ class RoadCoursePipeline:
         can_track = bool(np.isfinite(track_pose).all())
         n_new = (0, 0)
         if detected:
-            class_map = self._class_map(frame, faults, times)
+            class_map = self._class_map(frame, faults, times, given)
             if class_map is not None:
                 t0 = clock()
                 try:

@@ -179,9 +179,9 @@ def test_cnn_inference_modes_select_the_upscaling():
     import torch
 
     from roadpred.perception.dense import dense_logits
+    from roadpred.perception.inference import cnn_class_map
     from roadpred.perception.modelfile import RoadModel
     from roadpred.perception.network import build_network
-    from roadpred.pipeline import cnn_class_map
 
     net = build_network("topo-3-1-16", generator=0).eval()
     model = RoadModel(net=net, input_size=(80, 60), card={})

@@ -16,6 +16,8 @@ and every ``roadpred`` module they import, found in their source). Estimator cod
 What is *not* cached: the world and the sensor records. The bench needs the world anyway (it is the
 truth every frame is scored against), and the sensor records of a frame cost 3-5 ms to draw from it
 (``benchmarks/perf_cache.py``), 2 % of a render; the depth image is not stored because no variant reads it.
+The CNN's class maps of the frames are kept beside them, in their own entries under the same root, size
+limit and eviction (:mod:`roadpred.bench.classmap_cache`).
 
 **Entry**: ``<root>/frames-v1/<key>.zip``, an uncompressed zip of ``nir/NNNNNN.png`` and
 ``label/NNNNNN.png`` (lossless PNG, zlib RLE strategy: ~200 KB per 640x480 frame, mostly the noisy NIR
@@ -49,6 +51,8 @@ from roadpred.io import current_umask
 from roadpred.provenance import checksum_ok, distribution_versions, with_checksum
 
 FORMAT = "frames-v1"
+#: the folder of the class-map entries (:mod:`roadpred.bench.classmap_cache`), under the same root and limit
+CLASSMAP_FORMAT = "classmaps-v1"
 #: the streams an entry holds per frame
 STREAMS = ("nir", "label")
 #: modules whose import closure produces the frames (module docstring)
@@ -115,9 +119,15 @@ def _imports(path: Path, module: str) -> set[str]:
 def frames_code_files(pkg_root: Path | None = None) -> list[Path]:
     """The source files (sorted, relative to the package root) that produce the frames: every module
     under :data:`CODE_ROOTS` and, transitively, every ``roadpred`` module they import."""
+    return code_files(CODE_ROOTS, pkg_root)
+
+
+def code_files(roots: tuple[str, ...], pkg_root: Path | None = None) -> list[Path]:
+    """The source files (sorted, relative to the package root) of the modules and packages ``roots`` and,
+    transitively, of every ``roadpred`` module they import (function-level imports too)."""
     root = Path(__file__).resolve().parents[1] if pkg_root is None else Path(pkg_root)
     todo = []
-    for name in CODE_ROOTS:
+    for name in roots:
         folder = root / Path(*name.split(".")[1:])
         if folder.is_dir():
             todo += [".".join(("roadpred", *p.relative_to(root).with_suffix("").parts)) for p in sorted(folder.rglob("*.py"))]
@@ -138,9 +148,14 @@ def frames_code_files(pkg_root: Path | None = None) -> list[Path]:
 
 def frames_fingerprint_of(pkg_root: Path) -> str:
     """sha256 over the path and bytes of every :func:`frames_code_files` file of the package at ``pkg_root``."""
+    return code_fingerprint_of(CODE_ROOTS, pkg_root)
+
+
+def code_fingerprint_of(roots: tuple[str, ...], pkg_root: Path) -> str:
+    """sha256 over the path and bytes of every :func:`code_files` file of ``roots`` in the package at ``pkg_root``."""
     root = Path(pkg_root)
     h = hashlib.sha256()
-    for rel in frames_code_files(root):
+    for rel in code_files(roots, root):
         h.update(rel.as_posix().encode() + b"\0" + hashlib.sha256((root / rel).read_bytes()).digest())
     return h.hexdigest()
 
@@ -245,9 +260,10 @@ class RecordingCache:
         return self.folder / f"{key}.zip"
 
     def entries(self) -> list[tuple[float, int, Path]]:
-        """``(last use [s since the epoch], size [bytes], path)`` of every entry, least recently used first."""
+        """``(last use [s since the epoch], size [bytes], path)`` of every entry, least recently used first:
+        the recordings and the class maps (:mod:`roadpred.bench.classmap_cache`), one size limit for both."""
         out = []
-        for p in self.folder.glob("*.zip"):
+        for p in [*self.folder.glob("*.zip"), *(Path(self.root) / CLASSMAP_FORMAT).glob("*.npz")]:
             try:
                 st = p.stat()
             except OSError:  # removed meanwhile by another worker
@@ -298,7 +314,7 @@ class RecordingCache:
         """Remove the least recently used entries until the cache holds at most ``max_bytes`` (``keep``, the
         entry just written, goes last), and crashed writers' temporary files; returns what was removed."""
         now = time.time()
-        for tmp in self.folder.glob(".*.tmp"):
+        for tmp in [*self.folder.glob(".*.tmp"), *(Path(self.root) / CLASSMAP_FORMAT).glob(".*.tmp")]:
             try:
                 if now - tmp.stat().st_mtime > STALE_TMP_S:
                     tmp.unlink()
@@ -417,8 +433,10 @@ class FrameSource:
     ``(nir (H, W) uint8, label (H, W) uint8 class ids)``; call :meth:`close` when done."""
 
     def __init__(self, status: str, cached: CachedFrames | None = None, renderer=None, gl=None,
-                 writer: EntryWriter | None = None):
+                 writer: EntryWriter | None = None, key: str | None = None):
         self.status, self._cached, self._renderer, self._gl, self._writer = status, cached, renderer, gl, writer
+        #: the recording key of these frames (None without a cache): what the class-map entries build on
+        self.key = key
 
     def render(self, frame: int) -> tuple[np.ndarray, np.ndarray]:
         if self._cached is not None:
@@ -457,7 +475,7 @@ def open_frame_source(world, sensors, frames: int, *, backend: str = "egl",
         key, doc = recording_key(world.scene, world.seed, frames, cam.width_px, cam.height_px, backend)
         hit = cache.load(key, frames, (cam.height_px, cam.width_px))
         if hit is not None:
-            return FrameSource("hit", cached=hit)
+            return FrameSource("hit", cached=hit, key=key)
     gl = make_offscreen_renderer(cam.width_px, cam.height_px, backend=backend)
     try:
         renderer = NirRenderer(world, cam, gl)
@@ -465,7 +483,7 @@ def open_frame_source(world, sensors, frames: int, *, backend: str = "egl",
         gl.delete()
         raise
     writer = cache.writer(key, doc, frames) if key is not None else None
-    return FrameSource("miss" if key is not None else "off", renderer=renderer, gl=gl, writer=writer)
+    return FrameSource("miss" if key is not None else "off", renderer=renderer, gl=gl, writer=writer, key=key)
 
 
 # ------------------------------------------------------------------------------------------- CLI

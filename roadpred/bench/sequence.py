@@ -26,6 +26,7 @@ from typing import Protocol
 import numpy as np
 
 from roadpred.bench.cache import RecordingCache, open_frame_source
+from roadpred.bench.classmap_cache import ClassMapMemo
 from roadpred.bench.image_stats import ImageStats
 from roadpred.bench.metrics import frame_errors, method_summary
 from roadpred.bench.plugins import as_course, call_method, needs_images
@@ -101,11 +102,18 @@ class PipelineStepper:
     def __init__(self, variant: Variant, pipeline: RoadCoursePipeline, shares: bool) -> None:
         self.variant, self.pipeline, self.shares = variant, pipeline, shares
         self.stage_ms = dict.fromkeys(STAGES, 0.0)
+        #: the class-map cache of a cnn variant on a recorded sequence (:mod:`roadpred.bench.classmap_cache`)
+        self.memo: ClassMapMemo | None = None
 
     def step(self, frame, context: FrameContext) -> Estimate:
         image = frame.image if self.pipeline.config.variant in ("lane_based", "cnn") else None
+        stored = self.memo.get(frame.index) if self.memo is not None and image is not None else None
         est = self.pipeline.step(replace(frame, image=image),
-                                 localization=context.shared_localization if self.shares else None)
+                                 localization=context.shared_localization if self.shares else None,
+                                 class_map=stored)
+        last = self.pipeline.last_class_map
+        if self.memo is not None and last is not None and last[0] == frame.index:
+            self.memo.used(frame.index, last[1], stored=stored is not None)
         if context.shared_localization is None and self.shares:
             context.shared_localization = est.localization
         for s in STAGES:
@@ -289,8 +297,8 @@ def segmentation_confusion(model, image: np.ndarray, label: np.ndarray, inferenc
     already computed (the pipeline's, :attr:`RoadCoursePipeline.last_class_map`)."""
     import cv2
 
+    from roadpred.perception.inference import cnn_class_map
     from roadpred.perception.metrics import confusion_matrix
-    from roadpred.pipeline import cnn_class_map
 
     if pred is None:
         pred = cnn_class_map(model, image, inference)
@@ -321,14 +329,18 @@ def run_sequence(scene, suite: Suite, models: dict, *, key: str, seed: int | Non
             progress.add_total(sim.n)
         log.debug("%s: world built, %d frames, set-up %.1f s", key, sim.n, time.perf_counter() - t_start)
         steppers, x = build_steppers(suite, models, methods, device, sim.info, key)
+        memos = _open_memos(steppers, cache, sim)
         setup_s = time.perf_counter() - t_start
         scorer = Scorer(suite.variants, x)
         extras = Extras(steppers, suite.variants, sim.n // 2, sim.sensors.camera, x)
         render_s = _step_frames(sim, steppers, scorer, extras, progress)
+        for memo in memos.values():
+            memo.commit()
         summaries, curves = scorer.results(suite.distance_bins_m)
     shown = [s for s in steppers if s.variant in suite.variants]  # not the hidden fallback
     timings = {"setup_s": round(setup_s, 3), "render_ms_per_frame": round(1e3 * render_s / max(sim.n, 1), 3),
                "frames_cache": "none" if sim.source is None else sim.source.status,
+               "classmaps_cache": {v: m.status for v, m in memos.items()},
                "wall_s": round(time.perf_counter() - t_start, 3),
                "stage_ms_per_frame": {s.variant.name: {k: round(t / max(sim.n, 1), 3) for k, t in s.stage_ms.items()}
                                       for s in sorted(shown, key=lambda s: suite.variants.index(s.variant))}}
@@ -336,6 +348,19 @@ def run_sequence(scene, suite: Suite, models: dict, *, key: str, seed: int | Non
                        curves_m=curves, lookahead_m=x, overlay=extras.overlay, overlay_image=extras.overlay_image,
                        timings=timings, confusion={v: c.tolist() for v, c in extras.confusion.items()},
                        image=extras.image.summary() if extras.image.saturated else {})
+
+
+def _open_memos(steppers: list[Stepper], cache: RecordingCache | None, sim: Simulation) -> dict:
+    """``{variant name: ClassMapMemo}`` of the cnn pipelines, attached to their steppers, when the frames
+    come with a recording key (a cache is on and the sequence has images)."""
+    recording = None if sim.source is None else sim.source.key
+    memos = {}
+    for s in steppers:
+        if isinstance(s, PipelineStepper) and s.pipeline.config.variant == "cnn":
+            s.memo = ClassMapMemo.open(cache, recording, s.pipeline.model, s.pipeline.config.cnn_inference)
+            if s.memo is not None:
+                memos[s.variant.name] = s.memo
+    return memos
 
 
 def _step_frames(sim: Simulation, steppers: list[Stepper], scorer: Scorer, extras: Extras, progress) -> float:

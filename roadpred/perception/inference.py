@@ -1,6 +1,6 @@
 """Class maps of whole frames, one or several at a time, on the model's device.
 
-One code path for the pipeline (:func:`roadpred.pipeline.cnn_class_map`, one frame), the bench and
+One code path for the pipeline (:func:`cnn_class_map`, one frame), the bench and
 batched use (:func:`segment_batch`, ``B`` frames in one pass): the frames are checked and resized to
 the model's input size (:meth:`~roadpred.perception.modelfile.RoadModel.prepare`), stacked, moved to
 the device the network lives on (:attr:`~roadpred.perception.modelfile.RoadModel.device`), labelled
@@ -104,6 +104,19 @@ def segment_batch(model, images: np.ndarray | list[np.ndarray], inference: str =
         raise ValueError(f"inference must be one of {', '.join(INFERENCE_MODES)}, got {inference!r}")
     logits = frame_batch_logits(model.net, prepare_batch(model, images, resize=resize), inference)
     return class_argmax(logits).cpu().numpy()
+
+
+def cnn_class_map(model, image: np.ndarray, inference: str = "dense") -> np.ndarray:
+    """Class map (h, w) uint8 at the model's input size ``(w, h)`` from an NIR image (H, W) uint8.
+
+    ``model``: a :class:`~roadpred.perception.modelfile.RoadModel` (or anything with its ``prepare``,
+    ``net`` and ``device``); ``inference``: one of :data:`INFERENCE_MODES` (the pipeline's
+    ``cnn_inference``). Runs on the device the model's network lives on; one frame of
+    :func:`segment_batch` (the same code path as batches).
+    """
+    if inference not in INFERENCE_MODES:
+        raise ValueError(f"inference must be one of {', '.join(INFERENCE_MODES)}, got {inference!r}")
+    return segment_batch(model, image[None], inference, resize=True)[0]
 
 
 def class_argmax(logits: torch.Tensor) -> torch.Tensor:

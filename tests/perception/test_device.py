@@ -16,11 +16,11 @@ from roadpred.cli import evaluate as evaluate_cli
 from roadpred.cli import train as train_cli
 from roadpred.perception.dense import dense_logits
 from roadpred.perception.device import DeviceError, check_device_spec, module_device, resolve_device
-from roadpred.perception.inference import segment_batch
+from roadpred.perception.inference import cnn_class_map, segment_batch
 from roadpred.perception.modelfile import RoadModel, load_model
 from roadpred.perception.network import build_network
 from roadpred.perception.strided import strided_logits
-from roadpred.pipeline import PipelineConfig, RoadCoursePipeline, cnn_class_map
+from roadpred.pipeline import PipelineConfig, RoadCoursePipeline
 
 needs_cuda = pytest.mark.skipif(not torch.cuda.is_available(),
                                 reason="needs a CUDA GPU and the CUDA build of torch (docs/cnn.md, 'GPU')")
