@@ -77,6 +77,8 @@ def record_ms_per_frame(suite_path: Path, limit: int = 60) -> float:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from roadpred.bench.cache import FORMAT
+
     args = build_parser().parse_args(argv)
     host = machine()
     with tempfile.TemporaryDirectory(prefix="roadpred-perf-cache-") as tmp:
@@ -86,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
                 "cold": bench_run(args.suite, tmp / "cold", args.workers, cache),
                 "warm": bench_run(args.suite, tmp / "warm", args.workers, cache)}
         same = len({(tmp / d / "results.json").read_bytes() for d in ("none", "cold", "warm")}) == 1
-        entries = list((tmp / "cache" / "frames-v1").glob("*.zip"))
+        entries = list((tmp / "cache" / FORMAT).glob("*.zip"))
         size = sum(p.stat().st_size for p in entries)
         start = time.perf_counter()
         raw = sum(len(p.read_bytes()) for p in entries)

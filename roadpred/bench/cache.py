@@ -19,9 +19,10 @@ truth every frame is scored against), and the sensor records of a frame cost 3-5
 The CNN's class maps of the frames are kept beside them, in their own entries under the same root, size
 limit and eviction (:mod:`roadpred.bench.classmap_cache`).
 
-**Entry**: ``<root>/frames-v1/<key>.zip``, an uncompressed zip of ``nir/NNNNNN.png`` and
-``label/NNNNNN.png`` (lossless PNG, zlib RLE strategy: ~200 KB per 640x480 frame, mostly the noisy NIR
-image) and ``manifest.json`` (the key's inputs, the sha256 of every member, its own checksum). It is
+**Entry**: ``<root>/frames-v2/<key>.zip``, an uncompressed zip of ``nir/NNNNNN.raw`` (the NIR image's
+bytes, row-major: its sensor noise leaves deflate ~0.55 of raw for 10 ms of encoding and 4 ms of
+decoding per 640x480 frame, the format ``frames-v1`` paid), ``label/NNNNNN.png`` (lossless PNG, zlib RLE
+strategy, ~3 KB) -- ~310 KB per 640x480 frame -- and ``manifest.json`` (the key's inputs, the sha256 of every member, its own checksum). It is
 written under a temporary name in the same folder, fsync'ed and renamed, so a reader never sees half
 an entry and two workers writing the same key leave one complete entry. On reading, the manifest and
 every member's sha256 are checked before the first frame is used; a damaged entry is removed with a
@@ -50,7 +51,7 @@ from roadpred.errors import RoadpredError
 from roadpred.io import current_umask
 from roadpred.provenance import checksum_ok, distribution_versions, with_checksum
 
-FORMAT = "frames-v1"
+FORMAT = "frames-v2"
 #: the folder of the class-map entries (:mod:`roadpred.bench.classmap_cache`), under the same root and limit
 CLASSMAP_FORMAT = "classmaps-v1"
 #: the streams an entry holds per frame
@@ -223,8 +224,29 @@ def decode_png(data: bytes, shape: tuple[int, int]) -> np.ndarray:
     return img
 
 
+#: how each stream is stored: the NIR image raw (sensor noise leaves deflate little to gain: ~0.55 of raw
+#: for 10 ms of encoding and 4 ms of decoding per 640x480 frame here), the label image as PNG (~3 KB)
+ENCODING = {"nir": "raw", "label": "png"}
+
+
 def _member(stream: str, frame: int) -> str:
-    return f"{stream}/{frame:06d}.png"
+    return f"{stream}/{frame:06d}.{ENCODING[stream]}"
+
+
+def _encode(stream: str, image: np.ndarray) -> bytes:
+    if ENCODING[stream] == "png":
+        return encode_png(image)
+    if image.dtype != np.uint8 or image.ndim != 2:
+        raise ValueError(f"expected an (H, W) uint8 image, got {image.dtype} {image.shape}")
+    return np.ascontiguousarray(image).tobytes()
+
+
+def _decode(stream: str, data: bytes, shape: tuple[int, int]) -> np.ndarray:
+    if ENCODING[stream] == "png":
+        return decode_png(data, shape)
+    if len(data) != shape[0] * shape[1]:
+        raise ValueError(f"not a raw {shape[1]}x{shape[0]} uint8 image ({len(data)} bytes)")
+    return np.frombuffer(data, np.uint8).reshape(shape).copy()
 
 
 def _fsync_dir(folder: Path) -> None:
@@ -363,7 +385,7 @@ class CachedFrames:
     def frame(self, f: int) -> tuple[np.ndarray, np.ndarray]:
         if not 0 <= f < self.frames:
             raise IndexError(f"frame {f}: the entry holds frames 0..{self.frames - 1}")
-        return tuple(decode_png(self._zf.read(_member(s, f)), self.shape) for s in STREAMS)
+        return tuple(_decode(s, self._zf.read(_member(s, f)), self.shape) for s in STREAMS)
 
     def close(self) -> None:
         self._zf.close()
@@ -388,7 +410,7 @@ class EntryWriter:
         if frame != self.next:
             raise ValueError(f"frame {frame}: the entry writer expects frame {self.next}")
         for stream, image in zip(STREAMS, (nir, label), strict=True):
-            data = encode_png(image)
+            data = _encode(stream, image)
             self._zf.writestr(_member(stream, frame), data)
             self._sums[_member(stream, frame)] = hashlib.sha256(data).hexdigest()
         self.next += 1

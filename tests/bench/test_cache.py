@@ -93,7 +93,7 @@ def test_damaged_entry_is_a_miss_with_a_warning_and_is_removed(tmp_path, damage)
     cache = RecordingCache(tmp_path)
     path = _write(cache, "k", _images(3))
     data = bytearray(path.read_bytes())
-    if damage == "member":  # one pixel of a stored PNG (its CRC and sha256 no longer match)
+    if damage == "member":  # one byte of a stored image (its CRC and sha256 no longer match)
         data[200] ^= 0xFF
     elif damage == "manifest":
         i = data.find(b'"frames": 3')
