@@ -177,7 +177,36 @@ def table_i(results: dict) -> str:
     for v, m in results.get("segmentation", {}).items():
         ratios = [None if m.get(c) is None else float(m[c]) / PAPER_TABLE_I[c] for c in cols]
         lines.append(f"| {v} / paper | " + " | ".join("-" if r is None else f"{r:.2f}" for r in ratios) + " | |")
-    return "\n".join(lines)
+    same = table_i_same_topology(results)
+    return "\n".join(lines) + ("\n\n" + same if same else "")
+
+
+def table_i_same_topology(results: dict) -> str:
+    """Markdown: each ``cnn:<topology>`` variant beside the paper's Table I row of that topology (ours /
+    paper per measure); "" when no variant names a topology."""
+    from roadpred.bench.variant import Variant
+    from roadpred.perception.table1 import PAPER_TABLE1
+
+    cols = list(PAPER_TABLE_I)
+    rows = []
+    for v, m in results.get("segmentation", {}).items():
+        try:
+            topology = Variant.parse(v).topology
+        except ValueError:
+            continue
+        if topology not in PAPER_TABLE1:
+            continue
+        paper = dict(zip(cols, PAPER_TABLE1[topology], strict=True))
+        cells = [f"{_fmt(m.get(c))} / {paper[c]:.2f}" for c in cols]
+        ratio = None if m.get("mcc") is None else float(m["mcc"]) / paper["mcc"]
+        rows.append(f"| {v} | " + " | ".join(cells) + f" | {'-' if ratio is None else f'{ratio:.2f}'} |")
+    if not rows:
+        return ""
+    head = ["Beside the paper's Table I row of the same topology (ours / paper; the paper's: real NIR images, "
+            "trained to convergence, mean of three trainings):", "",
+            "| model | " + " | ".join(f"{c} ours / paper" for c in cols) + " | MCC ratio |",
+            "| --- | " + " | ".join("---" for _ in cols) + " | --- |"]
+    return "\n".join(head + rows)
 
 
 #: the lane baseline's failure rate counts as at the paper's level within this many points (issue 19's goal)

@@ -136,3 +136,15 @@ def test_image_section_names_the_strongest_border_cue_where_iu_road_is_far_above
     assert "A: brightness (3.00x beside the road)" in md
     assert "**cnn:m**" not in "\n".join(image_section({"image": {"A": summary},
                                                           "segmentation": {"cnn:m": {"iu_road": 0.90}}}))
+
+
+def test_table_i_puts_each_topology_beside_the_papers_row_of_it() -> None:
+    from roadpred.bench.report import table_i, table_i_same_topology
+
+    m = {"mcc": 0.60, "acc": 0.7, "iu_global": 0.3, "iu_road": 0.8, "iu_vehicle": 0.1, "n_pixels": 10}
+    results = {"segmentation": {"cnn:topo-1-1-16": m, "cnn:models/x.pt": m}}
+    same = table_i_same_topology(results)
+    rows = [r for r in same.splitlines() if r.startswith("| cnn:")]
+    assert rows == ["| cnn:topo-1-1-16 | 0.60 / 0.56 | 0.70 / 0.69 | 0.30 / 0.40 | 0.80 / 0.67 | 0.10 / 0.31 | 1.07 |"]
+    assert same in table_i(results)
+    assert table_i_same_topology({"segmentation": {"cnn:models/x.pt": m}}) == ""
