@@ -54,6 +54,8 @@ from roadpred.provenance import checksum_ok, distribution_versions, with_checksu
 FORMAT = "frames-v2"
 #: the folder of the class-map entries (:mod:`roadpred.bench.classmap_cache`), under the same root and limit
 CLASSMAP_FORMAT = "classmaps-v1"
+#: entry folders of earlier formats: nothing reads them any more, so an eviction removes their entries
+OLD_FORMATS = ("frames-v1",)
 #: the streams an entry holds per frame
 STREAMS = ("nir", "label")
 #: modules whose import closure produces the frames (module docstring)
@@ -342,10 +344,10 @@ class RecordingCache:
                     tmp.unlink()
             except OSError:
                 pass
+        removed = self._remove_old_formats()
         entries = self.entries()
         entries.sort(key=lambda e: (e[2] == keep, e[0], e[2].name))
         total = sum(e[1] for e in entries)
-        removed = []
         for _, size, p in entries:
             if total <= self.max_bytes:
                 break
@@ -357,6 +359,26 @@ class RecordingCache:
                 continue
             total -= size
             removed.append(p)
+        return removed
+
+
+    def _remove_old_formats(self) -> list[Path]:
+        """Remove the entries (and temporary files) of :data:`OLD_FORMATS` and their folders once empty."""
+        removed = []
+        for name in OLD_FORMATS:
+            folder = Path(self.root) / name
+            if not folder.is_dir():
+                continue
+            for p in [*folder.glob("*.zip"), *folder.glob(".*.tmp")]:
+                try:
+                    p.unlink()
+                    removed.append(p)
+                except OSError:
+                    pass
+            try:
+                folder.rmdir()
+            except OSError:  # not empty (a file not ours) or in use
+                pass
         return removed
 
 

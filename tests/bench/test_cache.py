@@ -301,3 +301,16 @@ def test_sweep_tasks_share_the_cache_and_score_the_same(tmp_path) -> None:
             first = inodes
     assert inodes == first  # the second sweep wrote no entry: it read them
     assert rows["one"] == rows["two"] and len(rows["one"]) == 2
+
+
+def test_eviction_removes_the_entries_of_earlier_formats(tmp_path) -> None:
+    cache = RecordingCache(tmp_path)
+    old = tmp_path / "frames-v1"
+    old.mkdir()
+    (old / "a.zip").write_bytes(b"an entry nothing reads any more")
+    path = _write(cache, "k", _images(2))  # the write evicts
+    assert not old.exists() and path.is_file()
+    (tmp_path / "frames-v1").mkdir()
+    (tmp_path / "frames-v1" / "notes.txt").write_text("not ours")
+    cache.evict()
+    assert (tmp_path / "frames-v1" / "notes.txt").is_file()  # only our own files go
