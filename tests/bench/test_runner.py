@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 
 from roadpred.bench import gate
+from roadpred.bench.cache import FORMAT
 from roadpred.bench.runner import pitch_error, run_suite, summary_table
 from roadpred.bench.suite import check_out_dir, load_suite, preflight
 from roadpred.bench.variant import Variant
@@ -71,7 +72,7 @@ def test_recording_cache_cold_and_warm_give_the_uncached_results_byte_for_byte(t
             assert (tmp_path / name / f).read_bytes() == (out / f).read_bytes(), (name, f)
         timings = json.loads((tmp_path / name / "timings.json").read_text())["sequences"]
         assert {k: t["frames_cache"] for k, t in timings.items()} == {"A": status, "D": status}
-    assert len(list((cache / "frames-v1").glob("*.zip"))) == 2
+    assert len(list((cache / FORMAT).glob("*.zip"))) == 2
     assert {t["frames_cache"] for t in json.loads((out / "timings.json").read_text())["sequences"].values()} == {"off"}
 
 
