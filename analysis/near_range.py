@@ -6,7 +6,8 @@ Runs each scene's first frames through the bench's real chain (``build_world``, 
 prints the mean |estimated ego-lane centre - true trajectory| [m] (the bench's
 :func:`~roadpred.bench.metrics.frame_errors`: the digital course where the estimate is invalid) per
 look-ahead bin ``[0, 2.5)``, ``[2.5, 5)``, ``[5, 7.5)``, ``[7.5, 10)``, ``[10, 15)``, ``[15, 20)``,
-``[20, 30]`` m, plus the error at 0 m and 10 m and its mean over 0-5 m, once with the near-range carry
+``[20, 30]`` m, plus the error at 0 m and 10 m and its mean over 0-5 m (and the frames whose error jumps at
+0 m, :func:`jumps`), once with the near-range carry
 (:class:`~roadpred.perception.optical_map.ShapingConfig` ``near_carry=True``, the default) and once without
 (``before``: the shaping as it was, a Taylor extension of the border spline).
 
@@ -106,6 +107,31 @@ def table(x: np.ndarray, errors: dict) -> str:
     return "\n".join(lines)
 
 
+#: a frame "jumps at 0 m" when its error there exceeds its error at the next grid point by more than this [m]
+JUMP_M = 0.1
+
+
+def jumps(x: np.ndarray, errors: dict) -> str:
+    """One line per (mode, variant): the frames whose error jumps at 0 m (over the next grid point's by more
+    than :data:`JUMP_M`), their mean jump, and how much of the mean error's excess at 0 m they make.
+
+    The diagnosis of 2026-12-24 (README, border shaping): on A, 29 of 413 frames of the CNN jumped by
+    0.66 m on average, the whole excess at 0 m; there the border composition took one border's own near
+    extension while the other border's measured offset won from the next grid point on.
+    """
+    i0 = int(np.argmin(np.abs(x)))
+    lines = []
+    for (mode, v), e in errors.items():
+        d = e[:, i0] - e[:, i0 + 1]
+        big = np.isfinite(d) & (d > JUMP_M)
+        excess = float(np.nanmean(d))
+        share = float(np.sum(d[big]) / len(d)) if big.any() else 0.0
+        lines.append(f"{mode} {v}: jumps at 0 m in {int(big.sum())} of {len(d)} frames"
+                     + (f", {float(np.mean(d[big])):.2f} m on average" if big.any() else "")
+                     + f"; mean error at 0 m minus at {x[i0 + 1]:g} m {excess:+.3f} m, of which the jumps {share:+.3f} m")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--scenes", nargs="+", default=["scenes/A_regular.toml"], help="scene files")
@@ -126,7 +152,8 @@ def main(argv: list[str] | None = None) -> int:
         x, errors = run_scene(scene, args.variants, args.frames, args.model, modes)
         print(f"{scene} ({len(next(iter(errors.values())))} frames, {time.perf_counter() - t0:.0f} s): "
               "mean |ego-lane centre - trajectory| [m] per look-ahead bin [m]")
-        print(table(x, errors), flush=True)
+        print(table(x, errors))
+        print(jumps(x, errors), flush=True)
     return 0
 
 

@@ -368,7 +368,8 @@ def test_analysis_map_shape_conflict(smoke_scene, tmp_path) -> None:
 def test_analysis_near_range(smoke_scene, capsys) -> None:
     args = ["--scenes", str(smoke_scene), "--frames", "2", "--variants", "labels", "--mode", "after"]
     assert _main("analysis.near_range")(args) == 0
-    assert "after labels" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "after labels" in out and "after labels: jumps at 0 m in " in out and " of 2 frames" in out
 
 
 @pytest.mark.slow
