@@ -280,6 +280,11 @@ class RecordingCache:
     def folder(self) -> Path:
         return Path(self.root) / FORMAT
 
+    @property
+    def classmap_folder(self) -> Path:
+        """Where the class-map entries live (:mod:`roadpred.bench.classmap_cache`): same root, same limit."""
+        return Path(self.root) / CLASSMAP_FORMAT
+
     def path(self, key: str) -> Path:
         return self.folder / f"{key}.zip"
 
@@ -287,7 +292,7 @@ class RecordingCache:
         """``(last use [s since the epoch], size [bytes], path)`` of every entry, least recently used first:
         the recordings and the class maps (:mod:`roadpred.bench.classmap_cache`), one size limit for both."""
         out = []
-        for p in [*self.folder.glob("*.zip"), *(Path(self.root) / CLASSMAP_FORMAT).glob("*.npz")]:
+        for p in [*self.folder.glob("*.zip"), *self.classmap_folder.glob("*.npz")]:
             try:
                 st = p.stat()
             except OSError:  # removed meanwhile by another worker
@@ -338,7 +343,7 @@ class RecordingCache:
         """Remove the least recently used entries until the cache holds at most ``max_bytes`` (``keep``, the
         entry just written, goes last), and crashed writers' temporary files; returns what was removed."""
         now = time.time()
-        for tmp in [*self.folder.glob(".*.tmp"), *(Path(self.root) / CLASSMAP_FORMAT).glob(".*.tmp")]:
+        for tmp in [*self.folder.glob(".*.tmp"), *self.classmap_folder.glob(".*.tmp")]:
             try:
                 if now - tmp.stat().st_mtime > STALE_TMP_S:
                     tmp.unlink()
@@ -360,7 +365,6 @@ class RecordingCache:
             total -= size
             removed.append(p)
         return removed
-
 
     def _remove_old_formats(self) -> list[Path]:
         """Remove the entries (and temporary files) of :data:`OLD_FORMATS` and their folders once empty."""

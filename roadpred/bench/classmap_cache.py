@@ -38,7 +38,6 @@ import hashlib
 import io
 import json
 import os
-import tempfile
 import warnings
 import zipfile
 import zlib
@@ -47,7 +46,7 @@ from pathlib import Path
 import numpy as np
 
 from roadpred.bench.cache import CLASSMAP_FORMAT, RecordingCache, _fsync_dir, code_fingerprint_of
-from roadpred.io import current_umask
+from roadpred.io import write_atomic
 from roadpred.provenance import checksum_ok, distribution_versions, with_checksum
 
 #: modules whose import closure computes a class map from a frame (module docstring)
@@ -97,6 +96,14 @@ def _warn(message: str) -> None:
     warnings.warn(f"class-map cache: {message}", RuntimeWarning, stacklevel=3)
 
 
+def _write_synced(path: Path, data: bytes) -> None:
+    """``data`` into ``path``, flushed to the disk (an entry survives a crash right after its rename)."""
+    with open(path, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+
+
 def _digest(frames: np.ndarray, maps: np.ndarray) -> dict:
     return {"frames": hashlib.sha256(frames.tobytes()).hexdigest(), "maps": hashlib.sha256(maps.tobytes()).hexdigest(),
             "maps_shape": list(maps.shape)}
@@ -110,7 +117,7 @@ class ClassMapMemo:
 
     def __init__(self, cache: RecordingCache, key: str, doc: dict) -> None:
         self.cache, self.key, self.doc = cache, key, doc
-        self.path = Path(cache.root) / CLASSMAP_FORMAT / f"{key}.npz"
+        self.path = cache.classmap_folder / f"{key}.npz"
         self.maps: dict[int, np.ndarray] = self._load()
         self.added: dict[int, np.ndarray] = {}
         self.hits = self.misses = 0
@@ -200,26 +207,13 @@ class ClassMapMemo:
         maps = np.stack([union[int(f)] for f in frames])
         manifest = with_checksum({"format": CLASSMAP_FORMAT, "key": self.key, "inputs": self.doc,
                                   "digest": _digest(frames, maps)})
-        folder = self.path.parent
-        tmp = None
-        try:
-            folder.mkdir(parents=True, exist_ok=True)
-            buf = io.BytesIO()
-            np.savez_compressed(buf, frames=frames, maps=maps, manifest=np.array(json.dumps(manifest, sort_keys=True)))
-            fd, tmp = tempfile.mkstemp(prefix=f".{self.key}.", suffix=".tmp", dir=folder)
-            with os.fdopen(fd, "wb") as f:
-                f.write(buf.getvalue())
-                f.flush()
-                os.fsync(f.fileno())
-            os.chmod(tmp, 0o666 & ~current_umask())
-            os.replace(tmp, self.path)  # a reader sees the old entry, none, or this one complete
-            tmp = None
-            _fsync_dir(folder)
+        buf = io.BytesIO()
+        np.savez_compressed(buf, frames=frames, maps=maps, manifest=np.array(json.dumps(manifest, sort_keys=True)))
+        try:  # a reader sees the old entry, none, or this one complete
+            write_atomic(self.path, lambda tmp: _write_synced(tmp, buf.getvalue()))
+            _fsync_dir(self.path.parent)
         except OSError as exc:
-            _warn(f"cannot write in {folder} ({exc.strerror or exc}); class maps are not cached")
+            _warn(f"cannot write in {self.path.parent} ({exc.strerror or exc}); class maps are not cached")
             return
-        finally:
-            if tmp is not None:
-                Path(tmp).unlink(missing_ok=True)
         self.maps, self.added = union, {}
         self.cache.evict(keep=self.path)

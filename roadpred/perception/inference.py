@@ -112,10 +112,8 @@ def cnn_class_map(model, image: np.ndarray, inference: str = "dense") -> np.ndar
     ``model``: a :class:`~roadpred.perception.modelfile.RoadModel` (or anything with its ``prepare``,
     ``net`` and ``device``); ``inference``: one of :data:`INFERENCE_MODES` (the pipeline's
     ``cnn_inference``). Runs on the device the model's network lives on; one frame of
-    :func:`segment_batch` (the same code path as batches).
+    :func:`segment_batch` (the same code path as batches, which checks ``inference``).
     """
-    if inference not in INFERENCE_MODES:
-        raise ValueError(f"inference must be one of {', '.join(INFERENCE_MODES)}, got {inference!r}")
     return segment_batch(model, image[None], inference, resize=True)[0]
 
 
