@@ -42,13 +42,7 @@ def matmul_gflops(n: int = 1024, repeats: int = 5) -> float:
     rng = np.random.default_rng(0)
     a = rng.standard_normal((n, n), dtype=np.float32)
     b = rng.standard_normal((n, n), dtype=np.float32)
-    a @ b  # warm-up
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        a @ b
-        times.append(time.perf_counter() - start)
-    return 2.0 * n**3 / statistics.median(times) / 1e9
+    return 2.0 * n**3 / median_s(lambda: a @ b, repeats) / 1e9  # one warm-up product, then the median
 
 
 def sync(device: torch.device | None) -> None:
