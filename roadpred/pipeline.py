@@ -536,7 +536,8 @@ class RoadCoursePipeline:
         try:
             optical = self.mapper.update(tracked.left_m, tracked.right_m, self.meta, cfg.lookahead_m,
                                          ego_curvature_1pm=self.tracker.path_curvature(track_pose),
-                                         digital_borders_m=(loc.left_border_m, loc.right_border_m))
+                                         digital_borders_m=(loc.left_border_m, loc.right_border_m),
+                                         pose=track_pose, time_s=frame.t_s)
         except (ValueError, np.linalg.LinAlgError) as exc:
             faults.append("stage_error")
             self._warn_once("shaping", f"frame {frame.index}: shaping failed: {exc}")

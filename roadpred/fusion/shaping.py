@@ -18,14 +18,16 @@ Scheme and conventions
   each border's reliable shape points are compared with the other border's fit where that one is
   measured: a width off the reference (the recent frames' median width, else the map's) by more than
   3 standard deviations (the reference's, the point's spread and ray angle, the fit's) drops the point
-  when its border is the one that runs off, by as much again, by one of two pieces of evidence and not
-  the other way by the other: its offset from the digital map's border against the other's (the
-  matched pose's lateral error, the median offset of all shape points from the digital borders, taken
-  off first), or its departure from its own course 5-20 m away (the nearest shape points carried
-  along the digital border's shape; this one decides where the map near the ego is bent by a heading
-  error). Otherwise both are kept; then both borders are fitted again. Found on E
-  (2026-12-24): a side road's mouth on the left pulled the left border 3 m out and the ego-lane centre
-  1.5 m with it over 10-20 consecutive frames.
+  when more pieces of evidence say its border is the one that runs off, by as much again, than say the
+  other: its offset from the digital map's border against the other's (the matched pose's error, a
+  line through the offsets of all shape points from the digital borders, taken off first), its
+  departure from its own course 5-20 m away (the nearest shape points carried along the digital
+  border's shape; this one decides where the map near the ego is bent), and, with
+  :class:`OpticalMapper` given the poses, an earlier frame's verdict at the same place within
+  ``width_gate_memory_s`` (1 s, the tracker's retention). Otherwise both are kept; then both borders
+  are fitted again. Found on E (2026-12-24): a side road's mouth on the left pulled the left border 3 m
+  out and the ego-lane centre 1.5 m with it over 10-20 consecutive frames, and with the mouth next to
+  the ego only the memory still told which border it was.
 * **Spline** per border: :class:`scipy.interpolate.UnivariateSpline` (cubic, smoothing
   ``s = number of shape points``) through the reliable, screened shape points, weights
   ``1 / spread`` with ``spread = max(sigma_floor_m, fenced iqr / 1.349)`` (IQR / 1.349 is the
@@ -133,6 +135,7 @@ from dataclasses import replace
 
 import numpy as np
 from scipy.interpolate import LSQUnivariateSpline, PchipInterpolator, UnivariateSpline
+from scipy.stats import theilslopes
 
 from roadpred.perception.optical_map import (
     X_GRID_M,
@@ -142,6 +145,7 @@ from roadpred.perception.optical_map import (
     ShapingConfig,
     bin_border_points,
 )
+from roadpred.fusion.tracking import ego_to_map, map_to_ego
 from roadpred.records.streams import RoadMeta
 
 
@@ -499,9 +503,132 @@ def _own_course(shape: ShapePoints, x: np.ndarray, d_at_x: np.ndarray, x_grid: n
     return out
 
 
+def _pose_error_line(left: ShapePoints, right: ShapePoints, d_left: np.ndarray, d_right: np.ndarray,
+                     x_grid: np.ndarray, memory, cfg: ShapingConfig, slope: bool = True) -> tuple[float, float]:
+    """The matched pose's error as the digital borders show it, common to both: ``(a [m], b [rad])`` of
+    the line ``a + b x`` through the offsets of all reliable shape points from their digital border
+    (Theil-Sen: robust while a bulge of one border is the minority; the points that a remembered verdict
+    covers are left out, so a mouth that fills the near range does not count). A lateral error is ``a``,
+    a heading error ``b`` (E, 2026-12-24: 2 deg, the map 1.5 m off at 0 m and 0.5 m at 27 m). Fewer than
+    two distinct distances: the median offset and no slope; none: (0, 0)."""
+    xs, resid = [], []
+    for shape, d, mem in ((left, d_left, memory[0]), (right, d_right, memory[1])):
+        ok = shape.reliable & np.isfinite(shape.x_m)
+        ok[ok] = _remembered(shape.x_m[ok], mem, cfg) == 0.0
+        xs.append(shape.x_m[ok])
+        resid.append(shape.y_m[ok] - np.interp(shape.x_m[ok], x_grid, d, left=np.nan, right=np.nan))
+    xs, resid = np.concatenate(xs), np.concatenate(resid)
+    keep = np.isfinite(resid)
+    xs, resid = xs[keep], resid[keep]
+    if not slope or len(np.unique(xs)) < 2:
+        return (float(np.median(resid)) if len(resid) else 0.0), 0.0
+    fit = theilslopes(resid, xs)
+    return float(fit.intercept), float(fit.slope)
+
+
+def _remembered(x: np.ndarray, memory: np.ndarray | None, cfg: ShapingConfig) -> np.ndarray:
+    """The remembered verdict (K,) at ``x`` (K,) [m]: +1 (too wide), -1 (too narrow) or 0, from ``memory``
+    (R, 2) ``(x_m, kind)`` in the current ego frame, a remembered drop counting within the width of the
+    bin that holds ``x`` (drops of both kinds there count as none)."""
+    out = np.zeros(len(x))
+    if memory is None or len(memory) == 0 or len(x) == 0:
+        return out
+    edges = np.asarray(cfg.bin_edges_m, dtype=float)
+    k = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, len(edges) - 2)
+    reach = (edges[k + 1] - edges[k])[:, None]
+    near = np.abs(memory[None, :, 0] - x[:, None]) <= reach
+    wide, narrow = (near & (memory[None, :, 1] > 0)).any(axis=1), (near & (memory[None, :, 1] < 0)).any(axis=1)
+    out[wide & ~narrow] = 1.0
+    out[narrow & ~wide] = -1.0
+    return out
+
+
+def _gate_border(shape: ShapePoints, other_shape: ShapePoints, other_fit, own_grid: np.ndarray,
+                 other_grid: np.ndarray, sign: float, ref_width_m: float, ref_var_m2: float,
+                 x_grid: np.ndarray, cfg: ShapingConfig, memory: np.ndarray | None):
+    """One border's verdicts (:func:`width_gate`): ``(idx, drop, kind, by_evidence)`` for its reliable
+    shape points ``idx`` (K,): dropped, +1 too wide / -1 too narrow, and dropped by the evidence of this
+    frame (not by a remembered verdict alone)."""
+    oy, omeas, onear, ovar, _ = other_fit
+    idx = np.flatnonzero(shape.reliable & np.isfinite(shape.x_m))
+    seen = omeas | onear  # the other border measured, or its near-range extension
+    none = np.zeros(len(idx), dtype=bool)
+    if not len(idx) or not seen.any():
+        return idx, none, np.zeros(len(idx)), none
+    x = shape.x_m[idx]
+    on = np.interp(x, x_grid, seen.astype(float), left=0.0, right=0.0) >= 1.0
+    y_other = np.interp(x, x_grid, np.nan_to_num(oy))
+    var_other = np.interp(x, x_grid, np.nan_to_num(ovar))
+    spread = np.maximum(cfg.sigma_floor_m, shape.inlier_iqr_m[idx] / 1.349)
+    var = ref_var_m2 + spread**2 + (cfg.sigma_angle_rad * x) ** 2 + var_other
+    excess = sign * (shape.y_m[idx] - y_other) - ref_width_m
+    own_d = np.interp(x, x_grid, own_grid, left=np.nan, right=np.nan)
+    other_d = np.interp(x, x_grid, other_grid, left=np.nan, right=np.nan)
+    own_out = sign * (shape.y_m[idx] - own_d)
+    other_out = -sign * (y_other - other_d)
+    known = on & np.isfinite(own_out) & np.isfinite(other_out)
+    gate = cfg.width_gate_k * np.sqrt(var)
+    # which one, by two pieces of evidence: the offsets from the digital borders, and each border's
+    # departure from its own course away from x (:func:`_own_course`)
+    reach = cfg.near_window_m  # the stretch the near model trusts a border over
+    own_dev = sign * (shape.y_m[idx] - _own_course(shape, x, own_d, x_grid, own_grid, reach))
+    other_dev = -sign * (y_other - _own_course(other_shape, x, other_d, x_grid, other_grid, reach))
+    by_map = own_out - other_out
+    by_course = np.where(np.isfinite(own_dev) & np.isfinite(other_dev), own_dev - other_dev, 0.0)
+    # a vote: each piece of evidence says this border (+1), the other (-1) or neither (0) by whether it
+    # exceeds the gate, and an earlier frame's verdict at this place (:func:`_remembered`) is a third
+    votes = (np.sign(by_map) * (np.abs(by_map) > gate) + np.sign(by_course) * (np.abs(by_course) > gate))
+    rem = _remembered(x, memory, cfg)
+    wide, narrow = known & (excess > gate), known & (excess < -gate)
+    drop = (wide & (votes + rem > 0)) | (narrow & (votes + rem < 0))
+    by_evidence = (wide & (votes > 0)) | (narrow & (votes < 0))
+    return idx, drop, np.where(excess > 0, 1.0, -1.0), by_evidence
+
+
+def _gate_pass(left: ShapePoints, right: ShapePoints, fits, ref_width_m: float, ref_var_m2: float,
+               d_left: np.ndarray, d_right: np.ndarray, x_grid: np.ndarray, cfg: ShapingConfig, memory):
+    """One pass of the gate over both borders against the digital borders ``d_left``, ``d_right``
+    (already moved by the pose's error): ``((left, right), (left drops, right drops))``."""
+    shapes, drops = [], []
+    for shape, other_shape, other_fit, own_grid, other_grid, sign, mem in (
+            (left, right, fits[1], d_left, d_right, 1.0, memory[0]),
+            (right, left, fits[0], d_right, d_left, -1.0, memory[1])):
+        idx, drop, kind, by_evidence = _gate_border(shape, other_shape, other_fit, own_grid, other_grid, sign,
+                                                    ref_width_m, ref_var_m2, x_grid, cfg, mem)
+        rel = shape.reliable.copy()
+        rel[idx[drop]] = False
+        shapes.append(replace(shape, reliable=rel))
+        j = idx[drop & by_evidence]
+        drops.append(np.column_stack([shape.x_m[j], shape.y_m[j], kind[drop & by_evidence]]))
+    return tuple(shapes), tuple(drops)
+
+
+def _gate_verdicts(left: ShapePoints, right: ShapePoints, fits, ref_width_m: float, ref_var_m2: float,
+                   digital_m: tuple[np.ndarray, np.ndarray], x_grid: np.ndarray, cfg: ShapingConfig,
+                   memory: tuple[np.ndarray, np.ndarray] | None = None):
+    """:func:`width_gate`'s shape points, and per border the drops decided by this frame's evidence,
+    (D, 3) ``(x_m, y_m, kind)`` (kind +1 too wide, -1 too narrow), for the memory of
+    :class:`OpticalMapper`: ``((left, right), (left drops, right drops))``.
+
+    Two passes: the first against the digital borders moved by the median offset of the shape points
+    (the pose's lateral error alone), the second by the line (lateral and heading error) through the
+    offsets of the points the first pass kept, so a bulge that fills the near range cannot tilt it."""
+    empty = np.zeros((0, 3))
+    if cfg.width_gate_k <= 0.0 or not (np.isfinite(ref_width_m) and np.isfinite(ref_var_m2)):
+        return (left, right), (empty, empty)
+    d_left, d_right = (np.asarray(d, dtype=float) for d in digital_m)
+    memory = memory or (None, None)
+    a, _ = _pose_error_line(left, right, d_left, d_right, x_grid, memory, cfg, slope=False)
+    first, _ = _gate_pass(left, right, fits, ref_width_m, ref_var_m2, d_left + a, d_right + a, x_grid, cfg, memory)
+    a, b = _pose_error_line(first[0], first[1], d_left, d_right, x_grid, memory, cfg, slope=True)
+    shift = a + b * x_grid
+    return _gate_pass(left, right, fits, ref_width_m, ref_var_m2, d_left + shift, d_right + shift, x_grid, cfg,
+                      memory)
+
+
 def width_gate(left: ShapePoints, right: ShapePoints, fits, ref_width_m: float, ref_var_m2: float,
-               digital_m: tuple[np.ndarray, np.ndarray], x_grid: np.ndarray,
-               cfg: ShapingConfig) -> tuple[ShapePoints, ShapePoints]:
+               digital_m: tuple[np.ndarray, np.ndarray], x_grid: np.ndarray, cfg: ShapingConfig,
+               memory: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[ShapePoints, ShapePoints]:
     """The shape points with those of a bulge or a dent of one border made unreliable (module docstring,
     "Width gate").
 
@@ -513,66 +640,32 @@ def width_gate(left: ShapePoints, right: ShapePoints, fits, ref_width_m: float, 
     driveway's mouth, where the segmented road runs out into the other road, and a border seen metres
     inside the other is a misdetection. The outward offsets of both against the digital map's borders
     (``digital_m`` = (left, right) (M,) on ``x_grid``, NaN where unknown), ``y_left - digital_left`` and
-    ``digital_right - y_right``, each less the matched pose's lateral error (the median offset of all
-    reliable shape points of both borders from their digital border, which a bulge of one border does
-    not move while it is the minority), are one piece of evidence for which one: what is left of the
-    pose's error adds to one offset what it takes from the other, so it misleads only when it exceeds
-    half the excess. The other piece is each border's departure from its own course away from ``x``
-    (:func:`_own_course`), which holds where the digital map near the ego is bent by a heading error
-    (C, 2026-12-24: a right-hand mouth next to the ego, the map 1.3 m off at 0 m). The point is
-    dropped when its border is the farther outward of the two in a road too wide (the farther inward
-    in one too narrow) by more than the same ``width_gate_k`` standard deviations by one piece and not
-    the other way round by as much by the other; otherwise both are kept (two borders both off, as on
-    the CNN's far range in a tight curve, do not tell which one is wrong). The other border counts
-    where it is measured or near-range extended. Returns new ShapePoints (only ``reliable`` changes).
+    ``digital_right - y_right``, each less the matched pose's error, are one piece of evidence for which
+    one: what is left of the pose's error adds to one offset what it takes from the other, so it misleads
+    only when it exceeds half the excess. The pose's error is estimated in two passes
+    (:func:`_gate_verdicts`): the median offset of all reliable shape points of both borders from their
+    digital border (which a bulge of one border does not move while it is the minority), then the
+    Theil-Sen line ``a + b x`` (lateral and heading error) through the offsets of the points the first
+    pass kept (E, 2026-12-24: a 2 deg heading error, the map 1.5 m off at 0 m and 0.5 m at 27 m). The
+    other piece is each border's departure from its own course away from ``x`` (:func:`_own_course`),
+    which holds where the digital map near the ego is bent (C, 2026-12-24: a right-hand mouth next to the
+    ego, the map 1.3 m off at 0 m). Each piece votes for the border that is the farther outward of the
+    two in a road too wide (the farther inward in one too narrow) when it says so by more than the same
+    ``width_gate_k`` standard deviations; the point is dropped when the votes for its border outnumber
+    those for the other; otherwise both are kept (two borders both off, as on the CNN's far range in a
+    tight curve, do not tell which one is wrong). The other border counts where it is measured or
+    near-range extended.
+
+    ``memory`` (left, right), each (R, 2) ``(x_m, kind)`` in the current ego frame: where earlier frames'
+    evidence dropped a point of that border (kind +1 too wide, -1 too narrow; :class:`OpticalMapper`
+    keeps them). Within a bin's width of such a drop of the same kind (:func:`_remembered`) it is a third
+    vote, and the points it covers are left out of the pose's error: a mouth judged at 20 m, where both
+    borders are seen apart, stays a mouth at 5 m, where the tracked points of both borders and the
+    digital map's error near the ego may no longer tell which border runs off (E, 2026-12-24: a left-hand
+    side road's mouth 1.1-1.3 m off the centre at 0-5 m on 4 frames). A point of a road of its width is
+    never dropped by a memory. Returns new ShapePoints (only ``reliable`` changes).
     """
-    if cfg.width_gate_k <= 0.0 or not (np.isfinite(ref_width_m) and np.isfinite(ref_var_m2)):
-        return left, right
-    d_left, d_right = (np.asarray(d, dtype=float) for d in digital_m)
-    # the matched pose's lateral error, common to both digital borders: the median offset of all
-    # reliable shape points from their digital border (a bulge of one border is the minority)
-    resid = []
-    for shape, d in ((left, d_left), (right, d_right)):
-        ok = shape.reliable & np.isfinite(shape.x_m)
-        resid.append(shape.y_m[ok] - np.interp(shape.x_m[ok], x_grid, d, left=np.nan, right=np.nan))
-    resid = np.concatenate(resid)
-    resid = resid[np.isfinite(resid)]
-    common = float(np.median(resid)) if len(resid) else 0.0
-    out = []
-    for shape, other_shape, (oy, omeas, onear, ovar, _), own_grid, other_grid, sign in (
-            (left, right, fits[1], d_left, d_right, 1.0), (right, left, fits[0], d_right, d_left, -1.0)):
-        rel = shape.reliable.copy()
-        idx = np.flatnonzero(rel & np.isfinite(shape.x_m))
-        seen = omeas | onear  # the other border measured, or its near-range extension
-        if len(idx) and seen.any():
-            x = shape.x_m[idx]
-            on = np.interp(x, x_grid, seen.astype(float), left=0.0, right=0.0) >= 1.0
-            y_other = np.interp(x, x_grid, np.nan_to_num(oy))
-            var_other = np.interp(x, x_grid, np.nan_to_num(ovar))
-            spread = np.maximum(cfg.sigma_floor_m, shape.inlier_iqr_m[idx] / 1.349)
-            var = ref_var_m2 + spread**2 + (cfg.sigma_angle_rad * x) ** 2 + var_other
-            excess = sign * (shape.y_m[idx] - y_other) - ref_width_m
-            own_d = np.interp(x, x_grid, own_grid, left=np.nan, right=np.nan)
-            other_d = np.interp(x, x_grid, other_grid, left=np.nan, right=np.nan)
-            own_out = sign * (shape.y_m[idx] - own_d - common)
-            other_out = -sign * (y_other - other_d - common)
-            known = on & np.isfinite(own_out) & np.isfinite(other_out)
-            gate = cfg.width_gate_k * np.sqrt(var)
-            # which one, by two pieces of evidence: the offsets from the digital borders, and each
-            # border's departure from its own course away from x (:func:`_own_course`)
-            reach = cfg.near_window_m  # the stretch the near model trusts a border over
-            own_dev = sign * (shape.y_m[idx] - _own_course(shape, x, own_d, x_grid, own_grid, reach))
-            other_dev = -sign * (y_other - _own_course(other_shape, x, other_d, x_grid, other_grid, reach))
-            by_map = own_out - other_out
-            by_course = np.where(np.isfinite(own_dev) & np.isfinite(other_dev), own_dev - other_dev, 0.0)
-            # dropped when one piece says so by as much as the width test needs and the other does not
-            # say the opposite as strongly
-            wide = known & (excess > gate) & (np.maximum(by_map, by_course) > gate) & (np.minimum(by_map, by_course) > -gate)
-            narrow = (known & (excess < -gate) & (np.minimum(by_map, by_course) < -gate)
-                      & (np.maximum(by_map, by_course) < gate))
-            rel[idx[wide | narrow]] = False
-        out.append(replace(shape, reliable=rel))
-    return out[0], out[1]
+    return _gate_verdicts(left, right, fits, ref_width_m, ref_var_m2, digital_m, x_grid, cfg, memory)[0]
 
 
 def _given_width(meta: RoadMeta, road_width_m, road_width_var_m2, cfg: ShapingConfig) -> tuple[float, str, float]:
@@ -585,21 +678,25 @@ def _given_width(meta: RoadMeta, road_width_m, road_width_var_m2, cfg: ShapingCo
 
 
 def _gated_fits(left_shape: ShapePoints, right_shape: ShapePoints, meta: RoadMeta, road_width_m, road_width_var_m2,
-                digital_borders_m, x_grid: np.ndarray, cfg: ShapingConfig, curvature_1pm):
-    """Both borders' fits, through :func:`width_gate` when the digital borders are given: ``((left shape,
-    right shape), (left fit, right fit))``, a border fitted again where the gate dropped a point of it.
-    The reference width is ``road_width_m`` (the recent frames'), else the map's."""
+                digital_borders_m, x_grid: np.ndarray, cfg: ShapingConfig, curvature_1pm, memory=None):
+    """Both borders' fits, through the width gate (:func:`width_gate`, with ``memory``) when the digital
+    borders are given: ``((left shape, right shape), (left fit, right fit), (left drops, right drops))``,
+    a border fitted again where the gate dropped a point of it, the drops those of this frame's evidence
+    ((D, 3) ``(x_m, y_m, kind)``). The reference width is ``road_width_m`` (the recent frames'), else the
+    map's."""
     shapes = [left_shape, right_shape]
     fits = [_fit_border(sp, x_grid, cfg, curvature_1pm) for sp in shapes]
+    drops = (np.zeros((0, 3)), np.zeros((0, 3)))
     if digital_borders_m is None or cfg.width_gate_k <= 0.0:
-        return tuple(shapes), tuple(fits)
+        return tuple(shapes), tuple(fits), drops
     ref_w, _, ref_var = _given_width(meta, road_width_m, road_width_var_m2, cfg)
-    gated = width_gate(shapes[0], shapes[1], fits, ref_w, ref_var, digital_borders_m, x_grid, cfg)
+    gated, drops = _gate_verdicts(shapes[0], shapes[1], fits, ref_w, ref_var, digital_borders_m, x_grid, cfg,
+                                  memory)
     for i in (0, 1):
         if not np.array_equal(gated[i].reliable, shapes[i].reliable):
             shapes[i] = gated[i]
             fits[i] = _fit_border(shapes[i], x_grid, cfg, curvature_1pm)
-    return tuple(shapes), tuple(fits)
+    return tuple(shapes), tuple(fits), drops
 
 
 def shape_borders(
@@ -613,6 +710,7 @@ def shape_borders(
     config: ShapingConfig | None = None,
     ego_curvature_1pm: float | None = None,
     digital_borders_m: tuple[np.ndarray, np.ndarray] | None = None,
+    gate_memory_m: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> OpticalMap:
     """The optical map from tracked border points (module docstring).
 
@@ -634,6 +732,9 @@ def shape_borders(
     digital_borders_m : ((M,), (M,)) float [m], optional
         The digital map's left and right road border on ``x_grid_m`` (NaN where unknown), for the width
         gate (:func:`width_gate`); None: no gate.
+    gate_memory_m : ((R, 2), (R', 2)) float, optional
+        Earlier frames' width-gate drops of the left and right border, ``(x_m, kind)`` in this ego frame
+        (:func:`width_gate`'s ``memory``; :class:`OpticalMapper` keeps them).
 
     Returns
     -------
@@ -647,9 +748,9 @@ def shape_borders(
         raise ValueError("x_grid_m must be a finite, strictly increasing 1-D array of >= 2 distances [m]")
     left_shape = bin_border_points(left_points, cfg)
     right_shape = bin_border_points(right_points, cfg)
-    (left_shape, right_shape), (left_fit, right_fit) = _gated_fits(
+    (left_shape, right_shape), (left_fit, right_fit), drops = _gated_fits(
         left_shape, right_shape, meta, road_width_m, road_width_var_m2, digital_borders_m, x_grid, cfg,
-        ego_curvature_1pm)
+        ego_curvature_1pm, gate_memory_m)
     (ly, lmeas, _, _, _), (ry, rmeas, _, _, _) = left_fit, right_fit
 
     measured_w = measure_road_width(x_grid, ly, ry, lmeas & rmeas, cfg.min_overlap_m)
@@ -671,15 +772,17 @@ def shape_borders(
     return OpticalMap(x_m=x_grid.copy(), left=left, right=right, centre=BorderCourse(centre_y, both.copy(), centre_var),
                       left_from_other=left_other, right_from_other=right_other, lane_borders_m=lanes,
                       road_width_m=float(width), road_width_source=source, measured_width_m=measured_w,
-                      left_shape=left_shape, right_shape=right_shape)
+                      left_shape=left_shape, right_shape=right_shape, gate_drops=drops)
 
 
 class OpticalMapper:
-    """Border shaping with a memory of the road width over recent frames.
+    """Border shaping with a memory of the road width and of the width gate's verdicts over recent frames.
 
     ``update`` calls :func:`shape_borders`; each frame's measured width joins a history of the last
     ``width_history`` frames, whose median (and IQR-based variance) is passed as ``road_width_m`` so a
-    border that keeps failing is extrapolated with the width seen recently, not only the map's.
+    border that keeps failing is extrapolated with the width seen recently, not only the map's. Given the
+    frame's pose and time, the width gate's drops on a frame's own evidence are kept in the map frame for
+    ``config.width_gate_memory_s`` and passed to later frames (:func:`width_gate`'s ``memory``).
     """
 
     def __init__(self, config: ShapingConfig | None = None, width_history: int = 20) -> None:
@@ -688,26 +791,52 @@ class OpticalMapper:
         self.config = config or ShapingConfig()
         self.width_history = width_history
         self._widths: list[float] = []
+        self._drops: list[tuple[float, np.ndarray, np.ndarray]] = []  # (time, left, right) (D, 3) map frame
 
     def reset(self) -> None:
-        """Forget the width history."""
+        """Forget the width history and the gate's verdicts."""
         self._widths.clear()
+        self._drops.clear()
+
+    def _memory(self, pose, time_s) -> tuple[np.ndarray, np.ndarray] | None:
+        """The kept verdicts ``(x_m, kind)`` in the ego frame at ``pose``, those older than the memory
+        forgotten (all of them after a step back in time)."""
+        if pose is None or time_s is None or self.config.width_gate_memory_s <= 0.0:
+            return None
+        if self._drops and time_s < self._drops[-1][0]:
+            self._drops.clear()
+        self._drops = [d for d in self._drops if time_s - d[0] <= self.config.width_gate_memory_s]
+        out = []
+        for side in (1, 2):
+            kept = [d[side] for d in self._drops if len(d[side])]
+            pts = np.concatenate(kept) if kept else np.zeros((0, 3))
+            out.append(np.column_stack([map_to_ego(pts[:, :2], pose)[:, 0], pts[:, 2]]))
+        return out[0], out[1]
 
     def update(self, left_points: np.ndarray, right_points: np.ndarray, meta: RoadMeta,
                x_grid_m: np.ndarray | None = None, ego_curvature_1pm: float | None = None,
-               digital_borders_m: tuple[np.ndarray, np.ndarray] | None = None) -> OpticalMap:
+               digital_borders_m: tuple[np.ndarray, np.ndarray] | None = None,
+               pose: np.ndarray | None = None, time_s: float | None = None) -> OpticalMap:
         """The optical map of one frame from its tracked points (N, 2), (K, 2) [m] (ego frame);
-        ``ego_curvature_1pm`` [1/m] and ``digital_borders_m``: see :func:`shape_borders`."""
+        ``ego_curvature_1pm`` [1/m] and ``digital_borders_m``: see :func:`shape_borders`; ``pose``
+        ``(x_m, y_m, heading_rad)`` of the ego in the frame the points are tracked in, and ``time_s`` [s]:
+        the width gate's memory (without them none)."""
         width = var = None
         if self._widths:
             history = np.asarray(self._widths)
             width = float(np.median(history))
             q1, q3 = np.percentile(history, [25.0, 75.0])
             var = max(self.config.width_sigma_m, (q3 - q1) / 1.349) ** 2
+        if pose is not None:
+            pose = np.asarray(pose, dtype=float)
+        memory = self._memory(pose, time_s)
         result = shape_borders(left_points, right_points, meta, x_grid_m=x_grid_m, road_width_m=width,
                                road_width_var_m2=var, config=self.config, ego_curvature_1pm=ego_curvature_1pm,
-                               digital_borders_m=digital_borders_m)
+                               digital_borders_m=digital_borders_m, gate_memory_m=memory)
         if np.isfinite(result.measured_width_m):
             self._widths.append(result.measured_width_m)
             del self._widths[: -self.width_history]
+        if memory is not None and any(len(d) for d in result.gate_drops):
+            self._drops.append((float(time_s), *(np.column_stack([ego_to_map(d[:, :2], pose), d[:, 2]])
+                                                 for d in result.gate_drops)))
         return result

@@ -129,6 +129,11 @@ class ShapingConfig:
     #: map's border or its own course nearby -- a side road's or a driveway's mouth, a misdetection
     #: (0: no gate; without the digital borders no gate either)
     width_gate_k: NonNegative = 3.0
+    #: width gate: where this frame's evidence dropped a point, later frames within this time [s] drop a
+    #: point of the same border in a road too wide (narrow) there without their own evidence
+    #: (OpticalMapper, given the poses; the tracker's retention, a verdict as long as the points it judged;
+    #: 0: no memory)
+    width_gate_memory_s: NonNegative = 1.0
 
 
 #: the checked configs of this module, (section name, class), for a reference table
@@ -189,6 +194,10 @@ class OpticalMap:
         This frame's own width measurement; NaN without enough overlap.
     left_shape, right_shape : ShapePoints
         The bins, for plotting and diagnostics.
+    gate_drops : ((D, 3), (D', 3)) float
+        The left and right border's shape points that the width gate dropped on this frame's evidence,
+        ``(x_m, y_m, kind)`` (kind +1: the road too wide there, -1: too narrow;
+        :func:`roadpred.fusion.shaping.width_gate`); empty without the gate.
     """
 
     x_m: np.ndarray
@@ -203,6 +212,7 @@ class OpticalMap:
     measured_width_m: float
     left_shape: ShapePoints
     right_shape: ShapePoints
+    gate_drops: tuple[np.ndarray, np.ndarray] = field(default_factory=lambda: (np.zeros((0, 3)), np.zeros((0, 3))))
 
     @property
     def any_valid(self) -> bool:

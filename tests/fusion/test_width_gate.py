@@ -5,7 +5,9 @@ A straight road, borders at +3.5 and -3.5 m (ego frame), points every 0.1 m with
 first 10 m (x = 5-15 m) that side's points run 3 m outward, as the segmented road runs out into the side
 road (the stiff-spline screening keeps them: they are a third of that border's points, at its end). The digital map's borders are given with a lateral error of the
 matched pose (the whole digital course shifted), up to 2 m: more than half the mouth's 3 m, which the
-gate's estimate of that error (the median offset of all shape points from the digital borders) takes off.
+gate's estimate of that error (the median offset of all shape points from the digital borders, then a line
+through the offsets of the points that one keeps) takes off. Last, the gate's memory of its verdicts over
+frames (``OpticalMapper``).
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from roadpred.fusion.shaping import shape_borders
+from roadpred.fusion.shaping import OpticalMapper, shape_borders
 from roadpred.perception.optical_map import ShapingConfig
 from roadpred.records.streams import RoadMeta
 
@@ -99,3 +101,67 @@ def test_a_mouth_next_to_the_ego_where_the_digital_map_is_bent():
     assert np.nanmax(np.abs(plain.right.y_m[near] + 3.5)) > 2.0
     assert np.nanmax(np.abs(gated.right.y_m[near] + 3.5)) < 0.2
     assert np.nanmax(np.abs(gated.left.y_m[near] - 3.5)) < 0.1
+
+
+def _frame_points(x0: float, rng: np.random.Generator, mouth=(13.0, 28.0), reach_m: float = 45.0):
+    """Both borders' points in the ego frame of an ego at ``x0`` on the straight road (map frame = road),
+    from 5 m on at ``x0 = 0`` (the first frame: nothing tracked yet) else from 0 (carried in): the left
+    border 3 m out over the mouth at map x in ``mouth``."""
+    x = np.arange(max(0.0, 5.0 - x0), reach_m, 0.1) if x0 == 0.0 else np.arange(0.0, reach_m, 0.1)
+    xm = x + x0
+    left = 3.5 + np.where((xm >= mouth[0]) & (xm <= mouth[1]), 3.0, 0.0) + rng.normal(0.0, 0.03, len(x))
+    right = -3.5 + rng.normal(0.0, 0.03, len(x))
+    return np.column_stack([x, left]), np.column_stack([x, right])
+
+
+def test_a_mouth_judged_ahead_stays_a_mouth_next_to_the_ego():
+    """The gate's memory (``OpticalMapper``, ``width_gate_memory_s``): a left-hand mouth first seen 13-28 m
+    ahead, where the digital map is right, is dropped on that evidence. 0.6 s later the ego is 15 m on, the
+    mouth from behind the ego to 13 m ahead, and the digital map near the ego is 1.5 m off towards the
+    mouth (a local shape error, or the pose's), so the offsets no longer tell which border runs off, and
+    the left border's own course 5 m on is still mouth up to 8 m. The remembered verdict still drops those
+    points; a mapper without the memory (no pose) keeps them and pulls the left border 3 m out there."""
+    rng = np.random.default_rng(7)
+    digital = (np.full(len(X_GRID), 3.25), np.full(len(X_GRID), -3.25))
+    bump = np.interp(X_GRID, [0.0, 12.0, 20.0], [1.5, 1.5, 0.0])
+    digital_near = (digital[0] + bump, digital[1] + bump)
+    first = _frame_points(0.0, rng)
+    second = _frame_points(15.0, rng)
+    mouth_now = X_GRID <= 6.0
+    results = {}
+    for name, poses in (("memory", ((0.0, 0.0, 0.0), (15.0, 0.0, 0.0))), ("none", (None, None))):
+        mapper = OpticalMapper()
+        one = mapper.update(*first, META, X_GRID, digital_borders_m=digital, pose=poses[0], time_s=0.0)
+        assert np.nanmax(np.abs(one.left.y_m[(X_GRID >= 13.0) & (X_GRID <= 28.0)] - 3.5)) < 0.15
+        results[name] = mapper.update(*second, META, X_GRID, digital_borders_m=digital_near, pose=poses[1],
+                                      time_s=0.6)
+    assert np.nanmax(np.abs(results["none"].left.y_m[mouth_now] - 3.5)) > 2.0
+    assert np.nanmax(np.abs(results["memory"].left.y_m[mouth_now] - 3.5)) < 0.15
+    assert np.nanmax(np.abs(results["memory"].right.y_m[mouth_now] + 3.5)) < 0.1
+
+
+def test_the_memory_forgets_and_needs_a_road_too_wide():
+    """A remembered verdict drops nothing where the road has its width (the mouth passed, a wrong
+    verdict), is forgotten after ``width_gate_memory_s`` and after a step back in time."""
+    rng = np.random.default_rng(8)
+    digital = (np.full(len(X_GRID), 3.25), np.full(len(X_GRID), -3.25))
+    bump = np.interp(X_GRID, [0.0, 12.0, 20.0], [1.5, 1.5, 0.0])
+    digital_near = (digital[0] + bump, digital[1] + bump)
+    first, second = _frame_points(0.0, rng), _frame_points(15.0, rng)
+    mouth_now = X_GRID <= 6.0
+    plain = _frame_points(15.0, rng, mouth=(-1.0, -1.0))  # the same place without a mouth
+    for t2, gone in ((0.6, False), (1.5, True)):
+        mapper = OpticalMapper()
+        mapper.update(*first, META, X_GRID, digital_borders_m=digital, pose=(0.0, 0.0, 0.0), time_s=0.0)
+        kept = mapper.update(*plain, META, X_GRID, digital_borders_m=digital_near, pose=(15.0, 0.0, 0.0),
+                             time_s=t2)
+        assert kept.left_shape.reliable[kept.left_shape.x_m < 30.0].all() or gone
+        mapper.reset()
+        mapper.update(*first, META, X_GRID, digital_borders_m=digital, pose=(0.0, 0.0, 0.0), time_s=0.0)
+        late = mapper.update(*second, META, X_GRID, digital_borders_m=digital_near, pose=(15.0, 0.0, 0.0),
+                             time_s=t2)
+        assert (np.nanmax(np.abs(late.left.y_m[mouth_now] - 3.5)) > 2.0) == gone
+    mapper = OpticalMapper()
+    mapper.update(*first, META, X_GRID, digital_borders_m=digital, pose=(0.0, 0.0, 0.0), time_s=5.0)
+    back = mapper.update(*second, META, X_GRID, digital_borders_m=digital_near, pose=(15.0, 0.0, 0.0), time_s=1.0)
+    assert np.nanmax(np.abs(back.left.y_m[mouth_now] - 3.5)) > 2.0
