@@ -328,24 +328,31 @@ NEAR_RANGE_M = (0.0, 5.0)
 NEAR_REF_M = 10.0
 
 
-def near_range_rows(curves: dict) -> list[tuple[str, str, float, float, str]]:
-    """The first metres: ``[(sequence, variant, mean error over 0-5 m, error at 10 m, check)]`` from the
-    look-ahead curves (all frames, fallback included), every variant with a camera course; ``check`` is
-    "pass" or "MISS" (0-5 m no larger than at 10 m) for the cnn variants, "" for the others."""
+def near_range_rows(curves: dict) -> list[tuple]:
+    """The first metres: ``[(sequence, variant, mean error over 0-5 m, error at 10 m, check, the same two
+    against the true ego-lane centre)]`` from the look-ahead curves (all frames, fallback included), every
+    variant with a camera course; ``check`` is "pass" or "MISS" (0-5 m no larger than at 10 m, against the
+    trajectory) for the cnn variants, "" for the others; the lane-centre pair NaN where ``curves`` has no
+    ``error_lane_centre_m`` (a run before 2026-12-24)."""
     x = np.asarray(curves["lookahead_m"], dtype=float)
     near = (x >= NEAR_RANGE_M[0]) & (x <= NEAR_RANGE_M[1])
     ref = np.flatnonzero(np.isclose(x, NEAR_REF_M))
     if not near.any() or len(ref) == 0:
         return []
+    lane = curves.get("error_lane_centre_m", {})
+
+    def pair(e) -> tuple[float, float]:
+        e = np.asarray(e, dtype=float) if e is not None else np.full(len(x), np.nan)
+        return float(np.nanmean(e[near])) if np.isfinite(e[near]).any() else float("nan"), float(e[ref[0]])
+
     rows = []
     for key, per in curves["error_m"].items():
         for v in ordered(per):
             if v == "no_optical_map":
                 continue
-            e = np.asarray(per[v], dtype=float)
-            m, at = float(np.nanmean(e[near])), float(e[ref[0]])
+            m, at = pair(per[v])
             check = ("pass" if m <= at else "MISS") if v.startswith("cnn") else ""
-            rows.append((key, v, m, at, check))
+            rows.append((key, v, m, at, check, *pair(lane.get(key, {}).get(v))))
     return rows
 
 
@@ -354,9 +361,15 @@ def near_range_table(curves: dict) -> str:
     if not rows:
         return ""
     lo, hi = NEAR_RANGE_M
-    lines = [f"| seq | method | {lo:g}-{hi:g} m [m] | at {NEAR_REF_M:g} m [m] | {lo:g}-{hi:g} m - {NEAR_REF_M:g} m [m] "
-             f"| {lo:g}-{hi:g} m <= {NEAR_REF_M:g} m (cnn) |", "| --- | --- | --- | --- | --- | --- |"]
-    lines += [f"| {k} | {v} | {m:.3f} | {at:.3f} | {m - at:+.3f} | {c} |" for k, v, m, at, c in rows]
+    near, at = f"{lo:g}-{hi:g} m", f"at {NEAR_REF_M:g} m"
+    lines = [f"| seq | method | {near} [m] | {at} [m] | {near} - {NEAR_REF_M:g} m [m] | {near} <= {NEAR_REF_M:g} m (cnn) "
+             f"| lane centre: {near} [m] | {at} [m] | {near} - {NEAR_REF_M:g} m [m] |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    def f(value: float, fmt: str = ".3f") -> str:
+        return format(value, fmt) if np.isfinite(value) else "-"
+
+    lines += [f"| {k} | {v} | {f(m)} | {f(a)} | {f(m - a, '+.3f')} | {c} | {f(lm)} | {f(la)} | {f(lm - la, '+.3f')} |"
+              for k, v, m, a, c, lm, la in rows]
     return "\n".join(lines)
 
 
@@ -515,7 +528,11 @@ def write_report(out: Path | str) -> Path:
                    f"The camera does not see the road right ahead of the bumper; the course there comes from "
                    f"the tracked borders and the ego motion. Mean error over {NEAR_RANGE_M[0]:g}-"
                    f"{NEAR_RANGE_M[1]:g} m look-ahead beside the error at {NEAR_REF_M:g} m (the curves above); "
-                   f"the issue asks the CNN's to be no larger.", "", near, ""]
+                   f"the issue asks the CNN's to be no larger. The last three columns score the same courses "
+                   f"against the true ego-lane centre instead of the trajectory: the trajectory is the ego's own "
+                   f"position at 0 m, so against it a course whose error further ahead leans towards the ego's "
+                   f"line (a segmentation that follows the camera's position in the lane) looks better at "
+                   f"{NEAR_REF_M:g} m than near the ego; against the lane centre it does not.", "", near, ""]
     md += overlay_section(out)
     changes = data_path("bench/scene_changes.md")
     if changes.is_file():

@@ -30,6 +30,7 @@ class SequenceRun:
     frames : int
     summaries : dict variant -> method_summary dict
     curves_m : dict variant -> (M,) float [m]   mean error per look-ahead distance (vs trajectory)
+    curves_lane_m : dict variant -> (M,) float [m]   the same against the true ego-lane centre
     lookahead_m : (M,) float [m]
     overlay : dict   frame index, camera (calib dict), per variant the estimated centre (lateral, valid)
     overlay_image : (H, W) uint8 or None
@@ -50,6 +51,7 @@ class SequenceRun:
     timings: dict
     confusion: dict = field(default_factory=dict)
     image: dict = field(default_factory=dict)
+    curves_lane_m: dict = field(default_factory=dict)
 
 
 def png(image: np.ndarray) -> bytes:
@@ -104,7 +106,8 @@ def save_sequence(out: Path, run: SequenceRun, fingerprint: str) -> None:
     """``out/sequences/<key>.json`` (+ the overlay image): what ``--resume`` reloads instead of rerunning."""
     doc = {"fingerprint": fingerprint, "key": run.key, "scene": run.scene, "frames": run.frames,
            "world_seed": run.world_seed, "summaries": run.summaries, "lookahead_m": run.lookahead_m.tolist(),
-           "curves_m": {v: curve_list(c) for v, c in run.curves_m.items()}, "overlay": run.overlay,
+           "curves_m": {v: curve_list(c) for v, c in run.curves_m.items()},
+           "curves_lane_m": {v: curve_list(c) for v, c in run.curves_lane_m.items()}, "overlay": run.overlay,
            "timings": run.timings, "confusion": run.confusion, "image": run.image,
            "overlay_png_sha256": None}
     if run.overlay_image is not None:
@@ -145,6 +148,8 @@ def load_sequence(out: Path, key: str, fingerprint: str) -> SequenceRun | None:
                        summaries=doc["summaries"],
                        curves_m={v: np.array([np.nan if e is None else e for e in c], float)
                                  for v, c in doc["curves_m"].items()},
+                       curves_lane_m={v: np.array([np.nan if e is None else e for e in c], float)
+                                      for v, c in doc.get("curves_lane_m", {}).items()},
                        lookahead_m=np.asarray(doc["lookahead_m"], float), overlay=doc["overlay"],
                        overlay_image=image, timings=doc["timings"] | {"resumed": True},
                        confusion=doc.get("confusion", {}), image=doc.get("image", {}))

@@ -17,7 +17,8 @@ Outputs in ``DIR`` (all deterministic except ``timings.json``):
 * ``results.json`` - :func:`results_document` (schema in ``docs/bench.md``); ``segmentation`` holds
   the Table I measures of each ``cnn`` variant's class map against the label image on every
   :data:`roadpred.bench.sequence.SEGMENTATION_EVERY`-th frame (label resized to the model's input size, nearest);
-* ``curves.json`` - mean error [m] per look-ahead distance, per sequence and variant (vs trajectory);
+* ``curves.json`` - mean error [m] per look-ahead distance, per sequence and variant: ``error_m`` against
+  the true trajectory, ``error_lane_centre_m`` against the true ego-lane centre;
 * ``overlays/<key>.png`` + ``overlays/<key>.json`` - the NIR image of one frame (the middle one) and
   each variant's estimated lane centre there plus the true camera (the report draws the AR overlay);
 * ``config.json`` - the suite as run; ``timings.json`` - ms per frame per stage, render (or cache read),
@@ -199,7 +200,8 @@ def run_suite(suite: Suite, out: Path, *, models: dict | None = None, model_over
     write_json_atomic(out / "config.json", suite.to_dict() | {"camera_transform": camera_transform is not None})
     write_json_atomic(out / "curves.json", {
         "lookahead_m": runs[0].lookahead_m.tolist() if runs else [],
-        "error_m": {r.key: {v: curve_list(c) for v, c in r.curves_m.items()} for r in runs}})
+        "error_m": {r.key: {v: curve_list(c) for v, c in r.curves_m.items()} for r in runs},
+        "error_lane_centre_m": {r.key: {v: curve_list(c) for v, c in r.curves_lane_m.items()} for r in runs}})
     for r in runs:
         write_json_atomic(out / "overlays" / f"{r.key}.json", r.overlay)
         if r.overlay_image is not None and not keep:

@@ -237,20 +237,20 @@ class Scorer:
 
     def results(self, bins_m) -> tuple[dict, dict]:
         """``({variant name: method_summary}, {variant name: (M,) mean error per look-ahead [m] vs the
-        trajectory})``."""
+        trajectory}, {the same vs the true ego-lane centre})``."""
         n_x = len(self.x)
         truth = {k: (np.array(ys, float).reshape(-1, n_x), np.array(oks, bool).reshape(-1, n_x))
                  for k, (ys, oks) in self.truth.items()}
-        summaries, curves = {}, {}
+        summaries, curves, lane = {}, {}, {}
         for v, r in self.rows.items():
             a = {k: np.array(r[k], dtype=bool if k.endswith("_ok") else float).reshape(-1, n_x) for k in ROW_KEYS}
             errs = {k: frame_errors(a["est"], a["est_ok"], a["fb"], a["fb_ok"], *truth[k]) for k in truth}
             summaries[v] = method_summary(errs["trajectory"], errs["ego_lane_centre"], self.x,
                                           failed=np.array(r["failed"], bool), bins_m=bins_m)
-            e = errs["trajectory"]
-            cnt = np.isfinite(e).sum(axis=0)
-            curves[v] = np.where(cnt > 0, np.nansum(e, axis=0) / np.maximum(cnt, 1), np.nan)
-        return summaries, curves
+            for out, e in ((curves, errs["trajectory"]), (lane, errs["ego_lane_centre"])):
+                cnt = np.isfinite(e).sum(axis=0)
+                out[v] = np.where(cnt > 0, np.nansum(e, axis=0) / np.maximum(cnt, 1), np.nan)
+        return summaries, curves, lane
 
 
 class Extras:
@@ -336,7 +336,7 @@ def run_sequence(scene, suite: Suite, models: dict, *, key: str, seed: int | Non
         render_s = _step_frames(sim, steppers, scorer, extras, progress)
         for memo in memos.values():
             memo.commit()
-        summaries, curves = scorer.results(suite.distance_bins_m)
+        summaries, curves, curves_lane = scorer.results(suite.distance_bins_m)
     shown = [s for s in steppers if s.variant in suite.variants]  # not the hidden fallback
     timings = {"setup_s": round(setup_s, 3), "render_ms_per_frame": round(1e3 * render_s / max(sim.n, 1), 3),
                "frames_cache": "none" if sim.source is None else sim.source.status,
@@ -345,7 +345,7 @@ def run_sequence(scene, suite: Suite, models: dict, *, key: str, seed: int | Non
                "stage_ms_per_frame": {s.variant.name: {k: round(t / max(sim.n, 1), 3) for k, t in s.stage_ms.items()}
                                       for s in sorted(shown, key=lambda s: suite.variants.index(s.variant))}}
     return SequenceRun(key=key, scene=scene.name, frames=sim.n, world_seed=int(sim.world.seed), summaries=summaries,
-                       curves_m=curves, lookahead_m=x, overlay=extras.overlay, overlay_image=extras.overlay_image,
+                       curves_m=curves, curves_lane_m=curves_lane, lookahead_m=x, overlay=extras.overlay, overlay_image=extras.overlay_image,
                        timings=timings, confusion={v: c.tolist() for v, c in extras.confusion.items()},
                        image=extras.image.summary() if extras.image.saturated else {})
 

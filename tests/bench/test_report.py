@@ -158,10 +158,15 @@ def test_near_range_rows_compare_the_first_five_metres_with_ten_metres() -> None
     rising = 0.2 + 0.01 * x  # better near the ego: a pass
     curves = {"lookahead_m": x.tolist(),
               "error_m": {"A": {"cnn:m": falling.tolist(), "labels": falling.tolist(), "no_optical_map": rising.tolist()},
-                          "B": {"cnn:m": rising.tolist()}}}
+                          "B": {"cnn:m": rising.tolist()}},
+              "error_lane_centre_m": {"A": {"cnn:m": rising.tolist()}}}
     rows = near_range_rows(curves)
-    assert [(k, v, c) for k, v, _, _, c in rows] == [("A", "cnn:m", "MISS"), ("A", "labels", ""), ("B", "cnn:m", "pass")]
+    assert [(k, v, c) for k, v, _, _, c, _, _ in rows] == [("A", "cnn:m", "MISS"), ("A", "labels", ""), ("B", "cnn:m", "pass")]
     assert rows[0][2:4] == (0.5, 0.3) and abs(rows[2][2] - 0.225) < 1e-9 and abs(rows[2][3] - 0.3) < 1e-9
+    # against the lane centre where the curves have it, NaN where not
+    assert abs(rows[0][5] - 0.225) < 1e-9 and abs(rows[0][6] - 0.3) < 1e-9
+    assert np.isnan(rows[1][5]) and np.isnan(rows[2][6])
     table = near_range_table(curves).splitlines()
-    assert table[2] == "| A | cnn:m | 0.500 | 0.300 | +0.200 | MISS |"
+    assert table[2] == "| A | cnn:m | 0.500 | 0.300 | +0.200 | MISS | 0.225 | 0.300 | -0.075 |"
+    assert table[3].endswith("| - | - | - |")
     assert near_range_rows({"lookahead_m": [0.0, 1.0], "error_m": {}}) == []  # no 10 m point: no table
