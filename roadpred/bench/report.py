@@ -532,7 +532,8 @@ def write_report(out: Path | str) -> Path:
                    f"against the true ego-lane centre instead of the trajectory: the trajectory is the ego's own "
                    f"position at 0 m, so against it a course whose error further ahead leans towards the ego's "
                    f"line (a segmentation that follows the camera's position in the lane) looks better at "
-                   f"{NEAR_REF_M:g} m than near the ego; against the lane centre it does not.", "", near, ""]
+                   f"{NEAR_REF_M:g} m than near the ego, and against the lane centre that lean does not "
+                   f"help.", "", near, ""]
     md += overlay_section(out)
     changes = data_path("bench/scene_changes.md")
     if changes.is_file():
