@@ -137,6 +137,7 @@ import numpy as np
 from scipy.interpolate import LSQUnivariateSpline, PchipInterpolator, UnivariateSpline
 from scipy.stats import theilslopes
 
+from roadpred.fusion.tracking import ego_to_map, map_to_ego
 from roadpred.perception.optical_map import (
     X_GRID_M,
     BorderCourse,
@@ -145,7 +146,6 @@ from roadpred.perception.optical_map import (
     ShapingConfig,
     bin_border_points,
 )
-from roadpred.fusion.tracking import ego_to_map, map_to_ego
 from roadpred.records.streams import RoadMeta
 
 
