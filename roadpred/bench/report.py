@@ -128,6 +128,28 @@ def _ratio(r: float | None) -> str:
     return f"{r:.2f}" + ("" if lo <= r <= hi else " (outside)")
 
 
+def _above_text(results: dict, v: str, key: str, first: str, paper: float, ranked: list, shares_text: str) -> str:
+    """The paragraph's body for a cell above the band: the budget's shares, ours without the largest
+    source (ours scaled by one less its share), and for a cnn variant the exact labels' figure there (the
+    geometry the class-map methods share against what the segmentation adds)."""
+    ours = results["road_course"][key][v]["error_m"].get(first)
+    text = f"Ours has more error than the paper's drive. The error budget at {first} m: {shares_text}; "
+    share, name = ranked[0]
+    if share <= 0 or ours is None:
+        return text + "no source dominates."
+    without = ours * (1.0 - share)
+    text += (f"the largest is {name}: without it ours would be about {without:.2f} m ({without / paper:.2f}x the "
+             f"paper's).")
+    labels = results["road_course"][key].get("labels", {}).get("error_m", {}).get(first)
+    if v.startswith("cnn") and labels is not None:
+        lo, hi = PAPER_RATIO_BAND
+        text += (f" The exact labels here are at {labels:.2f} m ({labels / paper:.2f}x): "
+                 + ("most of the excess is the geometry the class-map methods share (driver, body, calibration), "
+                    "not the segmentation." if labels / paper > hi else
+                    "the segmentation adds the excess over the geometry the class-map methods share."))
+    return text
+
+
 def paper_gap(results: dict, budget: dict | None = None) -> str:
     """Markdown: every (method, sequence) cell outside :data:`PAPER_RATIO_BAND` of the paper, one
     paragraph each, naming what the error budget (``budget.json`` of a bench/error_budget.toml run,
@@ -159,8 +181,7 @@ def paper_gap(results: dict, budget: dict | None = None) -> str:
                              "turned off alone accounts for the missing part: look for an error source the "
                              "simulation lacks or keeps too small (docs/realism.md, rows marked assumption).")
                 else:
-                    text += (f"The error budget at {first} m: {shares_text}; "
-                             + (f"the largest is {ranked[0][1]}." if ranked[0][0] > 0 else "no source dominates."))
+                    text += _above_text(results, v, key, first, paper, ranked, shares_text)
             else:
                 text += "No error budget for this cell (run `make error-budget`)."
             out.append(text)

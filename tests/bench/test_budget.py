@@ -81,6 +81,22 @@ def test_paper_ratio_per_topology_and_gap_paragraphs():
     assert "cnn:m.pt, B" not in text  # 1.03x: within the band
 
 
+def test_a_cell_above_the_band_says_what_ours_would_be_without_its_largest_source():
+    """CNN on A at 0.50 m against the paper's 0.25 m (2.0x); the driver is 60 % of it (0.20 m without),
+    timing none; the exact labels at 0.45 m (1.8x, above the band too): the geometry, not the segmentation."""
+    rc = {"A": {"cnn:m.pt": _summary(0.50), "labels": _summary(0.45)},
+          "A-no_driver": {"cnn:m.pt": _summary(0.20), "labels": _summary(0.20)},
+          "A-no_timing": {"cnn:m.pt": _summary(0.50), "labels": _summary(0.45)}}
+    res = _results() | {"road_course": rc, "sequences": {k: {"scene": k, "frames": 10, "world_seed": 1} for k in rc}}
+    text = paper_gap(res, budget(res))
+    assert "**cnn:m.pt, A**: ours / paper = 2.00 (above" in text
+    assert "the largest is driver: without it ours would be about 0.20 m (0.80x the paper's)" in text
+    assert "exact labels here are at 0.45 m (1.80x): most of the excess is the geometry" in text
+    rc["A"]["labels"] = _summary(0.30)  # 1.2x: within the band, so the segmentation adds the excess
+    text = paper_gap(res, budget(res))
+    assert "exact labels here are at 0.30 m (1.20x): the segmentation adds the excess" in text
+
+
 def test_suite_entry_overrides(tmp_path):
     scene = (ROOT / "bench" / "scenes" / "tiny_A.toml").resolve()
     path = tmp_path / "s.toml"
