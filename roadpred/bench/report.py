@@ -142,7 +142,7 @@ def _above_text(results: dict, v: str, key: str, first: str, paper: float, ranke
              f"paper's).")
     labels = results["road_course"][key].get("labels", {}).get("error_m", {}).get(first)
     if v.startswith("cnn") and labels is not None:
-        lo, hi = PAPER_RATIO_BAND
+        hi = PAPER_RATIO_BAND[1]
         text += (f" The exact labels here are at {labels:.2f} m ({labels / paper:.2f}x): "
                  + ("most of the excess is the geometry the class-map methods share (driver, body, calibration), "
                     "not the segmentation." if labels / paper > hi else

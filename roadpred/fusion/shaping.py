@@ -504,17 +504,18 @@ def _own_course(shape: ShapePoints, x: np.ndarray, d_at_x: np.ndarray, x_grid: n
 
 
 def _pose_error_line(left: ShapePoints, right: ShapePoints, d_left: np.ndarray, d_right: np.ndarray,
-                     x_grid: np.ndarray, memory, cfg: ShapingConfig, slope: bool = True) -> tuple[float, float]:
+                     x_grid: np.ndarray, remembered: tuple[np.ndarray, np.ndarray],
+                     slope: bool = True) -> tuple[float, float]:
     """The matched pose's error as the digital borders show it, common to both: ``(a [m], b [rad])`` of
     the line ``a + b x`` through the offsets of all reliable shape points from their digital border
     (Theil-Sen: robust while a bulge of one border is the minority; the points that a remembered verdict
     covers are left out, so a mouth that fills the near range does not count). A lateral error is ``a``,
     a heading error ``b`` (E, 2026-12-24: 2 deg, the map 1.5 m off at 0 m and 0.5 m at 27 m). Fewer than
-    two distinct distances: the median offset and no slope; none: (0, 0)."""
+    two distinct distances: the median offset and no slope; none: (0, 0). ``remembered``: each border's
+    :func:`_remembered` verdict per bin (B,)."""
     xs, resid = [], []
-    for shape, d, mem in ((left, d_left, memory[0]), (right, d_right, memory[1])):
-        ok = shape.reliable & np.isfinite(shape.x_m)
-        ok[ok] = _remembered(shape.x_m[ok], mem, cfg) == 0.0
+    for shape, d, rem in ((left, d_left, remembered[0]), (right, d_right, remembered[1])):
+        ok = shape.reliable & np.isfinite(shape.x_m) & (rem == 0.0)
         xs.append(shape.x_m[ok])
         resid.append(shape.y_m[ok] - np.interp(shape.x_m[ok], x_grid, d, left=np.nan, right=np.nan))
     xs, resid = np.concatenate(xs), np.concatenate(resid)
@@ -545,10 +546,11 @@ def _remembered(x: np.ndarray, memory: np.ndarray | None, cfg: ShapingConfig) ->
 
 def _gate_border(shape: ShapePoints, other_shape: ShapePoints, other_fit, own_grid: np.ndarray,
                  other_grid: np.ndarray, sign: float, ref_width_m: float, ref_var_m2: float,
-                 x_grid: np.ndarray, cfg: ShapingConfig, memory: np.ndarray | None):
+                 x_grid: np.ndarray, cfg: ShapingConfig, remembered: np.ndarray):
     """One border's verdicts (:func:`width_gate`): ``(idx, drop, kind, by_evidence)`` for its reliable
     shape points ``idx`` (K,): dropped, +1 too wide / -1 too narrow, and dropped by the evidence of this
-    frame (not by a remembered verdict alone)."""
+    frame (not by a remembered verdict alone); ``remembered``: the border's :func:`_remembered` verdict
+    per bin (B,)."""
     oy, omeas, onear, ovar, _ = other_fit
     idx = np.flatnonzero(shape.reliable & np.isfinite(shape.x_m))
     seen = omeas | onear  # the other border measured, or its near-range extension
@@ -578,7 +580,7 @@ def _gate_border(shape: ShapePoints, other_shape: ShapePoints, other_fit, own_gr
     # a vote: each piece of evidence says this border (+1), the other (-1) or neither (0) by whether it
     # exceeds the gate, and an earlier frame's verdict at this place (:func:`_remembered`) is a third
     votes = (np.sign(by_map) * (np.abs(by_map) > gate) + np.sign(by_course) * (np.abs(by_course) > gate))
-    rem = _remembered(x, memory, cfg)
+    rem = remembered[idx]
     wide, narrow = known & (excess > gate), known & (excess < -gate)
     drop = (wide & (votes + rem > 0)) | (narrow & (votes + rem < 0))
     by_evidence = (wide & (votes > 0)) | (narrow & (votes < 0))
@@ -586,15 +588,15 @@ def _gate_border(shape: ShapePoints, other_shape: ShapePoints, other_fit, own_gr
 
 
 def _gate_pass(left: ShapePoints, right: ShapePoints, fits, ref_width_m: float, ref_var_m2: float,
-               d_left: np.ndarray, d_right: np.ndarray, x_grid: np.ndarray, cfg: ShapingConfig, memory):
+               d_left: np.ndarray, d_right: np.ndarray, x_grid: np.ndarray, cfg: ShapingConfig, remembered):
     """One pass of the gate over both borders against the digital borders ``d_left``, ``d_right``
     (already moved by the pose's error): ``((left, right), (left drops, right drops))``."""
     shapes, drops = [], []
-    for shape, other_shape, other_fit, own_grid, other_grid, sign, mem in (
-            (left, right, fits[1], d_left, d_right, 1.0, memory[0]),
-            (right, left, fits[0], d_right, d_left, -1.0, memory[1])):
+    for shape, other_shape, other_fit, own_grid, other_grid, sign, rem in (
+            (left, right, fits[1], d_left, d_right, 1.0, remembered[0]),
+            (right, left, fits[0], d_right, d_left, -1.0, remembered[1])):
         idx, drop, kind, by_evidence = _gate_border(shape, other_shape, other_fit, own_grid, other_grid, sign,
-                                                    ref_width_m, ref_var_m2, x_grid, cfg, mem)
+                                                    ref_width_m, ref_var_m2, x_grid, cfg, rem)
         rel = shape.reliable.copy()
         rel[idx[drop]] = False
         shapes.append(replace(shape, reliable=rel))
@@ -618,12 +620,14 @@ def _gate_verdicts(left: ShapePoints, right: ShapePoints, fits, ref_width_m: flo
         return (left, right), (empty, empty)
     d_left, d_right = (np.asarray(d, dtype=float) for d in digital_m)
     memory = memory or (None, None)
-    a, _ = _pose_error_line(left, right, d_left, d_right, x_grid, memory, cfg, slope=False)
-    first, _ = _gate_pass(left, right, fits, ref_width_m, ref_var_m2, d_left + a, d_right + a, x_grid, cfg, memory)
-    a, b = _pose_error_line(first[0], first[1], d_left, d_right, x_grid, memory, cfg, slope=True)
+    remembered = tuple(_remembered(shape.x_m, mem, cfg) for shape, mem in ((left, memory[0]), (right, memory[1])))
+    a, _ = _pose_error_line(left, right, d_left, d_right, x_grid, remembered, slope=False)
+    first, _ = _gate_pass(left, right, fits, ref_width_m, ref_var_m2, d_left + a, d_right + a, x_grid, cfg,
+                          remembered)
+    a, b = _pose_error_line(first[0], first[1], d_left, d_right, x_grid, remembered, slope=True)
     shift = a + b * x_grid
     return _gate_pass(left, right, fits, ref_width_m, ref_var_m2, d_left + shift, d_right + shift, x_grid, cfg,
-                      memory)
+                      remembered)
 
 
 def width_gate(left: ShapePoints, right: ShapePoints, fits, ref_width_m: float, ref_var_m2: float,
@@ -827,8 +831,6 @@ class OpticalMapper:
             width = float(np.median(history))
             q1, q3 = np.percentile(history, [25.0, 75.0])
             var = max(self.config.width_sigma_m, (q3 - q1) / 1.349) ** 2
-        if pose is not None:
-            pose = np.asarray(pose, dtype=float)
         memory = self._memory(pose, time_s)
         result = shape_borders(left_points, right_points, meta, x_grid_m=x_grid_m, road_width_m=width,
                                road_width_var_m2=var, config=self.config, ego_curvature_1pm=ego_curvature_1pm,
