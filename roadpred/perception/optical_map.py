@@ -129,8 +129,8 @@ class ShapingConfig:
     #: map's border or its own course nearby -- a side road's or a driveway's mouth, a misdetection
     #: (0: no gate; without the digital borders no gate either)
     width_gate_k: NonNegative = 3.0
-    #: width gate: where this frame's evidence dropped a point, later frames within this time [s] drop a
-    #: point of the same border in a road too wide (narrow) there without their own evidence
+    #: width gate: where a frame's own evidence dropped a point, later frames within this time [s] count
+    #: that verdict as a vote against the same border where the road is too wide (narrow) there
     #: (OpticalMapper, given the poses; the tracker's retention, a verdict as long as the points it judged;
     #: 0: no memory)
     width_gate_memory_s: NonNegative = 1.0
